@@ -1,0 +1,1 @@
+"""Built-in inference modes: segment, pixel."""

@@ -1,0 +1,1 @@
+"""Built-in subsamplers: slic, stego_knn, random."""

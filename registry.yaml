@@ -1,0 +1,58 @@
+# Named pipelines (presets). A config selects one with `extends: NAME` and overrides
+# any key. Each preset names one plugin per slot with its params, plus the run
+# parameters of SPEC sections 2-4 (the authors' release values, shared below).
+# `wvn presets` lists them; `wvn config show NAME` prints one fully resolved.
+
+release: &release
+  score: {name: traction}            # SPEC section 2; constants: `wvn plugins`
+  image_size: [224, 224]
+  supervision:                       # SPEC section 3
+    mode: distance
+    d_sup: 0.1
+    max_distance: 3.0
+  mission:
+    d_mis: 0.2
+    image_max_age: 30.0
+    reprojection_range: 3.0
+  learning:                          # SPEC section 4
+    hidden: [256, 32]
+    lr: 0.001
+    w_trav: 0.03
+    w_reco: 0.5
+    batch_nodes: 8
+    min_valid_nodes: 5
+    confidence: gaussian
+    k_sigma: 2.0
+    target_fpr: 0.15
+    train_rate: 10.0
+  runtime:
+    weight_sync_period: 5.0
+
+presets:
+  offline:
+    <<: *release
+    description: weight-free colour + texture features, SLIC segments, segment inference; needs no download (the embedded default)
+    backbone: {name: multiscale}
+    subsampler: {name: slic, params: {n_segments: 100, compactness: 10.0}}
+    inference: {name: segment}
+
+  paper-stego:
+    <<: *release
+    description: STEGO codes (DINO ViT-S/8 + STEGO head, E=90), STEGO + k-means segments (k=20), pixel inference; the authors' release default
+    backbone: {name: stego, params: {model: vit_small_patch8_224.dino, weights: hub}}
+    subsampler: {name: stego_knn, params: {k: 20}}
+    inference: {name: pixel}
+
+  paper-slic:
+    <<: *release
+    description: DINO ViT-S/16 features, SLIC segments, segment inference; the earlier WVN setup (RSS 2023)
+    backbone: {name: dino, params: {model: vit_small_patch16_224.dino, weights: hub}}
+    subsampler: {name: slic, params: {n_segments: 100, compactness: 10.0}}
+    inference: {name: segment}
+
+  dino-random:
+    <<: *release
+    description: DINO ViT-S/8 features, 100 random pixels, pixel inference (the paper's sub-sampling ablation)
+    backbone: {name: dino, params: {model: vit_small_patch8_224.dino, weights: hub}}
+    subsampler: {name: random, params: {n: 100}}
+    inference: {name: pixel}

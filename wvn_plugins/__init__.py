@@ -1,0 +1,38 @@
+"""wvn-plugins: online self-supervised visual traversability learning, as a plugin framework.
+
+What a plugin author needs is importable from here: `hookimpl`, the slot base classes
+and `Params`. Names are resolved lazily so that ``wvn --help`` does not import torch.
+"""
+
+from importlib import import_module
+
+__version__ = "0.1.0"
+
+_EXPORTS = {
+    "hookimpl": "hookspecs",
+    "Params": "interfaces",
+    "Context": "interfaces",
+    "Plugin": "interfaces",
+    "Backbone": "interfaces",
+    "Subsampler": "interfaces",
+    "Score": "interfaces",
+    "InferenceMode": "interfaces",
+    "CameraInfo": "types",
+    "Frame": "types",
+    "RobotState": "types",
+    "ScoredState": "types",
+    "Features": "types",
+    "Segments": "types",
+    "Prediction": "types",
+    "Pose": "geometry",
+    "WvnError": "errors",
+    "load_config": "config",
+    "get_registry": "plugins",
+}
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        return getattr(import_module(f".{_EXPORTS[name]}", __name__), name)
+    raise AttributeError(f"module 'wvn_plugins' has no attribute {name!r}")

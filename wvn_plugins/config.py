@@ -1,0 +1,349 @@
+"""One config, validated on load, before any model is built (DESIGN principle 3).
+
+A config is YAML: one plugin per slot (``name`` + ``params``) and the run parameters of
+SPEC sections 2-4. ``extends:`` names a preset from ``registry.yaml`` or another YAML
+file (relative to the one that extends it); the extending file overrides any key. When
+it names a different plugin for a slot, that slot's params start afresh. Every problem
+found is reported at once with the key path, the value, what was expected and, where
+known, the file and line that set it.
+"""
+
+from __future__ import annotations
+
+import copy
+import re
+from importlib import resources
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from .errors import ConfigError, PluginError
+from .interfaces import SLOTS
+
+DEVICE = re.compile(r"^(auto|cpu|cuda(:\d+)?|mps)$")
+
+
+class Section(BaseModel):
+    model_config = ConfigDict(strict=True, extra="forbid")
+
+
+class SlotConfig(Section):
+    name: str = Field(description="registered plugin name (see `wvn plugins`)")
+    params: dict[str, Any] = Field(default_factory=dict, description="the plugin's declared parameters")
+
+
+class SupervisionConfig(Section):
+    """Footprint track: the supervision graph (SPEC section 3)."""
+
+    mode: Literal["distance", "ring"] = Field(
+        "distance", description="'distance': window of max_distance (release); 'ring': last n_sup nodes (paper)"
+    )
+    d_sup: float = Field(0.1, gt=0, description="minimum spacing of footprint nodes, m")
+    max_distance: float = Field(3.0, gt=0, description="distance mode: drop nodes farther than this from the newest, m")
+    n_sup: int = Field(30, ge=2, description="ring mode: number of nodes kept")
+
+
+class MissionConfig(Section):
+    """Mission graph and reprojection (SPEC section 3)."""
+
+    d_mis: float = Field(0.2, gt=0, description="camera motion between two mission nodes, m")
+    image_max_age: float | None = Field(
+        30.0, ge=0, description="free a node's image after this many seconds; null keeps images"
+    )
+    reprojection_range: float = Field(3.0, gt=0, description="project footprints into nodes within this distance, m")
+
+
+class LearningConfig(Section):
+    """Network, losses, confidence, optimiser and threshold (SPEC section 4)."""
+
+    hidden: list[int] = Field([256, 32], min_length=1, description="trunk widths; the last is the bottleneck")
+    lr: float = Field(1e-3, gt=0, description="Adam learning rate")
+    w_trav: float = Field(0.03, ge=0, description="weight of the traversability loss")
+    w_reco: float = Field(0.5, ge=0, description="weight of the reconstruction loss")
+    batch_nodes: int = Field(8, ge=1, description="valid mission nodes sampled per training step")
+    min_valid_nodes: int = Field(5, ge=0, description="training starts once more valid nodes than this exist")
+    confidence: Literal["gaussian", "linear"] = Field(
+        "gaussian", description="'gaussian' (paper) or 'linear' ramp (release)"
+    )
+    k_sigma: float = Field(2.0, gt=0, description="scale of the confidence's sigma")
+    target_fpr: float = Field(0.15, gt=0, lt=1, description="false-positive rate that sets the threshold")
+    train_rate: float = Field(10.0, gt=0, description="training steps per second of recording time")
+    seed: int = Field(0, ge=0, description="seed of every random choice (sampling, init, random segments)")
+
+    @field_validator("hidden")
+    @classmethod
+    def _positive(cls, widths: list[int]) -> list[int]:
+        if any(w < 1 for w in widths):
+            raise ValueError("every width must be >= 1")
+        return widths
+
+
+class RuntimeConfig(Section):
+    """How the pipeline runs; changes neither the method nor, in replay, its result."""
+
+    device: str = Field("auto", description="'auto' (CUDA when available), 'cpu', 'cuda', 'cuda:N' or 'mps'")
+    threads: int | None = Field(None, ge=1, description="torch threads; null: torch's default")
+    infer_every: int = Field(1, ge=1, description="run inference on every k-th frame")
+    weight_sync_period: float = Field(5.0, gt=0, description="seconds between weight hand-overs to inference")
+    checkpoint_period: float = Field(60.0, gt=0, description="wall-clock seconds between mission checkpoints")
+    on_plugin_error: Literal["skip", "stop"] = Field(
+        "skip", description="a plugin raising on a frame: 'skip' the frame (counted) or 'stop' the run"
+    )
+    overlays: int = Field(6, ge=0, description="number of frames written as overlay pictures")
+
+    @field_validator("device")
+    @classmethod
+    def _device(cls, device: str) -> str:
+        if not DEVICE.match(device):
+            raise ValueError("expected 'auto', 'cpu', 'cuda', 'cuda:N' or 'mps'")
+        return device
+
+
+class Config(Section):
+    """A whole pipeline: the plugin in each slot and the run parameters."""
+
+    description: str = Field("", description="one line shown by `wvn presets`")
+    backbone: SlotConfig
+    subsampler: SlotConfig
+    score: SlotConfig = Field(default_factory=lambda: SlotConfig(name="traction"))
+    inference: SlotConfig = Field(default_factory=lambda: SlotConfig(name="segment"))
+    image_size: list[int] = Field([224, 224], min_length=2, max_length=2, description="(height, width) the backbone sees")
+    supervision: SupervisionConfig = Field(default_factory=SupervisionConfig)
+    mission: MissionConfig = Field(default_factory=MissionConfig)
+    learning: LearningConfig = Field(default_factory=LearningConfig)
+    runtime: RuntimeConfig = Field(default_factory=RuntimeConfig)
+
+    @field_validator("image_size")
+    @classmethod
+    def _size(cls, size: list[int]) -> list[int]:
+        if any(s < 16 for s in size):
+            raise ValueError("each side must be >= 16 pixels")
+        return size
+
+    def to_yaml(self) -> str:
+        return yaml.safe_dump(self.model_dump(), sort_keys=False)
+
+
+# --- loading -------------------------------------------------------------------------
+
+
+def presets() -> dict[str, dict]:
+    """The named pipelines of registry.yaml."""
+    text = resources.files("wvn_plugins").joinpath("registry.yaml").read_text()
+    return yaml.safe_load(text)["presets"]
+
+
+def load_config(source: str | Path | dict, overrides: list[str] = (), registry=None) -> Config:
+    """Load a preset name, a YAML file or a dict, apply ``key.path=value`` overrides, validate all."""
+    from .plugins import get_registry
+
+    registry = registry or get_registry()
+    origins: dict[tuple, str] = {}
+    if isinstance(source, dict):
+        label, raw = "config", _resolve(copy.deepcopy(source), "config", None, origins, ())
+    elif _is_file(source):
+        label = str(source)
+        raw = _load_file(Path(source), origins, ())
+    elif str(source) in presets():
+        label = f"preset '{source}'"
+        raw = _resolve({"extends": str(source)}, label, None, origins, ())
+    else:
+        raise ConfigError(
+            f"config '{source}' is neither a YAML file nor a preset; presets: {', '.join(presets())}."
+        )
+    for item in overrides:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError(f"override '{item}': expected KEY.PATH=VALUE, e.g. learning.lr=0.001")
+        _set_path(raw, key.strip().split("."), _yaml_value(value, item))
+        origins[tuple(key.strip().split("."))] = f"--set {item}"
+    return validate(raw, label, registry, origins)
+
+
+def validate(raw: Any, label: str, registry, origins: dict[tuple, str] | None = None) -> Config:
+    """Validate a merged config dict; every problem goes into one `ConfigError`."""
+    origins = origins or {}
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{label}: expected a mapping of keys (backbone:, subsampler:, ...), got {_show(raw)}")
+    raw = {k: ({"name": v} if k in SLOTS and isinstance(v, str) else v) for k, v in raw.items()}
+    problems: list[str] = []
+    try:
+        config = Config.model_validate(raw)
+    except ValidationError as exc:
+        problems += [_describe(err, Config, raw, origins) for err in exc.errors()]
+        config = None
+    for slot in SLOTS:
+        entry = raw.get(slot)
+        if not (isinstance(entry, dict) and isinstance(entry.get("name"), str)):
+            continue
+        try:
+            info = registry.get(slot, entry["name"])
+        except PluginError as exc:
+            problems.append(f"{slot}.name{_at(origins, (slot, 'name'))}: {exc}")
+            continue
+        params = entry.get("params") or {}
+        if not isinstance(params, dict):
+            continue  # already reported by the Config model
+        try:
+            validated = info.cls.Params(**params).model_dump()
+        except ValidationError as exc:
+            problems += [
+                _describe(err, info.cls.Params, params, origins, prefix=(slot, "params"), plugin=info.name)
+                for err in exc.errors()
+            ]
+            continue
+        if config is not None:
+            getattr(config, slot).params = validated
+    if problems:
+        head = f"{label}: {len(problems)} problems: " if len(problems) > 1 else f"{label}: "
+        raise ConfigError(head + " ".join(f"({i}) {p}" if len(problems) > 1 else p for i, p in enumerate(problems, 1)))
+    return config
+
+
+def _is_file(source) -> bool:
+    s = str(source)
+    return Path(s).is_file() or s.endswith((".yaml", ".yml")) or "/" in s
+
+
+def _load_file(path: Path, origins: dict, chain: tuple) -> dict:
+    if path.resolve() in chain:
+        raise ConfigError(f"config '{path}': 'extends' forms a cycle: {' -> '.join(map(str, chain + (path,)))}")
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ConfigError(f"config '{path}' cannot be read: {exc.strerror or exc}") from None
+    try:
+        data = yaml.safe_load(text)
+        lines = _key_lines(yaml.compose(text))
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"config '{path}' is not valid YAML (safe subset, no Python tags): {exc}") from None
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"config '{path}': expected a mapping of keys at the top, got {_show(data)}")
+    file_origins = {key: f"{path}:{line}" for key, line in lines.items()}
+    return _resolve(data, str(path), path, origins, chain + (path.resolve(),), file_origins)
+
+
+def _resolve(data: dict, label: str, path: Path | None, origins: dict, chain: tuple, own_origins=None) -> dict:
+    base_name = data.pop("extends", None)
+    if base_name is None:
+        origins.update(own_origins or {})
+        return data
+    if not isinstance(base_name, str):
+        raise ConfigError(f"{label}: extends = {_show(base_name)}: expected a preset name or a YAML path")
+    known = presets()
+    if base_name in known and not base_name.endswith((".yaml", ".yml")):
+        if ("preset", base_name) in chain:
+            raise ConfigError(f"{label}: preset '{base_name}' extends itself")
+        base = _resolve(copy.deepcopy(known[base_name]), f"preset '{base_name}'", None, origins,
+                        chain + (("preset", base_name),))
+    elif base_name.endswith((".yaml", ".yml")) or "/" in base_name:
+        base_path = (path.parent / base_name) if path is not None else Path(base_name)
+        base = _load_file(base_path, origins, chain)
+    else:
+        raise ConfigError(
+            f"{label}: extends = '{base_name}' is not a preset; presets: {', '.join(known)} "
+            "(or give a path ending in .yaml)."
+        )
+    origins.update(own_origins or {})
+    return _merge(base, data)
+
+
+def _merge(base: dict, override: dict) -> dict:
+    out = dict(base)
+    for key, value in override.items():
+        old = out.get(key)
+        if key in SLOTS and isinstance(value, str):
+            value = {"name": value}
+        if key in SLOTS and isinstance(old, dict) and isinstance(value, dict) and value.get("name", old.get("name")) != old.get("name"):
+            out[key] = value  # another plugin: the old plugin's params do not apply
+        elif isinstance(old, dict) and isinstance(value, dict):
+            out[key] = _merge(old, value)
+        else:
+            out[key] = value
+    return out
+
+
+def _key_lines(node, prefix=()) -> dict[tuple, int]:
+    lines = {}
+    if isinstance(node, yaml.MappingNode):
+        for key_node, value_node in node.value:
+            key = prefix + (key_node.value,)
+            lines[key] = key_node.start_mark.line + 1
+            lines.update(_key_lines(value_node, key))
+    return lines
+
+
+def _set_path(raw: dict, keys: list[str], value) -> None:
+    for key in keys[:-1]:
+        if key in SLOTS and isinstance(raw.get(key), str):
+            raw[key] = {"name": raw[key]}
+        raw = raw.setdefault(key, {})
+        if not isinstance(raw, dict):
+            raise ConfigError(f"override {'.'.join(keys)}: '{key}' is not a mapping")
+    raw[keys[-1]] = value
+
+
+def _yaml_value(text: str, item: str):
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError:
+        raise ConfigError(f"override '{item}': the value is not valid YAML") from None
+
+
+def _at(origins: dict, path: tuple) -> str:
+    for n in range(len(path), 0, -1):
+        if path[:n] in origins:
+            return f" ({origins[path[:n]]})"
+    return ""
+
+
+def _show(value) -> str:
+    return f"{value!r} ({type(value).__name__})"
+
+
+def _describe(err: dict, model: type[BaseModel], raw: Any, origins: dict, prefix: tuple = (), plugin: str | None = None) -> str:
+    loc = tuple(str(p) for p in err["loc"])
+    path = prefix + loc
+    where = _at(origins, path)
+    dotted = ".".join(path)
+    kind = err["type"]
+    if kind == "extra_forbidden":
+        owner = _model_at(model, loc[:-1])
+        valid = ", ".join(owner.model_fields) if owner is not None else "?"
+        scope = f"plugin '{plugin}'" if plugin and len(loc) == 1 else f"'{'.'.join(prefix + loc[:-1]) or 'the top level'}'"
+        return f"unknown key '{dotted}'{where}; valid keys of {scope}: {valid}."
+    if kind == "missing":
+        return f"missing key '{dotted}'{where}; it is required."
+    field = _field_at(model, loc)
+    expected = ""
+    if field is not None:
+        expected = f"; expected {_type_name(field.annotation)}"
+        if field.description:
+            expected += f" ({field.description})"
+    return f"{dotted}{where} = {_show(err.get('input'))}: {err['msg'][0].lower() + err['msg'][1:]}{expected}."
+
+
+def _model_at(model: type[BaseModel], loc: tuple):
+    for key in loc:
+        field = model.model_fields.get(key)
+        if field is None or not (isinstance(field.annotation, type) and issubclass(field.annotation, BaseModel)):
+            return None
+        model = field.annotation
+    return model
+
+
+def _field_at(model: type[BaseModel], loc: tuple):
+    owner = _model_at(model, loc[:-1]) if loc else None
+    if owner is None:
+        # the error may sit inside a list or union member: fall back to the first key
+        return model.model_fields.get(loc[0]) if loc else None
+    return owner.model_fields.get(loc[-1])
+
+
+def _type_name(annotation) -> str:
+    text = getattr(annotation, "__name__", None) if isinstance(annotation, type) else None
+    return text or str(annotation).replace("typing.", "")

@@ -1,0 +1,132 @@
+"""The four plugin slots as base classes (SPEC section 1).
+
+A plugin class has a registered `name`, a `Params` model that declares its parameters
+(type, default, one-line help, range), and a constructor ``(params, context)``. The
+core validates a config against `Params` before anything is built, and checks what a
+plugin returns at its boundary (`wvn_plugins.pipeline`), naming the plugin on error.
+
+    class Sobel(Subsampler):
+        '''Segments from thresholded image gradients.'''
+        name = "sobel"
+
+        class Params(Params):
+            levels: int = Field(8, ge=2, description="number of gradient bins")
+
+        def segment(self, image, features):
+            ...
+"""
+
+from __future__ import annotations
+
+import inspect
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, ClassVar
+
+import numpy as np
+import torch
+from pydantic import BaseModel, ConfigDict
+
+from .types import Features, Prediction, RobotState, ScoredState, Segments
+
+if TYPE_CHECKING:  # the model is core, but importing it here would be circular
+    from .model import TraversabilityModel
+
+
+class Params(BaseModel):
+    """Base of a plugin's declared parameters: strict types, unknown keys rejected."""
+
+    model_config = ConfigDict(strict=True, extra="forbid", frozen=True)
+
+
+@dataclass(frozen=True)
+class Context:
+    """What the runtime hands every plugin it builds."""
+
+    device: torch.device = field(default_factory=lambda: torch.device("cpu"))
+    seed: int = 0
+
+
+class Plugin:
+    """Base of every plugin class."""
+
+    name: ClassVar[str]
+    Params: ClassVar[type[Params]] = Params
+
+    def __init__(self, params: Params | None = None, context: Context | None = None):
+        self.params = params if params is not None else type(self).Params()
+        self.context = context if context is not None else Context()
+
+    @classmethod
+    def summary(cls) -> str:
+        """The first line of the class docstring: shown by ``wvn plugins``."""
+        doc = inspect.getdoc(cls) or ""
+        return doc.strip().splitlines()[0] if doc.strip() else ""
+
+
+class Backbone(Plugin):
+    """RGB image (already resized to the configured size) -> dense features E x h x w."""
+
+    dim: int  # E: set by the class or by __init__ when it depends on params
+
+    def extract(self, image: np.ndarray) -> Features:
+        """`image` is H x W x 3 uint8 RGB. Return features on any device, float32."""
+        raise NotImplementedError
+
+
+class Subsampler(Plugin):
+    """Resized image (+ features) -> segment map H x W of ids 0..N-1 (-1 = no segment).
+
+    The core pools the dense features into one mean embedding per segment
+    (`wvn_plugins.pooling`), so a subsampler only partitions the image.
+    """
+
+    # False: segment() ignores the features, so the runtime may run it beside the backbone.
+    needs_features: ClassVar[bool] = True
+
+    def segment(self, image: np.ndarray, features: Features | None) -> torch.Tensor:
+        """Return an int64 tensor of the image's height and width."""
+        raise NotImplementedError
+
+
+class Score(Plugin):
+    """Robot state stream -> traversability score tau in [0, 1] with the pose it belongs to.
+
+    `update` takes samples in time order and returns the scores that became known with
+    this sample: none, one, or several (a score may wait for a later sample to pair
+    streams by time). `flush` returns what is still pending when the stream ends.
+    """
+
+    def update(self, state: RobotState) -> list[ScoredState]:
+        raise NotImplementedError
+
+    def flush(self) -> list[ScoredState]:
+        return []
+
+    def state_dict(self) -> dict:
+        """Filter state to checkpoint (plain numbers and lists only)."""
+        return {}
+
+    def load_state_dict(self, state: dict) -> None:
+        pass
+
+
+class InferenceMode(Plugin):
+    """Model + features + segments -> traversability and confidence at the original image size."""
+
+    def predict(
+        self,
+        model: TraversabilityModel,
+        features: Features,
+        segments: Segments,
+        size: tuple[int, int],
+    ) -> Prediction:
+        """`size` is (height, width) of the original image."""
+        raise NotImplementedError
+
+
+SLOTS: dict[str, type[Plugin]] = {
+    "backbone": Backbone,
+    "subsampler": Subsampler,
+    "score": Score,
+    "inference": InferenceMode,
+}

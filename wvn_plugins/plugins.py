@@ -1,0 +1,200 @@
+"""Plugin discovery: entry points in the group ``wvn_plugins``, loaded with pluggy.
+
+Built-in plugins register through the same entry points as third-party ones; this
+module imports none of them by name. Environment variables:
+
+- ``WVN_DISABLE_PLUGIN_AUTOLOAD=1``: load only this project's own distribution
+  (``wvn-plugins``, the built-ins); no third-party entry point is imported.
+- ``WVN_LOAD_PLUGINS=dist-a,dist-b``: load only these third-party distributions
+  (the built-ins always load). An empty value loads none.
+
+A plugin that fails to import or to register is recorded with its distribution and
+the cause (`PluginRegistry.failures`) and the others load on. Two classes claiming
+one name in one slot is a `PluginError` naming both distributions.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import traceback
+from dataclasses import dataclass
+from importlib.metadata import entry_points
+from typing import Any
+
+import pluggy
+from pydantic import BaseModel
+
+from . import hookspecs
+from .errors import PluginError
+from .interfaces import SLOTS, Plugin
+
+ENTRY_POINT_GROUP = "wvn_plugins"
+OWN_DISTRIBUTION = "wvn-plugins"
+REGISTER_HOOKS = {
+    "backbone": "register_backbones",
+    "subsampler": "register_subsamplers",
+    "score": "register_scores",
+    "inference": "register_inference_modes",
+}
+_NAME = re.compile(r"^[a-z][a-z0-9_\-]*$")
+
+
+def canonical(distribution: str) -> str:
+    """PEP 503 name normalisation: 'My_Plugin' and 'my-plugin' are one distribution."""
+    return re.sub(r"[-_.]+", "-", distribution).lower()
+
+
+@dataclass(frozen=True)
+class PluginInfo:
+    slot: str
+    name: str
+    cls: type[Plugin]
+    distribution: str
+    version: str
+
+    def build(self, params: dict[str, Any] | None = None, context=None) -> Plugin:
+        """Validate `params` against the plugin's declared ones and construct it."""
+        return self.cls(self.cls.Params(**(params or {})), context)
+
+
+@dataclass(frozen=True)
+class LoadFailure:
+    distribution: str
+    version: str
+    entry_point: str
+    cause: str  # "ExceptionType: message"
+    details: str  # the traceback, for --debug
+
+
+class PluginRegistry:
+    """All plugins known to this process, per slot, plus the pluggy manager for observers."""
+
+    def __init__(self) -> None:
+        self.manager = pluggy.PluginManager(hookspecs.PROJECT)
+        self.manager.add_hookspecs(hookspecs)
+        self.plugins: dict[str, dict[str, PluginInfo]] = {slot: {} for slot in SLOTS}
+        self.failures: list[LoadFailure] = []
+        self.skipped: list[str] = []  # distributions not loaded because of the env vars
+
+    @property
+    def hook(self):
+        """Observer hooks: ``registry.hook.on_training_step(event=...)``."""
+        return self.manager.hook
+
+    def add(self, plugin: object, distribution: str, version: str = "", name: str | None = None) -> None:
+        """Register a plugin module or object and collect the classes it registers.
+
+        A failure inside its registration hooks is recorded, not raised; a name clash is raised.
+        """
+        name = name or f"{distribution}:{getattr(plugin, '__name__', id(plugin))}"
+        try:
+            self.manager.register(plugin, name=name)
+            found: list[tuple[str, type]] = []
+            for slot, hook_name in REGISTER_HOOKS.items():
+                for impl in getattr(self.manager.hook, hook_name).get_hookimpls():
+                    if impl.plugin is plugin:
+                        impl.function(register=lambda cls, slot=slot: found.append((slot, cls)))
+            for slot, cls in found:
+                _check_class(slot, cls)
+        except PluginError:
+            self.manager.unregister(plugin)
+            raise
+        except Exception as exc:  # a broken plugin must not take the others down
+            if self.manager.is_registered(plugin):
+                self.manager.unregister(plugin)
+            self.failures.append(_failure(distribution, version, name, exc))
+            return
+        for slot, cls in found:
+            known = self.plugins[slot].get(cls.name)
+            if known is not None:
+                self.manager.unregister(plugin)
+                raise PluginError(
+                    f"{slot} '{cls.name}' is claimed by two plugins: distribution "
+                    f"'{known.distribution}' {known.version} and distribution '{distribution}' "
+                    f"{version}. Uninstall one of them, or load only one with "
+                    "WVN_LOAD_PLUGINS=<distribution,...>."
+                )
+            self.plugins[slot][cls.name] = PluginInfo(slot, cls.name, cls, distribution, version)
+
+    def load_entry_points(self) -> None:
+        disabled = os.environ.get("WVN_DISABLE_PLUGIN_AUTOLOAD", "").strip() not in ("", "0")
+        allowed = os.environ.get("WVN_LOAD_PLUGINS")
+        allowed_set = None if allowed is None else {canonical(d) for d in allowed.split(",") if d.strip()}
+        for ep in sorted(entry_points(group=ENTRY_POINT_GROUP), key=lambda e: (e.dist.name if e.dist else "", e.name)):
+            dist = ep.dist.name if ep.dist is not None else "(unknown distribution)"
+            version = ep.dist.version if ep.dist is not None else ""
+            own = canonical(dist) == OWN_DISTRIBUTION
+            if not own and (disabled or (allowed_set is not None and canonical(dist) not in allowed_set)):
+                if dist not in self.skipped:
+                    self.skipped.append(dist)
+                continue
+            try:
+                module = ep.load()
+            except Exception as exc:
+                self.failures.append(_failure(dist, version, ep.name, exc))
+                continue
+            self.add(module, dist, version, name=f"{dist}:{ep.name}")
+
+    def get(self, slot: str, name: str) -> PluginInfo:
+        try:
+            return self.plugins[slot][name]
+        except KeyError:
+            raise PluginError(self.unknown_message(slot, name)) from None
+
+    def unknown_message(self, slot: str, name: object) -> str:
+        available = ", ".join(sorted(self.plugins[slot])) or "(none)"
+        msg = (
+            f"{slot} '{name}' is not available (plugin may not be installed); "
+            f"available {slot} plugins: {available}."
+        )
+        if self.failures:
+            broken = ", ".join(f"'{f.distribution}' ({f.cause})" for f in self.failures)
+            msg += f" These plugin distributions failed to load: {broken}."
+        if self.skipped:
+            msg += f" Not loaded because of WVN_DISABLE_PLUGIN_AUTOLOAD/WVN_LOAD_PLUGINS: {', '.join(self.skipped)}."
+        return msg
+
+    def notify(self, hook_name: str, **kwargs) -> list[str]:
+        """Call an observer hook; an observer that raises is reported, not fatal.
+
+        Returns one "plugin: error" line per failing observer (the runtime counts them).
+        """
+        problems = []
+        for impl in getattr(self.manager.hook, hook_name).get_hookimpls():
+            try:
+                impl.function(**kwargs)
+            except Exception as exc:
+                problems.append(f"{impl.plugin_name}: {type(exc).__name__}: {exc}")
+        return problems
+
+
+def _check_class(slot: str, cls: object) -> None:
+    base = SLOTS[slot]
+    if not (isinstance(cls, type) and issubclass(cls, base)):
+        raise TypeError(f"registered {cls!r} as a {slot}, but it is not a subclass of {base.__module__}.{base.__name__}")
+    name = getattr(cls, "name", None)
+    if not isinstance(name, str) or not _NAME.match(name):
+        raise TypeError(f"{cls.__name__}.name = {name!r}; expected a lower-case identifier like 'my_plugin'")
+    if not (isinstance(cls.Params, type) and issubclass(cls.Params, BaseModel)):
+        raise TypeError(f"{cls.__name__}.Params must derive from wvn_plugins.Params")
+
+
+def _failure(dist: str, version: str, entry_point: str, exc: BaseException) -> LoadFailure:
+    return LoadFailure(
+        dist, version, entry_point, f"{type(exc).__name__}: {exc}",
+        "".join(traceback.format_exception(exc)),
+    )
+
+
+_default: PluginRegistry | None = None
+
+
+def get_registry() -> PluginRegistry:
+    """The process-wide registry, loaded from entry points on first use."""
+    global _default
+    if _default is None:
+        registry = PluginRegistry()
+        registry.load_entry_points()
+        _default = registry
+    return _default

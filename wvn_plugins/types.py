@@ -1,0 +1,125 @@
+"""What flows between the pipeline stages (SPEC section 1), as typed dataclasses.
+
+Data flows one way: recording or robot -> `Frame` and `RobotState` -> `Features` ->
+`Segments` -> mission graph -> labels -> trainer -> model -> `Prediction`.
+Images are numpy arrays (H x W x 3, uint8, RGB); learned quantities are torch tensors.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+import numpy as np
+import torch
+
+from .geometry import Pose
+
+
+@dataclass(frozen=True, eq=False)
+class CameraInfo:
+    """One camera of a recording: pinhole intrinsics at the image's native size and its mounting."""
+
+    name: str
+    width: int
+    height: int
+    K: np.ndarray  # 3 x 3, row-major as in recording.yaml
+    T_base_camera: Pose  # optical frame (z forward, x right, y down) in the base frame
+    use_for_training: bool = True
+    weight: int = 1  # weighted round-robin share (paper Sec. 3.2)
+
+
+@dataclass(frozen=True, eq=False)
+class Frame:
+    """One camera image with the time it was taken and, once known, the base pose then."""
+
+    camera: str
+    t: float  # seconds
+    image: np.ndarray  # H x W x 3 uint8 RGB
+    T_world_base: Pose | None = None
+    source: str = ""  # where the image came from (a file path), for error messages
+
+
+@dataclass(frozen=True, eq=False)
+class RobotState:
+    """One sample of the robot's state stream.
+
+    Measured and commanded velocities may come from different streams at different
+    rates: either may be None in a given sample. `extra` carries further named signals
+    (extra columns of states.csv, IMU values, ...) for third-party scores.
+    """
+
+    t: float
+    T_world_base: Pose | None = None
+    v: tuple[float, float] | None = None  # measured body-frame (vx, vy), m/s
+    cmd: tuple[float, float] | None = None  # commanded body-frame (vx, vy), m/s
+    extra: Mapping[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True, eq=False)
+class ScoredState:
+    """A traversability score tau in [0, 1] at a time and base pose: one footprint sample."""
+
+    t: float
+    T_world_base: Pose
+    tau: float
+
+
+@dataclass(eq=False)
+class Features:
+    """Dense features of one image as the backbone saw it (resized to the configured size)."""
+
+    dense: torch.Tensor  # E x h x w, float32
+    stride: float  # input pixels per feature cell
+    extras: dict[str, torch.Tensor] = field(default_factory=dict)  # e.g. "codes" from STEGO
+
+    @property
+    def dim(self) -> int:
+        return int(self.dense.shape[0])
+
+
+@dataclass(eq=False)
+class Segments:
+    """A weak segmentation of the resized image and the mean feature of each segment."""
+
+    map: torch.Tensor  # H x W int64, ids 0..N-1, -1 = pixel in no segment
+    embeddings: torch.Tensor  # N x E float32
+
+    @property
+    def count(self) -> int:
+        return int(self.embeddings.shape[0])
+
+
+@dataclass(eq=False)
+class Prediction:
+    """Traversability and confidence at the input image's size, both in [0, 1]."""
+
+    traversability: np.ndarray  # H x W float32
+    confidence: np.ndarray  # H x W float32
+
+
+# Events handed to observer hooks (hookspecs.py). They are plain data: an observer must
+# not keep references into them beyond the call if it wants to stay cheap.
+
+
+@dataclass(frozen=True, eq=False)
+class FrameEvent:
+    frame: Frame
+    segments: int  # number of segments
+    prediction: Prediction | None  # None when inference was skipped for this frame
+    added_to_mission: bool
+    timings_ms: Mapping[str, float]
+
+
+@dataclass(frozen=True, eq=False)
+class TrainingStepEvent:
+    step: int
+    t: float  # recording time of the step
+    losses: Mapping[str, float]  # "total", "trav", "reco"
+    threshold: float
+
+
+@dataclass(frozen=True, eq=False)
+class RunSummary:
+    out_dir: str | None
+    metrics: Mapping[str, Any]
