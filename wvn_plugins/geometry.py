@@ -88,3 +88,115 @@ class Pose:
     def __repr__(self) -> str:
         x, y, z, *q = self.to_list()
         return f"Pose(xyz=({x:.3f}, {y:.3f}, {z:.3f}), q=({q[0]:.3f}, {q[1]:.3f}, {q[2]:.3f}, {q[3]:.3f}))"
+
+
+# --- pinhole cameras -----------------------------------------------------------------
+#
+# Pixel-centre convention: pixel (i, j) covers [j - 0.5, j + 0.5] x [i - 0.5, i + 0.5] in
+# image coordinates (u, v), so its centre sits at integer (u, v) = (j, i), as in OpenCV.
+
+
+def check_intrinsics(K, *, what: str = "K") -> np.ndarray:
+    """Return `K` as a float64 3x3 pinhole matrix, or raise `InputError` saying what is wrong.
+
+    Expected ``[[fx, s, cx], [0, fy, cy], [0, 0, 1]]`` with fx, fy > 0 (s, the skew, is
+    usually 0). `what` names the value in messages (e.g. "recording.yaml cameras.front.K").
+    """
+    K = np.asarray(K, dtype=np.float64)
+    if K.size != 9:
+        raise InputError(f"{what}: got {K.size} numbers; expected 9, row-major [fx, 0, cx, 0, fy, cy, 0, 0, 1]")
+    K = K.reshape(3, 3)
+    if not np.all(np.isfinite(K)):
+        raise InputError(f"{what} = {K.ravel().tolist()} is not finite; expected [fx, 0, cx, 0, fy, cy, 0, 0, 1]")
+    if not (K[1, 0] == K[2, 0] == K[2, 1] == 0 and K[2, 2] == 1):
+        raise InputError(
+            f"{what} = {K.ravel().tolist()}: the bottom rows must read [0, fy, cy, 0, 0, 1]; "
+            "expected a pinhole matrix [fx, 0, cx, 0, fy, cy, 0, 0, 1]"
+        )
+    if not (K[0, 0] > 0 and K[1, 1] > 0):
+        raise InputError(
+            f"{what} = {K.ravel().tolist()}: fx = {K[0, 0]} and fy = {K[1, 1]} must both be > 0 "
+            "(a zero focal length makes K singular)"
+        )
+    return K
+
+
+def rescale_intrinsics(K, src_shape: tuple[int, int], dst_shape: tuple[int, int]) -> np.ndarray:
+    """Intrinsics of an image of shape (height, width) `src_shape` resized to `dst_shape`.
+
+    Each axis scales on its own (non-square resizes change fx and fy differently). With
+    pixel centres at integers, a point at u maps to (u + 0.5) * sx - 0.5, as cv2.resize does,
+    so the principal point moves by that rule and not by a plain multiplication.
+    """
+    K = check_intrinsics(K)
+    (h, w), (h2, w2) = src_shape, dst_shape
+    if min(h, w, h2, w2) <= 0:
+        raise InputError(f"image shapes {src_shape} -> {dst_shape}: every side must be > 0 pixels")
+    sx, sy = w2 / w, h2 / h
+    out = K.copy()
+    out[0, :2] *= sx  # fx and the skew
+    out[1, 1] *= sy
+    out[0, 2] = (K[0, 2] + 0.5) * sx - 0.5
+    out[1, 2] = (K[1, 2] + 0.5) * sy - 0.5
+    return out
+
+
+def clip_near(points_camera: np.ndarray, near: float) -> np.ndarray:
+    """Clip a closed polygon (M x 3, camera frame, z forward) to the half-space z >= near.
+
+    One Sutherland-Hodgman pass: vertices in front stay, each edge that crosses the plane
+    adds its crossing point. Returns the clipped polygon (possibly with 0 vertices).
+    """
+    p = np.asarray(points_camera, dtype=np.float64)
+    q = np.roll(p, -1, axis=0)  # the next vertex of each edge
+    inside_p, inside_q = p[:, 2] >= near, q[:, 2] >= near
+    out = []
+    for a, b, a_in, b_in in zip(p, q, inside_p, inside_q):
+        if a_in:
+            out.append(a)
+        if a_in != b_in:
+            s = (near - a[2]) / (b[2] - a[2])
+            out.append(a + s * (b - a))
+    return np.array(out).reshape(-1, 3)
+
+
+@dataclass(frozen=True, eq=False)
+class PinholeCamera:
+    """A camera of a known pose: intrinsics `K` for images of `shape` (height, width)."""
+
+    K: np.ndarray
+    shape: tuple[int, int]
+    T_world_camera: Pose
+
+    def __post_init__(self):
+        object.__setattr__(self, "K", check_intrinsics(self.K))
+        object.__setattr__(self, "_T_camera_world", self.T_world_camera.inverse())
+
+    def resized(self, shape: tuple[int, int]) -> PinholeCamera:
+        """The same camera seeing its image resized to `shape` (height, width)."""
+        return PinholeCamera(rescale_intrinsics(self.K, self.shape, shape), tuple(shape), self.T_world_camera)
+
+    def to_camera(self, points_world: np.ndarray) -> np.ndarray:
+        return self._T_camera_world.apply(points_world)
+
+    def project(self, points_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(N, 3) world points -> (N, 2) pixel coordinates (u, v) and (N,) depths z.
+
+        Points with z <= 0 are behind the camera: their (u, v) mean nothing, check the depth.
+        """
+        pc = self.to_camera(points_world)
+        z = pc[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            uv = (pc @ self.K.T)[:, :2] / z[:, None]
+        return uv, z
+
+    def project_polygon(self, polygon_world: np.ndarray, near: float = 0.05) -> np.ndarray | None:
+        """Project a closed world polygon (M x 3) after clipping it at `near` metres in front.
+
+        Returns the (P, 2) pixel polygon, or None when no part of it is `near` in front of
+        the camera. The result may still lie outside the image: rasterising clips it.
+        """
+        clipped = clip_near(self.to_camera(polygon_world), near)
+        if len(clipped) < 3:
+            return None
+        return (clipped @ self.K.T)[:, :2] / clipped[:, 2:3]
