@@ -105,17 +105,20 @@ class PluginRegistry:
                 self.manager.unregister(plugin)
             self.failures.append(_failure(distribution, version, name, exc))
             return
-        for slot, cls in found:
-            known = self.plugins[slot].get(cls.name)
+        new = [PluginInfo(slot, cls.name, cls, distribution, version) for slot, cls in found]
+        for i, info in enumerate(new):
+            known = self.plugins[info.slot].get(info.name) or next(
+                (other for other in new[:i] if (other.slot, other.name) == (info.slot, info.name)), None)
             if known is not None:
                 self.manager.unregister(plugin)
                 raise PluginError(
-                    f"{slot} '{cls.name}' is claimed by two plugins: distribution "
+                    f"{info.slot} '{info.name}' is claimed by two plugins: distribution "
                     f"'{known.distribution}' {known.version} and distribution '{distribution}' "
                     f"{version}. Uninstall one of them, or load only one with "
                     "WVN_LOAD_PLUGINS=<distribution,...>."
                 )
-            self.plugins[slot][cls.name] = PluginInfo(slot, cls.name, cls, distribution, version)
+        for info in new:
+            self.plugins[info.slot][info.name] = info
 
     def load_entry_points(self) -> None:
         disabled = os.environ.get("WVN_DISABLE_PLUGIN_AUTOLOAD", "").strip() not in ("", "0")
