@@ -10,6 +10,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+CONFIDENCE_KINDS = ("gaussian", "linear")
+
 
 class TraversabilityModel(nn.Module):
     """Shared trunk Linear(E, h0)-ReLU-...-Linear(h_{k-1}, h_k)-ReLU with two heads.
@@ -20,6 +22,8 @@ class TraversabilityModel(nn.Module):
 
     def __init__(self, dim: int, hidden=(256, 32), confidence: str = "gaussian", k_sigma: float = 2.0):
         super().__init__()
+        if confidence not in CONFIDENCE_KINDS:
+            raise ValueError(f"confidence = {confidence!r}: expected one of {', '.join(CONFIDENCE_KINDS)}")
         widths = [dim, *hidden]
         layers: list[nn.Module] = []
         for a, b in zip(widths[:-1], widths[1:]):
@@ -46,15 +50,30 @@ class TraversabilityModel(nn.Module):
         """Per-sample MSE over the E channels."""
         return ((reconstruction - x) ** 2).mean(dim=-1)
 
+    @torch.no_grad()
+    def fit_confidence(self, traversed_losses: torch.Tensor) -> None:
+        """Fit N(mu, sigma) to the traversed segments' losses (paper: population sigma, 1/n)."""
+        if traversed_losses.numel() == 0:
+            return  # nothing to fit: keep the last statistics
+        self.conf_mu.copy_(traversed_losses.mean())
+        self.conf_sigma.copy_(traversed_losses.std(correction=0))
+
     def confidence(self, loss: torch.Tensor) -> torch.Tensor:
-        """Map reconstruction losses to [0, 1] with the latest batch's mu and sigma."""
-        mu, scale = self.conf_mu, self.conf_sigma * self.k_sigma
-        scale = torch.clamp(scale, min=1e-12)
+        """Map reconstruction losses to [0, 1] with the latest batch's mu and sigma.
+
+        gaussian (paper): 1 for L <= mu, else exp(-(L - mu)^2 / (2 (k sigma)^2)).
+        linear (release): 1 up to lo = max(mu + (k - 1) sigma, 0), 0 from
+        hi = mu + (k + 1) sigma, a straight line between.
+        """
+        mu, sigma, k = self.conf_mu, self.conf_sigma, self.k_sigma
         if self.confidence_kind == "gaussian":
+            scale = torch.clamp(sigma * k, min=1e-12)  # sigma = 0: a step at mu
             c = torch.exp(-((loss - mu) ** 2) / (2 * scale**2))
             return torch.where(loss <= mu, torch.ones_like(c), c)
-        # release: a linear ramp from 1 at mu to 0 at mu + k_sigma * sigma
-        return torch.clamp(1 - (loss - mu) / scale, 0.0, 1.0)
+        lo = torch.clamp(mu + (k - 1) * sigma, min=0.0)
+        hi = mu + (k + 1) * sigma
+        c = torch.clamp((hi - loss) / torch.clamp(hi - lo, min=1e-12), 0.0, 1.0)
+        return torch.where(loss <= lo, torch.ones_like(c), c)  # sigma = 0: lo = hi, 1 at mu
 
     @torch.no_grad()
     def score(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
