@@ -1,0 +1,301 @@
+"""Losses, confidence, threshold and trainer of SPEC section 4, on hand-computed numbers."""
+
+from __future__ import annotations
+
+import io
+import math
+import warnings
+from dataclasses import dataclass
+
+import pytest
+import torch
+
+from wvn_plugins.config import LearningConfig
+from wvn_plugins.learning import Trainer, reconstruction_loss, select_threshold, traversability_loss
+from wvn_plugins.model import TraversabilityModel
+
+
+@dataclass
+class Node:
+    embeddings: torch.Tensor
+    labels: torch.Tensor
+
+
+def model_with(kind: str, mu: float, sigma: float, k_sigma: float) -> TraversabilityModel:
+    model = TraversabilityModel(4, confidence=kind, k_sigma=k_sigma)
+    model.conf_mu.fill_(mu)
+    model.conf_sigma.fill_(sigma)
+    return model
+
+
+def random_nodes(n: int, dim: int = 16, segments: int = 12, seed: int = 0) -> list[Node]:
+    g = torch.Generator().manual_seed(seed)
+    nodes = []
+    for _ in range(n):
+        labels = torch.zeros(segments)
+        labels[: segments // 3] = torch.rand(segments // 3, generator=g) * 0.9 + 0.1
+        nodes.append(Node(torch.randn(segments, dim, generator=g), labels))
+    return nodes
+
+
+# --- losses -------------------------------------------------------------------------
+
+
+def test_traversability_loss_the_papers_three_cases():
+    # traversed (0.8 vs 0.9; 0.3 vs 0.5); untraversed unlike positives (c = 0);
+    # untraversed like positives (c = 1)
+    pred = torch.tensor([0.8, 0.5, 0.6, 0.3], requires_grad=True)
+    tau = torch.tensor([0.9, 0.0, 0.0, 0.5])
+    conf = torch.tensor([0.2, 0.0, 1.0, 0.7], requires_grad=True)  # c of traversed is unused
+    per_segment = traversability_loss(pred, tau, conf, "none")
+    assert per_segment.tolist() == pytest.approx([0.01, 0.25, 0.0, 0.04])
+    assert traversability_loss(pred, tau, conf, "sum").item() == pytest.approx(0.30)
+    assert traversability_loss(pred, tau, conf, "mean").item() == pytest.approx(0.075)
+
+    traversability_loss(pred, tau, conf, "sum").backward()
+    # d/df: 2 (f - tau) traversed; 2 (1 - c) f untraversed -> pushed to 0, or left alone
+    assert pred.grad.tolist() == pytest.approx([-0.2, 1.0, 0.0, -0.4])
+    assert conf.grad is None  # c is detached: the confidence is no training target
+
+
+def test_traversability_loss_weights_untraversed_by_one_minus_confidence():
+    pred = torch.tensor([0.5, 0.5])
+    tau = torch.zeros(2)
+    assert traversability_loss(pred, tau, torch.tensor([0.25, 0.75]), "none").tolist() == pytest.approx(
+        [0.75 * 0.25, 0.25 * 0.25]
+    )
+
+
+def test_reconstruction_loss_counts_traversed_segments_only():
+    x = torch.tensor([[1.0, 2.0], [0.0, 0.0], [3.0, 1.0]])
+    reco = torch.tensor([[0.0, 2.0], [1.0, 1.0], [3.0, 3.0]])
+    per_segment = TraversabilityModel.reconstruction_loss(x, reco)
+    assert per_segment.tolist() == pytest.approx([0.5, 1.0, 2.0])  # MSE over the E = 2 channels
+    traversed = torch.tensor([True, False, True])
+    assert reconstruction_loss(per_segment, traversed, "sum").item() == pytest.approx(2.5)
+    assert reconstruction_loss(per_segment, traversed, "mean").item() == pytest.approx(1.25)
+
+
+def test_total_loss_is_the_weighted_sum():
+    trainer = Trainer(16, LearningConfig(w_trav=0.03, w_reco=0.5, min_valid_nodes=0))
+    r = trainer.step(random_nodes(3))
+    assert r.loss_total == pytest.approx(0.03 * r.loss_trav + 0.5 * r.loss_reco, rel=1e-6)
+
+
+# --- confidence ---------------------------------------------------------------------
+
+
+def test_fit_confidence_uses_the_papers_population_sigma():
+    model = TraversabilityModel(4)
+    model.fit_confidence(torch.tensor([1.0, 2.0, 3.0, 4.0]))
+    assert model.conf_mu.item() == pytest.approx(2.5)
+    assert model.conf_sigma.item() == pytest.approx(math.sqrt(1.25))
+
+
+def test_gaussian_confidence_by_hand():
+    model = model_with("gaussian", mu=1.0, sigma=0.5, k_sigma=2.0)  # sigma k = 1
+    c = model.confidence(torch.tensor([0.5, 1.0, 2.0, 3.0]))
+    assert c.tolist() == pytest.approx([1.0, 1.0, math.exp(-0.5), math.exp(-2.0)])
+
+
+def test_linear_confidence_matches_the_release_ramp():
+    # ramp from lo = mu + (k - 1) sigma = 1.5 (c = 1) to hi = mu + (k + 1) sigma = 2.5 (c = 0)
+    model = model_with("linear", mu=1.0, sigma=0.5, k_sigma=2.0)
+    c = model.confidence(torch.tensor([0.0, 1.5, 2.0, 2.25, 2.5, 3.0]))
+    assert c.tolist() == pytest.approx([1.0, 1.0, 0.5, 0.25, 0.0, 0.0])
+    # the release's default k = 0.5: lo = max(0.2 - 0.25, 0) = 0, hi = 0.2 + 0.75 = 0.95
+    model = model_with("linear", mu=0.2, sigma=0.5, k_sigma=0.5)
+    c = model.confidence(torch.tensor([0.0, 0.475, 0.95]))
+    assert c.tolist() == pytest.approx([1.0, 0.5, 0.0])
+
+
+@pytest.mark.parametrize("kind", ["gaussian", "linear"])
+def test_confidence_with_zero_sigma_is_a_step_at_mu(kind):
+    model = model_with(kind, mu=1.0, sigma=0.0, k_sigma=2.0)
+    assert model.confidence(torch.tensor([0.5, 1.0, 1.001])).tolist() == [1.0, 1.0, 0.0]
+
+
+def test_unknown_confidence_kind_is_rejected():
+    with pytest.raises(ValueError, match="gaussian, linear"):
+        TraversabilityModel(4, confidence="kalman")
+
+
+# --- threshold ----------------------------------------------------------------------
+
+
+def threshold_case():
+    pos = [0.9, 0.8, 0.7, 0.55]
+    neg = [0.75, 0.6, 0.5, 0.4, 0.3, 0.2, 0.1, 0.05, 0.02, 0.01]
+    # last: untraversed but confident (like positives) -> neither class; it would be the top negative
+    scores = torch.tensor(pos + neg + [0.95])
+    traversed = torch.tensor([True] * 4 + [False] * 11)
+    confidence = torch.tensor([1.0] * 4 + [0.1] * 10 + [0.9])
+    return scores, traversed, confidence
+
+
+@pytest.mark.parametrize(
+    "target, expected",
+    [
+        (0.05, 0.75),  # FPR 1/10 first reached at 0.75
+        (0.1, 0.75),  # exactly 1/10: reached, not passed
+        (0.15, 0.6),  # 0.75 gives 0.1 < 0.15; 0.6 gives 0.2
+        (0.2, 0.6),
+        (0.3, 0.5),
+        (0.9, 0.02),
+        (0.95, 0.01),  # 9/10 at 0.02 < 0.95; 0.01 gives 1.0
+    ],
+)
+def test_threshold_on_a_hand_made_roc(target, expected):
+    threshold, reason = select_threshold(*threshold_case(), target_fpr=target)
+    assert reason is None
+    assert threshold == pytest.approx(expected)
+
+
+def test_threshold_without_negatives_or_positives_gives_a_reason():
+    scores, traversed, _ = threshold_case()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert select_threshold(scores, traversed, torch.ones(15), 0.15) == (
+            None,
+            "no untraversed segment with confidence < 0.5 in the batch",
+        )
+        assert select_threshold(scores, torch.zeros(15, dtype=torch.bool), torch.zeros(15), 0.15) == (
+            None,
+            "no traversed segment in the batch",
+        )
+
+
+def test_one_class_batch_keeps_the_last_threshold_without_warnings():
+    trainer = Trainer(16, LearningConfig(min_valid_nodes=0))
+    first = trainer.step(random_nodes(8))
+    assert not first.threshold_kept and first.threshold != 0.5
+    everything_traversed = [Node(n.embeddings, torch.full_like(n.labels, 0.7)) for n in random_nodes(8, seed=1)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        r = trainer.step(everything_traversed)
+    assert r.threshold_kept and r.n_negatives == 0
+    assert "no untraversed segment" in r.threshold_reason
+    assert r.threshold == first.threshold == trainer.model.threshold.item()
+    assert math.isfinite(r.loss_total)
+
+
+# --- trainer ------------------------------------------------------------------------
+
+
+def test_training_waits_for_more_than_min_valid_nodes():
+    trainer = Trainer(16, LearningConfig(min_valid_nodes=5))
+    nodes = random_nodes(6)
+    assert trainer.step(nodes[:5]) is None and trainer.steps == 0
+    r = trainer.step(nodes)
+    assert r.step == 1 and r.n_nodes == 6 and r.n_segments == 6 * 12  # fewer nodes than batch_nodes: all
+
+
+def test_batch_samples_batch_nodes_distinct_nodes():
+    trainer = Trainer(4, LearningConfig(batch_nodes=3, min_valid_nodes=0))
+    # node i has 2**i segments: a batch's size has three bits set iff its three nodes differ
+    nodes = [Node(torch.randn(2**i, 4), torch.ones(2**i)) for i in range(8)]
+    seen = 0
+    for _ in range(30):
+        r = trainer.step(nodes)
+        assert r.n_nodes == 3 and r.n_segments.bit_count() == 3
+        seen |= r.n_segments
+    assert seen == 2**8 - 1  # every node gets drawn
+
+
+def test_step_updates_the_models_confidence_statistics():
+    trainer = Trainer(16, LearningConfig(min_valid_nodes=0))
+    nodes = random_nodes(2)
+    r = trainer.step(nodes)
+    x = torch.cat([n.embeddings for n in nodes])
+    traversed = torch.cat([n.labels for n in nodes]) > 0
+    assert r.n_traversed == int(traversed.sum())
+    assert r.conf_mu == trainer.model.conf_mu.item() and r.conf_sigma == trainer.model.conf_sigma.item()
+    assert r.conf_mu > 0 and r.conf_sigma > 0
+    # sampling order differs from `nodes`, but mu and sigma do not depend on the order
+    with torch.no_grad():
+        fresh = Trainer(16, LearningConfig(min_valid_nodes=0)).model
+        losses = fresh.reconstruction_loss(x, fresh(x)[1])[traversed]
+    assert r.conf_mu == pytest.approx(losses.mean().item(), rel=1e-5)
+
+
+def test_wrong_embedding_size_is_reported():
+    trainer = Trainer(8, LearningConfig(min_valid_nodes=0))
+    with pytest.raises(ValueError, match="expected N x 8"):
+        trainer.step(random_nodes(2, dim=16))
+
+
+def train(trainer: Trainer, nodes, steps: int):
+    return [trainer.step(nodes, t=0.1 * i) for i in range(steps)]
+
+
+def assert_same_state(a: Trainer, b: Trainer):
+    sa, sb = a.model.state_dict(), b.model.state_dict()
+    assert sa.keys() == sb.keys()
+    for key in sa:
+        assert torch.equal(sa[key], sb[key]), key
+
+
+def test_same_seed_same_model_bit_for_bit():
+    nodes = random_nodes(12)
+    a, b = Trainer(16, LearningConfig(seed=3)), Trainer(16, LearningConfig(seed=3))
+    ra, rb = train(a, nodes, 30), train(b, nodes, 30)
+    assert ra == rb
+    assert_same_state(a, b)
+    other = Trainer(16, LearningConfig(seed=4))
+    train(other, nodes, 30)
+    assert not torch.equal(other.model.trav_head.weight, a.model.trav_head.weight)
+
+
+def test_resume_from_checkpoint_equals_training_straight_through():
+    nodes = random_nodes(12)  # more than batch_nodes: the sampler's state matters
+    straight = Trainer(16, LearningConfig(seed=1))
+    train(straight, nodes, 20)
+
+    first = Trainer(16, LearningConfig(seed=1))
+    train(first, nodes, 10)
+    buffer = io.BytesIO()
+    torch.save(first.state_dict(), buffer)
+    buffer.seek(0)
+    resumed = Trainer(16, LearningConfig(seed=1))
+    resumed.load_state_dict(torch.load(buffer, weights_only=True))
+    assert resumed.steps == 10
+    last = train(resumed, nodes, 10)[-1]
+    assert last.step == 20
+    assert_same_state(resumed, straight)
+    for p, q in zip(resumed.optimizer.state.values(), straight.optimizer.state.values()):
+        assert all(torch.equal(p[k], q[k]) for k in p)
+
+
+def test_checkpoint_of_another_model_shape_is_refused():
+    state = Trainer(16, LearningConfig(hidden=[64, 8])).state_dict()
+    with pytest.raises(ValueError, match="does not match"):
+        Trainer(16, LearningConfig()).load_state_dict(state)
+
+
+@pytest.mark.parametrize("kind", ["gaussian", "linear"])
+def test_learns_a_traversed_cluster_and_flags_the_other_as_unknown(kind):
+    dim, noise = 32, 0.2
+    g = torch.Generator().manual_seed(0)
+    centre_a, centre_b = torch.randn(dim, generator=g), torch.randn(dim, generator=g)
+
+    def sample(centre, n):
+        return centre + noise * torch.randn(n, dim, generator=g)
+
+    # 10 segments of A (8 walked on with tau = 0.9, 2 not) and 10 of B (never walked on)
+    labels = torch.cat([torch.full((8,), 0.9), torch.zeros(12)])
+    nodes = [Node(torch.cat([sample(centre_a, 10), sample(centre_b, 10)]), labels) for _ in range(12)]
+    trainer = Trainer(dim, LearningConfig(confidence=kind))
+    last = train(trainer, nodes, 300)[-1]
+    assert not last.threshold_kept
+
+    model = trainer.model
+    trav_a, conf_a = model.score(sample(centre_a, 500))
+    trav_b, conf_b = model.score(sample(centre_b, 500))
+    threshold = model.threshold.item()
+    assert (trav_a > threshold).all()
+    assert trav_a.median().item() == pytest.approx(0.9, abs=0.1)
+    # the threshold lets ~target_fpr of the negatives through, so B lies below it only mostly
+    assert trav_b.median().item() < threshold
+    assert (trav_b < threshold).float().mean().item() > 0.7
+    assert conf_a.median().item() > 0.9
+    assert conf_b.max().item() < 0.01

@@ -1,0 +1,187 @@
+"""Online learning: losses, confidence, threshold and the training step (SPEC section 4).
+
+The trainer knows nothing of the mission graph: it takes any objects with
+``.embeddings`` (N_i x E float32) and ``.labels`` (N_i, tau_n in [0, 1], 0 = untraversed),
+samples ``batch_nodes`` of them per step, and leaves in the model's buffers (confidence
+mu/sigma, threshold) everything inference needs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, Sequence
+
+import numpy as np
+import torch
+from sklearn.metrics import roc_curve
+
+from .config import LearningConfig
+from .model import TraversabilityModel
+
+# Negatives of the ROC: untraversed segments the model is unsure about (paper Sec. 3.5).
+NEGATIVE_CONFIDENCE = 0.5
+
+
+class NodeLike(Protocol):
+    @property
+    def embeddings(self) -> torch.Tensor: ...  # N x E float32
+
+    @property
+    def labels(self) -> torch.Tensor: ...  # N float32, tau_n in [0, 1], 0 = untraversed
+
+
+def traversability_loss(
+    pred: torch.Tensor, tau: torch.Tensor, confidence: torch.Tensor, reduction: str = "sum"
+) -> torch.Tensor:
+    """Traversed: (f - tau)^2; untraversed: (1 - c) f^2 with c detached.
+
+    reduction 'sum' (paper), 'mean' over all segments (release) or 'none' (per segment).
+    """
+    per_segment = torch.where(tau > 0, (pred - tau) ** 2, (1 - confidence.detach()) * pred**2)
+    return _reduce(per_segment, reduction)
+
+
+def reconstruction_loss(per_segment: torch.Tensor, traversed: torch.Tensor, reduction: str = "sum") -> torch.Tensor:
+    """Per-segment reconstruction losses counted for traversed segments only."""
+    return _reduce(per_segment[traversed], reduction)
+
+
+def _reduce(values: torch.Tensor, reduction: str) -> torch.Tensor:
+    if reduction == "sum":
+        return values.sum()
+    if reduction == "mean":
+        return values.mean()
+    if reduction == "none":
+        return values
+    raise ValueError(f"reduction = {reduction!r}: expected 'sum', 'mean' or 'none'")
+
+
+def select_threshold(
+    scores: torch.Tensor, traversed: torch.Tensor, confidence: torch.Tensor, target_fpr: float
+) -> tuple[float | None, str | None]:
+    """Self-supervised threshold from the ROC of one batch: (threshold, None) or (None, reason).
+
+    Positives are traversed segments, negatives untraversed ones with confidence < 0.5;
+    a segment counts as traversable when its score >= threshold (scikit-learn's
+    convention). The threshold is where the FPR reaches the target: the largest one
+    whose FPR >= target_fpr. Without both classes there is no ROC and the caller keeps
+    its last threshold; checking first keeps scikit-learn from warning.
+    """
+    positive = traversed.cpu().numpy()
+    negative = (~traversed & (confidence < NEGATIVE_CONFIDENCE)).cpu().numpy()
+    if not positive.any():
+        return None, "no traversed segment in the batch"
+    if not negative.any():
+        return None, f"no untraversed segment with confidence < {NEGATIVE_CONFIDENCE} in the batch"
+    keep = positive | negative
+    s = scores.detach().cpu().numpy()[keep]
+    if not np.isfinite(s).all():
+        return None, "non-finite traversability scores"
+    # drop_intermediate would drop the very point where the FPR first reaches the target
+    fpr, _, thresholds = roc_curve(positive[keep], s, drop_intermediate=False)
+    # fpr rises from 0 to 1 as the threshold falls (fps / n is exact for fps = k, n integer)
+    first = int(np.argmax(fpr >= target_fpr))
+    return float(thresholds[first]), None
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """What one training step did, as plain numbers for metrics and observers."""
+
+    step: int  # steps done, this one included
+    t: float  # recording (or wall) time of the step
+    loss_total: float
+    loss_trav: float
+    loss_reco: float
+    threshold: float  # the model's threshold after this step
+    threshold_kept: bool  # True: no ROC this step, the last threshold stays
+    threshold_reason: str | None  # why it was kept
+    n_nodes: int
+    n_segments: int
+    n_traversed: int
+    n_negatives: int  # ROC negatives: untraversed with confidence < 0.5
+    conf_mu: float
+    conf_sigma: float
+
+
+class Trainer:
+    """Seeded online trainer: Adam on the confidence-weighted losses, one batch per step."""
+
+    def __init__(self, dim: int, config: LearningConfig | None = None, device=torch.device("cpu")):
+        self.config = config = config if config is not None else LearningConfig()
+        self.device = torch.device(device)
+        # Seed the initialisation without touching the caller's global RNG.
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(config.seed)
+            model = TraversabilityModel(dim, config.hidden, config.confidence, config.k_sigma)
+        self.model = model.to(self.device)
+        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.lr)
+        self.generator = torch.Generator().manual_seed(config.seed)  # node sampling, CPU on any device
+        self.steps = 0
+
+    def step(self, valid_nodes: Sequence[NodeLike], t: float = 0.0) -> StepResult | None:
+        """One update on a random batch of valid nodes; None until more than min_valid_nodes exist."""
+        cfg, model = self.config, self.model
+        if len(valid_nodes) <= cfg.min_valid_nodes or not valid_nodes:
+            return None
+        picked = torch.randperm(len(valid_nodes), generator=self.generator)[: cfg.batch_nodes].tolist()
+        nodes = [valid_nodes[i] for i in picked]
+        x = torch.cat([n.embeddings for n in nodes]).to(self.device, torch.float32)
+        tau = torch.cat([n.labels for n in nodes]).to(self.device, torch.float32)
+        if x.ndim != 2 or x.shape[1] != model.dim or tau.shape != x.shape[:1]:
+            raise ValueError(
+                f"nodes give embeddings {tuple(x.shape)} and labels {tuple(tau.shape)}; "
+                f"expected N x {model.dim} and N"
+            )
+        traversed = tau > 0
+
+        pred, reco = model(x)
+        per_segment = model.reconstruction_loss(x, reco)
+        model.fit_confidence(per_segment.detach()[traversed])
+        confidence = model.confidence(per_segment.detach())
+        loss_trav = traversability_loss(pred, tau, confidence, cfg.reduction)
+        loss_reco = reconstruction_loss(per_segment, traversed, cfg.reduction)
+        loss = cfg.w_trav * loss_trav + cfg.w_reco * loss_reco
+
+        threshold, reason = select_threshold(pred, traversed, confidence, cfg.target_fpr)
+        if threshold is not None:
+            model.threshold.fill_(threshold)
+
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self.optimizer.step()
+        self.steps += 1
+        return StepResult(
+            step=self.steps,
+            t=float(t),
+            loss_total=loss.item(),
+            loss_trav=loss_trav.item(),
+            loss_reco=loss_reco.item(),
+            threshold=model.threshold.item(),
+            threshold_kept=threshold is None,
+            threshold_reason=reason,
+            n_nodes=len(nodes),
+            n_segments=int(x.shape[0]),
+            n_traversed=int(traversed.sum()),
+            n_negatives=int((~traversed & (confidence < NEGATIVE_CONFIDENCE)).sum()),
+            conf_mu=model.conf_mu.item(),
+            conf_sigma=model.conf_sigma.item(),
+        )
+
+    def state_dict(self) -> dict:
+        """Everything to resume bit for bit; loadable with torch.load(weights_only=True)."""
+        return {
+            "model": self.model.state_dict(),
+            "model_config": self.model.describe(),
+            "optimizer": self.optimizer.state_dict(),
+            "generator": self.generator.get_state(),
+            "steps": self.steps,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        if state["model_config"] != self.model.describe():
+            raise ValueError(f"checkpoint model {state['model_config']} does not match {self.model.describe()}")
+        self.model.load_state_dict(state["model"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.generator.set_state(state["generator"])
+        self.steps = int(state["steps"])
