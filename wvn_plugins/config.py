@@ -69,6 +69,9 @@ class LearningConfig(Section):
     )
     k_sigma: float = Field(2.0, gt=0, description="scale of the confidence's sigma")
     target_fpr: float = Field(0.15, gt=0, lt=1, description="false-positive rate that sets the threshold")
+    reduction: Literal["sum", "mean"] = Field(
+        "sum", description="'sum' over segments (paper, SPEC) or 'mean' (release: L_trav over all, L_reco over traversed)"
+    )
     train_rate: float = Field(10.0, gt=0, description="training steps per second of recording time")
     seed: int = Field(0, ge=0, description="seed of every random choice (sampling, init, random segments)")
 
