@@ -124,7 +124,7 @@ class Trainer:
     def step(self, valid_nodes: Sequence[NodeLike], t: float = 0.0) -> StepResult | None:
         """One update on a random batch of valid nodes; None until more than min_valid_nodes exist."""
         cfg, model = self.config, self.model
-        if len(valid_nodes) <= cfg.min_valid_nodes or not valid_nodes:
+        if len(valid_nodes) <= cfg.min_valid_nodes:  # min_valid_nodes >= 0: never an empty batch
             return None
         picked = torch.randperm(len(valid_nodes), generator=self.generator)[: cfg.batch_nodes].tolist()
         nodes = [valid_nodes[i] for i in picked]
