@@ -272,8 +272,8 @@ def test_checkpoint_of_another_model_shape_is_refused():
         Trainer(16, LearningConfig()).load_state_dict(state)
 
 
-@pytest.mark.parametrize("kind", ["gaussian", "linear"])
-def test_learns_a_traversed_cluster_and_flags_the_other_as_unknown(kind):
+@pytest.mark.parametrize("kind, reduction", [("gaussian", "sum"), ("linear", "sum"), ("gaussian", "mean")])
+def test_learns_a_traversed_cluster_and_flags_the_other_as_unknown(kind, reduction):
     dim, noise = 32, 0.2
     g = torch.Generator().manual_seed(0)
     centre_a, centre_b = torch.randn(dim, generator=g), torch.randn(dim, generator=g)
@@ -284,7 +284,7 @@ def test_learns_a_traversed_cluster_and_flags_the_other_as_unknown(kind):
     # 10 segments of A (8 walked on with tau = 0.9, 2 not) and 10 of B (never walked on)
     labels = torch.cat([torch.full((8,), 0.9), torch.zeros(12)])
     nodes = [Node(torch.cat([sample(centre_a, 10), sample(centre_b, 10)]), labels) for _ in range(12)]
-    trainer = Trainer(dim, LearningConfig(confidence=kind))
+    trainer = Trainer(dim, LearningConfig(confidence=kind, reduction=reduction))
     last = train(trainer, nodes, 300)[-1]
     assert not last.threshold_kept
 
