@@ -79,7 +79,7 @@ def select_threshold(
         return None, "non-finite traversability scores"
     # drop_intermediate would drop the very point where the FPR first reaches the target
     fpr, _, thresholds = roc_curve(positive[keep], s, drop_intermediate=False)
-    # fpr rises from 0 to 1 as the threshold falls (fps / n is exact for fps = k, n integer)
+    # fpr rises from 0 to 1 as the threshold falls; k / n rounds like a literal target k/n
     first = int(np.argmax(fpr >= target_fpr))
     return float(thresholds[first]), None
 
