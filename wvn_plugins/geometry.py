@@ -148,8 +148,11 @@ def clip_near(points_camera: np.ndarray, near: float) -> np.ndarray:
     adds its crossing point. Returns the clipped polygon (possibly with 0 vertices).
     """
     p = np.asarray(points_camera, dtype=np.float64)
+    inside_p = p[:, 2] >= near
+    if inside_p.all():
+        return p
     q = np.roll(p, -1, axis=0)  # the next vertex of each edge
-    inside_p, inside_q = p[:, 2] >= near, q[:, 2] >= near
+    inside_q = np.roll(inside_p, -1)
     out = []
     for a, b, a_in, b_in in zip(p, q, inside_p, inside_q):
         if a_in:
