@@ -63,8 +63,8 @@ class MissionNode:
     are stored compressed once the image is released.
     """
 
-    def __init__(self, id: int, t: float, camera: str, pinhole: PinholeCamera, image, segments, embeddings):
-        self.id, self.t, self.camera, self.pinhole = id, t, camera, pinhole
+    def __init__(self, node_id: int, t: float, camera: str, pinhole: PinholeCamera, image, segments, embeddings):
+        self.id, self.t, self.camera, self.pinhole = node_id, t, camera, pinhole
         self.image: np.ndarray | None = image
         self.embeddings: torch.Tensor = embeddings
         self._segments: np.ndarray | Packed = segments
@@ -131,10 +131,10 @@ class MissionNode:
     @property
     def nbytes(self) -> int:
         """Bytes held by this node's arrays and tensors (the image too, while kept)."""
-        arrays = [self._segments, self._supervision, self.image, self._sum, self._count]
+        arrays = [self._segments, self._supervision, self.image, self._sum, self._count, self.pinhole.K]
         size = sum(len(a.data) if isinstance(a, Packed) else a.nbytes for a in arrays if a is not None)
         tensors = (self.embeddings, self.labels)
-        return size + sum(t.element_size() * t.nelement() for t in tensors) + 2 * self.pinhole.K.nbytes
+        return size + sum(t.element_size() * t.nelement() for t in tensors) + self.pinhole.T_world_camera.matrix.nbytes
 
     def state_dict(self) -> dict:
         pack = lambda a: (a if isinstance(a, Packed) else Packed.of(a)).to_state()  # noqa: E731
@@ -153,11 +153,11 @@ class MissionNode:
         }
 
     @classmethod
-    def from_state_dict(cls, id: int, state: dict) -> MissionNode:
+    def from_state_dict(cls, node_id: int, state: dict) -> MissionNode:
         pinhole = PinholeCamera(state["K"].numpy(), tuple(state["shape"]), Pose(state["T_world_camera"].numpy()))
         image = None if state["image"] is None else state["image"].numpy()
         segments = Packed.from_state(state["segments"])
-        node = cls(id, float(state["t"]), state["camera"], pinhole, image, segments, state["embeddings"])
+        node = cls(node_id, float(state["t"]), state["camera"], pinhole, image, segments, state["embeddings"])
         if image is not None:
             node._segments = segments.unpack()
         if state["supervision"] is not None:
@@ -297,7 +297,7 @@ class MissionGraph:
     def _check(t, camera: CameraInfo, image, segments: Segments) -> tuple[np.ndarray, torch.Tensor]:
         """The segment map as int16 and the embeddings as CPU float32, or an `InputError`."""
         where = f"mission graph, camera '{camera.name}' frame at t = {t} s"
-        seg_map = segments.map.detach().cpu().numpy() if isinstance(segments.map, torch.Tensor) else np.asarray(segments.map)
+        seg_map = segments.map.detach().cpu().numpy()
         embeddings = segments.embeddings.detach().to("cpu", torch.float32)
         n = embeddings.shape[0] if embeddings.ndim == 2 else -1
         if seg_map.ndim != 2 or n < 0:

@@ -50,15 +50,17 @@ class TractionScore(Score):
     updates the filter but emits nothing.
 
     Bad input: a non-finite velocity is skipped and never reaches the filter; timestamps
-    that go backwards raise `InputError`. `skipped` counts what was dropped, by cause.
+    that go backwards raise `InputError`. `skipped` counts, by cause, the measurements that
+    emitted no score: ``v_not_finite``, ``no_command``, ``no_pose`` (``cmd_not_finite``
+    counts dropped commands).
     """
 
     name = "traction"
 
     class Params(Params):
-        k: float = Field(20.0, gt=0, description="steepness of the sigmoid, 1 / (m/s)^2")
-        v_thr: float = Field(0.25, ge=0, description="velocity error where tau = 0.5, (m/s)^2")
-        max_velocity: float = Field(1.0, gt=0, description="the error is divided by this (release: 1)")
+        k: float = Field(20.0, gt=0, description="steepness of the sigmoid on the filtered error")
+        v_thr: float = Field(0.25, ge=0, description="filtered error at which tau = 0.5")
+        max_velocity: float = Field(1.0, gt=0, description="m/s; the squared-velocity error is divided by this (release: 1)")
         process_noise: float = Field(0.1, gt=0, description="Kalman Q, per step (per reference_period when time-aware)")
         measurement_noise: float = Field(10.0, gt=0, description="Kalman R, per step (per reference_period when time-aware)")
         x0: float = Field(0.0, ge=0, description="initial filtered error")
