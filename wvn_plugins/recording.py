@@ -1,0 +1,512 @@
+"""Recordings (SPEC section 5): a validating, streaming reader and an incremental writer.
+
+`Recording(path)` checks the whole folder when it opens (recording.yaml, every index
+row, every image header, every states.csv row) without decoding images, then streams:
+`states()`, `frames(camera)` and the merged, time-ordered `events()` read row by row.
+Images decode while streaming; a file that fails to decode raises `RecordingError`, or
+goes to an `on_error` callback so that a runtime can skip and count it.
+
+`RecordingWriter` writes the same layout incrementally; the simulator and the bag
+converter use it, and what it writes reads back unchanged.
+"""
+
+from __future__ import annotations
+
+import csv
+import heapq
+import io
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Iterable, Iterator, Sequence
+
+import cv2
+import numpy as np
+import yaml
+from PIL import Image
+
+from .errors import InputError, RecordingError
+from .geometry import Pose, check_intrinsics
+from .types import CameraInfo, Frame, RobotState
+
+VERSION = 1
+STATE_COLUMNS = ("t", "x", "y", "z", "qx", "qy", "qz", "qw", "vx", "vy", "cmd_vx", "cmd_vy")
+INDEX_COLUMNS = ("t", "file")
+IMAGE_SUFFIXES = {"PNG": ".png", "JPEG": ".jpg"}
+LABEL_TRAVERSABLE, LABEL_UNTRAVERSABLE, LABEL_IGNORE = 255, 0, 127
+ROBOT_KEYS = {"footprint_width", "footprint_length", "base_height"}
+CAMERA_KEYS = {"width", "height", "K", "T_base_camera", "use_for_training", "weight"}
+LABEL_TIME_TOLERANCE = 1e-6  # seconds: a label belongs to the frame at the same time
+
+
+@dataclass(frozen=True)
+class RobotInfo:
+    """The robot of a recording: footprint size (m) and the base frame's height above the ground."""
+
+    footprint_width: float
+    footprint_length: float
+    base_height: float = 0.0  # metres of the base frame above the ground the footprint is drawn on
+
+
+@dataclass(frozen=True)
+class _Index:
+    """One images/ or labels/ index.csv, validated: times and files (absolute paths), row lines."""
+
+    path: Path
+    times: np.ndarray
+    files: list[Path]
+    lines: list[int]
+
+
+class Recording:
+    """A recording folder, validated on open and streamed on demand."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        meta_path = self.path / "recording.yaml"
+        if not _is(self.path, "dir"):
+            raise RecordingError(f"recording '{self.path}' is not a folder; expected a folder holding recording.yaml")
+        if not _is(meta_path, "file"):
+            raise RecordingError(
+                f"{meta_path} is missing; a recording folder holds recording.yaml, states.csv and images/ (SPEC section 5)"
+            )
+        meta = _load_yaml(meta_path)
+        version = meta.get("version")
+        if version != VERSION or isinstance(version, bool):
+            raise RecordingError(f"{meta_path}: version = {version!r}; expected {VERSION}")
+        unknown = set(meta) - {"version", "robot", "cameras"}
+        if unknown:
+            raise RecordingError(f"{meta_path}: unknown key(s) {sorted(unknown)}; valid keys: version, robot, cameras")
+        self.robot = _robot(meta.get("robot"), meta_path)
+        cameras = meta.get("cameras")
+        if not isinstance(cameras, dict) or not cameras:
+            raise RecordingError(f"{meta_path}: cameras = {cameras!r}; expected a mapping of camera names to cameras")
+        self.cameras: dict[str, CameraInfo] = {
+            str(name): _camera(str(name), spec, meta_path) for name, spec in cameras.items()
+        }
+        self._images = {name: self._index("images", cam) for name, cam in self.cameras.items()}
+        self._labels = {
+            name: self._index("labels", cam)
+            for name, cam in self.cameras.items()
+            if _is(self.path / "labels" / name, "dir")
+        }
+        for name, labels in self._labels.items():
+            self._check_label_times(name, labels)
+        self._states_path = self.path / "states.csv"
+        if not _is(self._states_path, "file"):
+            raise RecordingError(f"{self._states_path} is missing; expected columns {','.join(STATE_COLUMNS)}")
+        self.state_count = sum(1 for _ in self._state_rows())  # validates every row
+
+    # --- streams --------------------------------------------------------------------
+
+    def states(self) -> Iterator[RobotState]:
+        """Every row of states.csv in time order."""
+        for line, values, extra in self._state_rows():
+            try:
+                pose = Pose.from_xyz_quat(values[1:4], values[4:8], what=f"{self._states_path} line {line}")
+            except InputError as exc:
+                raise RecordingError(str(exc)) from None
+            yield RobotState(t=values[0], T_world_base=pose, v=(values[8], values[9]),
+                             cmd=(values[10], values[11]), extra=extra)
+
+    def frames(self, camera: str, on_error: Callable[[RecordingError], None] | None = None) -> Iterator[Frame]:
+        """The frames of one camera in time order, decoded to RGB.
+
+        A file that does not decode raises `RecordingError`, or, given `on_error`, is handed
+        to it and skipped.
+        """
+        index = self._images[self._camera_name(camera)]
+        info = self.cameras[camera]
+        for t, file, line in zip(index.times, index.files, index.lines):
+            image = _imread(file, cv2.IMREAD_COLOR)
+            if image is None or image.shape[:2] != (info.height, info.width):
+                got = "does not decode" if image is None else f"decodes to {image.shape[1]}x{image.shape[0]}"
+                error = RecordingError(
+                    f"{file} (named by {index.path} line {line}) {got}; expected a PNG or JPEG image of "
+                    f"{info.width}x{info.height}"
+                )
+                if on_error is None:
+                    raise error
+                on_error(error)
+                continue
+            yield Frame(camera=camera, t=float(t), image=cv2.cvtColor(image, cv2.COLOR_BGR2RGB), source=str(file))
+
+    def events(self, on_error: Callable[[RecordingError], None] | None = None) -> Iterator[RobotState | Frame]:
+        """All states and the frames of all cameras merged by time; at equal times states come first."""
+        streams = [self.states()] + [self.frames(name, on_error) for name in self.cameras]
+        return heapq.merge(*streams, key=lambda event: event.t)
+
+    def frame_count(self, camera: str) -> int:
+        return len(self._images[self._camera_name(camera)].times)
+
+    def has_labels(self, camera: str) -> bool:
+        return self._camera_name(camera) in self._labels
+
+    def label_for(self, camera: str, t: float) -> np.ndarray | None:
+        """The ground-truth label image (H x W uint8) of the camera's frame at time t, or None."""
+        index = self._labels.get(self._camera_name(camera))
+        i = None if index is None else _at_time(index.times, t)
+        if i is None:
+            return None
+        info, file = self.cameras[camera], index.files[i]
+        label = _imread(file, cv2.IMREAD_UNCHANGED)
+        if label is None or label.dtype != np.uint8 or label.shape != (info.height, info.width):
+            got = "does not decode" if label is None else f"decodes to {label.dtype} of shape {label.shape}"
+            raise RecordingError(
+                f"{file} (named by {index.path} line {index.lines[i]}) {got}; expected an 8-bit single-channel "
+                f"PNG of {info.width}x{info.height}"
+            )
+        return label
+
+    # --- validation -----------------------------------------------------------------
+
+    def _camera_name(self, camera: str) -> str:
+        if camera not in self.cameras:
+            raise RecordingError(f"{self.path}: no camera '{camera}'; cameras: {', '.join(self.cameras)}")
+        return camera
+
+    def _index(self, kind: str, camera: CameraInfo) -> _Index:
+        folder = self.path / kind / camera.name
+        path = folder / "index.csv"
+        if not _is(folder, "dir"):
+            raise RecordingError(
+                f"{folder} is missing; recording.yaml lists camera '{camera.name}', so {kind}/{camera.name}/ "
+                "must hold index.csv and the files it names"
+            )
+        times, files, lines = [], [], []
+        for line, row in _csv_rows(path, INDEX_COLUMNS):
+            t = _number(row["t"], f"{path} line {line}: column 't'")
+            if times and t < times[-1]:
+                raise RecordingError(
+                    f"{path} line {line}: t = {t!r} is earlier than the previous row's t = {times[-1]!r}; "
+                    "expected rows in time order"
+                )
+            file = folder / row["file"]
+            if not row["file"] or not _is(file, "file"):
+                raise RecordingError(f"{path} line {line}: file '{row['file']}' does not exist in {folder}")
+            _check_header(file, camera, label=kind == "labels", where=f"{path} line {line}")
+            times.append(t)
+            files.append(file)
+            lines.append(line)
+        return _Index(path, np.asarray(times, dtype=np.float64), files, lines)
+
+    def _check_label_times(self, camera: str, labels: _Index) -> None:
+        for t, line in zip(labels.times.tolist(), labels.lines):
+            if _at_time(self._images[camera].times, t) is None:
+                raise RecordingError(
+                    f"{labels.path} line {line}: t = {t!r} has no frame at that time in "
+                    f"{self._images[camera].path}; expected each label to belong to a frame"
+                )
+
+    def _state_rows(self) -> Iterator[tuple[int, list[float], dict[str, float]]]:
+        """(line, the 12 SPEC values, extra columns) per row, each cell checked."""
+        path, last = self._states_path, -math.inf
+        reader = _csv_rows(path, STATE_COLUMNS)
+        for line, row in reader:
+            values = [_number(row[c], f"{path} line {line}: column '{c}'") for c in STATE_COLUMNS]
+            extra = {c: _number(v, f"{path} line {line}: column '{c}'") for c, v in row.items() if c not in STATE_COLUMNS}
+            if values[0] < last:
+                raise RecordingError(
+                    f"{path} line {line}: t = {values[0]!r} is earlier than the previous row's t = {last!r}; "
+                    "expected rows in time order"
+                )
+            if math.hypot(*values[4:8]) < 1e-9:
+                raise RecordingError(
+                    f"{path} line {line}: quaternion (qx, qy, qz, qw) = {values[4:8]} has zero norm; "
+                    "expected a rotation, e.g. 0,0,0,1 for none"
+                )
+            last = values[0]
+            yield line, values, extra
+
+
+def _is(path: Path, kind: str) -> bool:
+    """Path.is_file / is_dir, False also where the name itself is unusable (NUL byte, too long)."""
+    try:
+        return path.is_file() if kind == "file" else path.is_dir()
+    except (OSError, ValueError):
+        return False
+
+
+def _at_time(times: np.ndarray, t: float) -> int | None:
+    """Index of the entry of sorted `times` within LABEL_TIME_TOLERANCE of t, or None."""
+    j = int(np.searchsorted(times, t))
+    near = [k for k in (j - 1, j) if 0 <= k < len(times) and abs(times[k] - t) <= LABEL_TIME_TOLERANCE]
+    return min(near, key=lambda k: abs(times[k] - t)) if near else None
+
+
+def _imread(file: Path, flags: int) -> np.ndarray | None:
+    try:
+        return cv2.imread(str(file), flags)
+    except cv2.error:  # e.g. a header that declares an image too large to allocate
+        return None
+
+
+def _load_yaml(path: Path) -> dict:
+    try:
+        data = yaml.safe_load(path.read_text())
+    except (OSError, UnicodeDecodeError) as exc:
+        raise RecordingError(f"{path} cannot be read: {exc}") from None
+    except yaml.YAMLError as exc:
+        raise RecordingError(f"{path} is not valid YAML: {exc}") from None
+    if not isinstance(data, dict):
+        raise RecordingError(f"{path}: expected a mapping with version, robot and cameras, got {data!r}")
+    return data
+
+
+def _robot(spec, path: Path) -> RobotInfo:
+    if not isinstance(spec, dict):
+        raise RecordingError(f"{path}: robot = {spec!r}; expected a mapping with footprint_width and footprint_length")
+    unknown = set(spec) - ROBOT_KEYS
+    if unknown:
+        raise RecordingError(f"{path}: unknown key(s) robot.{sorted(unknown)}; valid keys: {', '.join(sorted(ROBOT_KEYS))}")
+    values = {}
+    for key in ("footprint_width", "footprint_length", "base_height"):
+        if key not in spec and key != "base_height":
+            raise RecordingError(f"{path}: robot.{key} is missing; expected a length in metres > 0")
+        value = spec.get(key, 0.0)
+        number = value if isinstance(value, (int, float)) and not isinstance(value, bool) else None
+        if number is None or not math.isfinite(number) or (key != "base_height" and number <= 0):
+            raise RecordingError(
+                f"{path}: robot.{key} = {value!r}; expected a finite number of metres"
+                + (" > 0" if key != "base_height" else "")
+            )
+        values[key] = float(number)
+    return RobotInfo(**values)
+
+
+def _camera(name: str, spec, path: Path) -> CameraInfo:
+    where = f"{path}: cameras.{name}"
+    if not isinstance(spec, dict):
+        raise RecordingError(f"{where} = {spec!r}; expected a mapping with {', '.join(sorted(CAMERA_KEYS))}")
+    unknown = set(spec) - CAMERA_KEYS
+    missing = {"width", "height", "K", "T_base_camera"} - set(spec)
+    if unknown or missing:
+        what = f"unknown key(s) {sorted(unknown)}" if unknown else f"missing key(s) {sorted(missing)}"
+        raise RecordingError(f"{where}: {what}; valid keys: {', '.join(sorted(CAMERA_KEYS))}")
+    if not name or "/" in name or name in (".", ".."):
+        raise RecordingError(f"{where}: camera name '{name}' cannot name a folder; expected e.g. 'front'")
+    size = {}
+    for key in ("width", "height"):
+        value = spec[key]
+        if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
+            raise RecordingError(f"{where}.{key} = {value!r}; expected a whole number of pixels > 0")
+        size[key] = value
+    use, weight = spec.get("use_for_training", True), spec.get("weight", 1)
+    if not isinstance(use, bool):
+        raise RecordingError(f"{where}.use_for_training = {use!r}; expected true or false")
+    if not isinstance(weight, int) or isinstance(weight, bool) or weight < 1:
+        raise RecordingError(f"{where}.weight = {weight!r}; expected a whole number >= 1")
+    K, T = spec["K"], spec["T_base_camera"]
+    try:
+        if not (isinstance(K, list) and all(isinstance(k, (int, float)) and not isinstance(k, bool) for k in K)):
+            raise InputError(f"{where}.K = {K!r}: expected a list of 9 numbers [fx, 0, cx, 0, fy, cy, 0, 0, 1]")
+        K = check_intrinsics(K, what=f"{where}.K")
+        if not (isinstance(T, list) and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in T)):
+            raise InputError(f"{where}.T_base_camera = {T!r}: expected 7 numbers [x, y, z, qx, qy, qz, qw]")
+        T = Pose.from_list(T, what=f"{where}.T_base_camera")
+    except InputError as exc:
+        raise RecordingError(str(exc)) from None
+    return CameraInfo(name=name, K=K, T_base_camera=T, use_for_training=use, weight=weight, **size)
+
+
+def _csv_rows(path: Path, required: Sequence[str]) -> Iterator[tuple[int, dict[str, str]]]:
+    """(line number, {column: cell}) per data row, after checking the header and row lengths."""
+    try:
+        handle = path.open(newline="", encoding="utf-8")
+    except OSError as exc:
+        raise RecordingError(f"{path} cannot be read: {exc.strerror or exc}") from None
+    with handle:
+        reader = csv.reader(handle)
+        try:
+            header = [c.strip() for c in next(reader, [])]
+            missing = [c for c in required if c not in header]
+            if missing or len(set(header)) != len(header):
+                problem = f"missing column(s) {missing}" if missing else "a column name repeats"
+                raise RecordingError(f"{path} line 1: header {header} has {problem}; expected columns {','.join(required)}")
+            for row in reader:
+                if not row:
+                    continue
+                if len(row) != len(header):
+                    raise RecordingError(
+                        f"{path} line {reader.line_num}: {len(row)} cells {row}; expected {len(header)} as in the header"
+                    )
+                yield reader.line_num, dict(zip(header, row))
+        except (csv.Error, UnicodeDecodeError) as exc:
+            raise RecordingError(f"{path} line {reader.line_num}: not readable as CSV: {exc}") from None
+
+
+def _number(text: str, where: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value):
+        raise RecordingError(f"{where} = {text!r}; expected a finite number")
+    return value
+
+
+def _check_header(file: Path, camera: CameraInfo, *, label: bool, where: str) -> None:
+    """Read only the image header: format and size (labels: also 8-bit grey)."""
+    expected = (
+        f"an 8-bit single-channel PNG of {camera.width}x{camera.height}" if label
+        else f"a PNG or JPEG image of {camera.width}x{camera.height}"
+    )
+    try:
+        with Image.open(file) as image:
+            fmt, size, mode = image.format, image.size, image.mode
+    except Exception as exc:  # whatever Pillow raises on a bad file, the file is what is wrong
+        raise RecordingError(f"{where}: {file} is not a readable image ({exc}); expected {expected}") from None
+    ok = fmt == "PNG" and mode == "L" if label else fmt in IMAGE_SUFFIXES
+    if not ok or size != (camera.width, camera.height):
+        raise RecordingError(f"{where}: {file} is a {fmt} image of {size[0]}x{size[1]} ({mode}); expected {expected}")
+
+
+class RecordingWriter:
+    """Writes a recording folder incrementally; use as a context manager or call close().
+
+    ``RecordingWriter(path, robot=RobotInfo(...), cameras=[CameraInfo(...)], extra_columns=("wz",))``
+    then `add_state`, `add_frame` and `add_label` in time order per stream.
+    """
+
+    def __init__(self, path: str | Path, *, robot: RobotInfo, cameras: Iterable[CameraInfo],
+                 extra_columns: Sequence[str] = ()):
+        self.path = Path(path)
+        if self.path.exists() and (not self.path.is_dir() or any(self.path.iterdir())):
+            raise RecordingError(f"{self.path} exists and is not an empty folder; choose a new output folder")
+        self.cameras = {camera.name: camera for camera in cameras}
+        if not self.cameras:
+            raise RecordingError(f"{self.path}: a recording needs at least one camera")
+        self.extra_columns = tuple(extra_columns)
+        if set(self.extra_columns) & set(STATE_COLUMNS) or len(set(self.extra_columns)) != len(self.extra_columns):
+            raise RecordingError(f"extra_columns {list(self.extra_columns)} repeat a column of {STATE_COLUMNS}")
+        meta = {
+            "version": VERSION,
+            "robot": {"footprint_width": float(robot.footprint_width), "footprint_length": float(robot.footprint_length),
+                      "base_height": float(robot.base_height)},
+            "cameras": {name: _camera_yaml(camera) for name, camera in self.cameras.items()},
+        }
+        _robot(meta["robot"], self.path / "recording.yaml")  # the writer never writes what the reader refuses
+        for name, spec in meta["cameras"].items():
+            _camera(name, spec, self.path / "recording.yaml")
+        self.path.mkdir(parents=True, exist_ok=True)
+        (self.path / "recording.yaml").write_text(yaml.safe_dump(meta, sort_keys=False, default_flow_style=None))
+        self._states = _CsvFile(self.path / "states.csv", STATE_COLUMNS + self.extra_columns)
+        self._images: dict[str, _CsvFile] = {}
+        self._labels: dict[str, _CsvFile] = {}
+        self._stems: dict[str, dict[float, str]] = {name: {} for name in self.cameras}
+
+    def add_state(self, state: RobotState) -> None:
+        if state.T_world_base is None or state.v is None or state.cmd is None:
+            raise RecordingError(f"{self._states.path}: state at t = {state.t} lacks a pose, v or cmd; all are required")
+        if set(state.extra) != set(self.extra_columns):
+            raise RecordingError(
+                f"{self._states.path}: state at t = {state.t} has extra values {sorted(state.extra)}; "
+                f"expected exactly {list(self.extra_columns)}"
+            )
+        self._states.write(state.t, [*state.T_world_base.to_list(), *state.v, *state.cmd,
+                                     *(state.extra[c] for c in self.extra_columns)])
+
+    def add_frame(self, camera: str, t: float, image: np.ndarray | bytes) -> Path:
+        """An RGB uint8 image (written as PNG) or an encoded PNG/JPEG (written as is)."""
+        info = self._camera(camera)
+        stem = f"{len(self._stems[camera]):06d}"
+        if isinstance(image, (bytes, bytearray, memoryview)):
+            data = bytes(image)
+            try:
+                with Image.open(io.BytesIO(data)) as decoded:
+                    fmt, size = decoded.format, decoded.size
+            except Exception as exc:  # whatever Pillow raises, the bytes are what is wrong
+                raise RecordingError(f"frame of camera '{camera}' at t = {t}: not a PNG or JPEG ({exc})") from None
+            if fmt not in IMAGE_SUFFIXES or size != (info.width, info.height):
+                raise RecordingError(
+                    f"frame of camera '{camera}' at t = {t} is a {fmt} of {size[0]}x{size[1]}; "
+                    f"expected a PNG or JPEG of {info.width}x{info.height}"
+                )
+            suffix = IMAGE_SUFFIXES[fmt]
+        else:
+            if image.dtype != np.uint8 or image.shape != (info.height, info.width, 3):
+                raise RecordingError(
+                    f"frame of camera '{camera}' at t = {t}: {image.dtype} array of shape {image.shape}; "
+                    f"expected uint8 of shape ({info.height}, {info.width}, 3), RGB"
+                )
+            data, suffix = _png(cv2.cvtColor(image, cv2.COLOR_RGB2BGR)), ".png"
+        stream = self._stream(self._images, "images", camera)
+        stream.write(t, [stem + suffix])
+        (stream.path.parent / (stem + suffix)).write_bytes(data)
+        self._stems[camera][float(t)] = stem
+        return stream.path.parent / (stem + suffix)
+
+    def add_label(self, camera: str, t: float, label: np.ndarray) -> Path:
+        """A ground-truth label (H x W uint8: 255 traversable, 0 untraversable, other = ignore) of the frame at t."""
+        info = self._camera(camera)
+        stem = self._stems[camera].get(float(t))
+        if stem is None:
+            raise RecordingError(f"label of camera '{camera}' at t = {t}: no frame was added at that time")
+        if label.dtype != np.uint8 or label.shape != (info.height, info.width):
+            raise RecordingError(
+                f"label of camera '{camera}' at t = {t}: {label.dtype} array of shape {label.shape}; "
+                f"expected uint8 of shape ({info.height}, {info.width})"
+            )
+        stream = self._stream(self._labels, "labels", camera)
+        stream.write(t, [stem + ".png"])
+        (stream.path.parent / (stem + ".png")).write_bytes(_png(label))
+        return stream.path.parent / (stem + ".png")
+
+    def close(self) -> None:
+        for stream in [self._states, *self._images.values(), *self._labels.values()]:
+            stream.close()
+
+    def __enter__(self) -> RecordingWriter:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def _camera(self, camera: str) -> CameraInfo:
+        if camera not in self.cameras:
+            raise RecordingError(f"{self.path}: no camera '{camera}'; cameras: {', '.join(self.cameras)}")
+        return self.cameras[camera]
+
+    def _stream(self, streams: dict[str, _CsvFile], kind: str, camera: str) -> _CsvFile:
+        if camera not in streams:
+            folder = self.path / kind / camera
+            folder.mkdir(parents=True, exist_ok=True)
+            streams[camera] = _CsvFile(folder / "index.csv", INDEX_COLUMNS)
+        return streams[camera]
+
+
+class _CsvFile:
+    """One CSV written row by row; rows must come in time order (first column t)."""
+
+    def __init__(self, path: Path, header: Sequence[str]):
+        self.path, self.last = path, -math.inf
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self._handle = path.open("w", newline="", encoding="utf-8")
+        self._writer = csv.writer(self._handle, lineterminator="\n")
+        self._writer.writerow(header)
+
+    def write(self, t: float, values: Sequence) -> None:
+        t = float(t)
+        if not math.isfinite(t) or t < self.last:
+            raise RecordingError(f"{self.path}: t = {t!r} after t = {self.last!r}; rows must be in time order")
+        self.last = t
+        self._writer.writerow([repr(t), *(v if isinstance(v, str) else repr(float(v)) for v in values)])
+
+    def close(self) -> None:
+        self._handle.close()
+
+
+def _camera_yaml(camera: CameraInfo) -> dict:
+    return {
+        "width": int(camera.width), "height": int(camera.height),
+        "K": [float(k) for k in np.asarray(camera.K).ravel()],
+        "T_base_camera": camera.T_base_camera.to_list(),
+        "use_for_training": bool(camera.use_for_training), "weight": int(camera.weight),
+    }
+
+
+def _png(image: np.ndarray) -> bytes:
+    ok, data = cv2.imencode(".png", image)
+    if not ok:
+        raise RecordingError(f"cannot encode an image of shape {image.shape} as PNG")
+    return data.tobytes()
