@@ -29,7 +29,7 @@ from .types import CameraInfo, Segments
 
 @dataclass(frozen=True)
 class Packed:
-    """A numpy array held zlib-compressed (segment maps and painted masks compress ~10-100x)."""
+    """A numpy array held zlib-compressed: a SLIC map shrinks ~13x, a painted S ~100x."""
 
     data: bytes
     dtype: str
@@ -59,7 +59,7 @@ class MissionNode:
 
     `embeddings` (N x E, float32, CPU) and `labels` (N, float32) are what the trainer
     reads; `valid` is True once some label is > 0. `segments` (H x W, int16, -1 = none)
-    and `supervision` (H x W float32, NaN = not painted; None before the first paint)
+    and `supervision` (H x W float32, NaN = not painted; allocated at the first paint)
     are stored compressed once the image is released.
     """
 
@@ -105,20 +105,20 @@ class MissionNode:
         rows, cols = fill_polygon(polygon[:, 1], polygon[:, 0], self.pinhole.shape)
         if rows.size == 0:
             return False  # outside the image
-        S = self.supervision
+        S, tau = self.supervision, np.float32(footprint.tau)  # the sums see exactly what S holds
         old = S[rows, cols]
-        lower = ~(old <= footprint.tau)  # unpainted (NaN) or painted with a higher tau
+        lower = ~(old <= tau)  # unpainted (NaN) or painted with a higher tau
         if not lower.any():
             return False
         rows, cols, old = rows[lower], cols[lower], old[lower]
-        S[rows, cols] = footprint.tau
+        S[rows, cols] = tau
         segments = self.segments
         ids = segments[rows, cols]
         inside = ids >= 0
         ids, old = ids[inside], old[inside]
         n = len(self._sum)
         self._count += np.bincount(ids[np.isnan(old)], minlength=n)
-        self._sum += np.bincount(ids, weights=footprint.tau - np.nan_to_num(old), minlength=n)
+        self._sum += np.bincount(ids, weights=tau - np.nan_to_num(old).astype(np.float64), minlength=n)
         self._supervision = Packed.of(S) if self.packed else S
         self._update_labels()
         return True
