@@ -1,0 +1,325 @@
+"""ROS bags to recordings without ROS: `wvn convert BAG OUT --topics TOPICS.yaml` (docs/recordings.md).
+
+`rosbags` reads ROS 1 ``.bag`` files and ROS 2 bags (sqlite3 or MCAP storage) and
+`rosbags-image` turns sensor_msgs/Image and CompressedImage into pixels. A topics file
+names the streams: per camera an image and a camera_info topic, the odometry
+(nav_msgs/Odometry: base pose and body-frame twist), the operator's command
+(geometry_msgs/Twist or TwistStamped) and the robot's footprint. Extrinsics come from
+/tf_static or from the topics file.
+
+Two passes over the bag: the first reads the small streams (camera_info, tf_static,
+commands, the first odometry message), the second streams odometry and images into a
+`RecordingWriter`, one states.csv row per odometry message with the command held from
+the latest command at or before it (zero once older than `command_timeout`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from .errors import ConfigError, InputError, RecordingError
+from .geometry import Pose, check_intrinsics
+from .recording import RecordingWriter, RobotInfo
+from .types import CameraInfo, RobotState
+
+IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
+CAMERA_INFO_TYPES = ("sensor_msgs/msg/CameraInfo",)
+ODOMETRY_TYPES = ("nav_msgs/msg/Odometry",)
+COMMAND_TYPES = ("geometry_msgs/msg/Twist", "geometry_msgs/msg/TwistStamped")
+TF_STATIC = "/tf_static"
+MAX_SKIP_NOTES = 20  # skipped messages described one by one in the report; the rest are counted
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(strict=True, extra="forbid", allow_inf_nan=False)
+
+
+class CameraTopics(_Strict):
+    image: str = Field(description="sensor_msgs/Image or CompressedImage topic")
+    camera_info: str = Field(description="sensor_msgs/CameraInfo topic: K and image size")
+    frame: str | None = Field(None, description="optical frame for the tf lookup; default: camera_info's frame_id")
+    T_base_camera: list[float] | None = Field(
+        None, min_length=7, max_length=7, description="[x, y, z, qx, qy, qz, qw] of the optical frame in the base "
+        "frame; given, no tf lookup")
+    use_for_training: bool = True
+    weight: int = Field(1, ge=1, description="camera scheduler weight")
+
+
+class RobotSpec(_Strict):
+    footprint_width: float = Field(gt=0, description="metres")
+    footprint_length: float = Field(gt=0, description="metres")
+    base_height: float = Field(0.0, description="metres of the base frame above the ground")
+
+
+class Topics(_Strict):
+    """The topics file of `wvn convert`."""
+
+    odometry: str = Field(description="nav_msgs/Odometry topic: base pose and body-frame twist")
+    command: str = Field(description="geometry_msgs/Twist or TwistStamped topic: the operator's command")
+    base_frame: str | None = Field(None, description="the robot's base frame; default: the odometry's child_frame_id")
+    command_timeout: float = Field(0.5, gt=0, description="seconds after which a command no longer holds (then 0)")
+    robot: RobotSpec
+    cameras: dict[str, CameraTopics] = Field(min_length=1)
+
+
+@dataclass
+class ConversionReport:
+    """What a conversion wrote and what it had to leave out."""
+
+    out: Path
+    states: int = 0
+    commands: int = 0
+    frames: dict[str, int] = field(default_factory=dict)
+    skipped: int = 0
+    notes: list[str] = field(default_factory=list)  # why messages were skipped, the first MAX_SKIP_NOTES
+
+    def skip(self, note: str) -> None:
+        self.skipped += 1
+        if len(self.notes) < MAX_SKIP_NOTES:
+            self.notes.append(note)
+
+    def summary(self) -> str:
+        frames = ", ".join(f"{n} frames of '{c}'" for c, n in self.frames.items())
+        text = f"{self.out}: {self.states} states ({self.commands} commands), {frames}"
+        if self.skipped:
+            text += f"; skipped {self.skipped} messages:\n  " + "\n  ".join(self.notes)
+        return text
+
+
+def load_topics(source: str | Path | dict) -> tuple[Topics, str]:
+    """Validate a topics file (or dict); every problem names its key and value."""
+    label = "topics" if isinstance(source, dict) else str(source)
+    if isinstance(source, dict):
+        raw = source
+    else:
+        try:
+            raw = yaml.safe_load(Path(source).read_text())
+        except OSError as exc:
+            raise ConfigError(f"topics file '{source}' cannot be read: {exc.strerror or exc}") from None
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"topics file '{source}' is not valid YAML: {exc}") from None
+    try:
+        return Topics.model_validate(raw), label
+    except ValidationError as exc:
+        problems = [
+            f"{'.'.join(map(str, e['loc'])) or 'the top level'} = {e.get('input')!r}: {e['msg']}" for e in exc.errors()
+        ]
+        raise ConfigError(f"{label}: " + "; ".join(problems)) from None
+
+
+def convert(bag: str | Path, out: str | Path, topics: str | Path | dict) -> ConversionReport:
+    """Convert one ROS 1 ``.bag`` file or ROS 2 bag folder into a recording folder `out`."""
+    from rosbags.highlevel import AnyReader, AnyReaderError
+    from rosbags.typesys import Stores, get_typestore
+
+    spec, label = load_topics(topics)
+    bag = _bag_path(Path(bag))
+    try:
+        reader = AnyReader([bag], default_typestore=get_typestore(Stores.LATEST))
+        reader.open()
+    except (AnyReaderError, OSError, ValueError) as exc:
+        raise RecordingError(f"{bag} cannot be read as a ROS 1 .bag or ROS 2 bag folder: {exc}") from None
+    try:
+        conns = _connections(reader, spec, label, bag)
+        first = _first_pass(reader, conns, spec)
+        if not first.odometry_child:
+            raise ConfigError(f"{label}: odometry = '{spec.odometry}' has no readable messages in {bag}")
+        base = spec.base_frame or first.odometry_child
+        T_child_base = _chain(first.tf, first.odometry_child, base, "odometry child_frame_id", label, bag)
+        cameras = [_camera(name, cam, first, base, label, bag) for name, cam in spec.cameras.items()]
+        robot = RobotInfo(spec.robot.footprint_width, spec.robot.footprint_length, spec.robot.base_height)
+        report = ConversionReport(out=Path(out), commands=len(first.command_t), frames={c.name: 0 for c in cameras})
+        if not report.commands:
+            report.notes.append(f"{spec.command}: no messages, so the command is 0 throughout")
+        with RecordingWriter(out, robot=robot, cameras=cameras, extra_columns=("wz", "cmd_wz")) as writer:
+            _second_pass(reader, conns, spec, first, T_child_base, writer, report)
+    finally:
+        reader.close()
+    return report
+
+
+def _bag_path(path: Path) -> Path:
+    """A ROS 2 bag is its folder; accept the .db3 / .mcap file inside it too."""
+    if path.is_file() and path.suffix != ".bag" and (path.parent / "metadata.yaml").is_file():
+        return path.parent
+    return path
+
+
+def _connections(reader, spec: Topics, label: str, bag: Path) -> dict[str, list]:
+    """Connections per topic, after checking that each named topic exists with a usable type."""
+    wanted = {("odometry",): (spec.odometry, ODOMETRY_TYPES), ("command",): (spec.command, COMMAND_TYPES)}
+    for name, cam in spec.cameras.items():
+        wanted[("cameras", name, "image")] = (cam.image, IMAGE_TYPES)
+        wanted[("cameras", name, "camera_info")] = (cam.camera_info, CAMERA_INFO_TYPES)
+    present = {c.topic: c.msgtype for c in reader.connections}
+    listing = ", ".join(f"{t} ({m})" for t, m in sorted(present.items())) or "no topics"
+    for key, (topic, types) in wanted.items():
+        if topic not in present:
+            raise ConfigError(f"{label}: {'.'.join(key)} = '{topic}': no such topic in {bag}; it has: {listing}")
+        if present[topic] not in types:
+            raise ConfigError(
+                f"{label}: {'.'.join(key)} = '{topic}' carries {present[topic]}; expected {' or '.join(types)}"
+            )
+    conns: dict[str, list] = {}
+    for c in reader.connections:
+        conns.setdefault(c.topic, []).append(c)
+    return conns
+
+
+@dataclass
+class _FirstPass:
+    tf: dict[tuple[str, str], Pose] = field(default_factory=dict)  # (parent, child) -> T_parent_child
+    camera_info: dict[str, Any] = field(default_factory=dict)  # topic -> first CameraInfo message
+    command_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    command: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))  # vx, vy, wz
+    odometry_child: str = ""
+
+
+def _messages(reader, conns, topics, report: ConversionReport | None = None):
+    """(connection, receive time ns, message) of these topics in bag order; unreadable ones skipped."""
+    from rosbags.highlevel import AnyReaderError
+
+    for conn, stamp, raw in reader.messages(connections=[c for t in topics for c in conns[t]]):
+        try:
+            yield conn, stamp, reader.deserialize(raw, conn.msgtype)
+        except AnyReaderError as exc:
+            if report is not None:
+                report.skip(f"{conn.topic} received at {stamp * 1e-9!r}: cannot deserialise ({exc})")
+
+
+def _first_pass(reader, conns, spec: Topics) -> _FirstPass:
+    first = _FirstPass()
+    infos = {cam.camera_info for cam in spec.cameras.values()}
+    topics = [spec.command, spec.odometry, *infos] + ([TF_STATIC] if TF_STATIC in conns else [])
+    commands = []
+    for conn, stamp, msg in _messages(reader, conns, topics):
+        topic = conn.topic
+        if (topic in infos and topic in first.camera_info) or (topic == spec.odometry and first.odometry_child):
+            continue  # only the first message counts
+        if topic == TF_STATIC:
+            for tr in msg.transforms:
+                q, p = tr.transform.rotation, tr.transform.translation
+                edge = (tr.header.frame_id.strip("/"), tr.child_frame_id.strip("/"))
+                try:
+                    first.tf[edge] = Pose.from_xyz_quat((p.x, p.y, p.z), (q.x, q.y, q.z, q.w),
+                                                        what=f"{TF_STATIC} {edge[0]} -> {edge[1]}")
+                except InputError as exc:
+                    raise RecordingError(str(exc)) from None
+        elif topic == spec.command:
+            twist = msg.twist if hasattr(msg, "twist") else msg
+            t = _stamp(msg.header.stamp) if hasattr(msg, "header") else stamp * 1e-9  # unstamped: receive time
+            commands.append((t, twist.linear.x, twist.linear.y, twist.angular.z))
+        elif topic == spec.odometry:
+            first.odometry_child = msg.child_frame_id.strip("/")
+        else:
+            first.camera_info[topic] = msg
+    if commands:
+        array = np.array(sorted(commands))
+        first.command_t, first.command = array[:, 0], array[:, 1:]
+    return first
+
+
+def _second_pass(reader, conns, spec: Topics, first: _FirstPass, T_child_base: Pose, writer: RecordingWriter,
+                 report: ConversionReport) -> None:
+    from rosbags.image import message_to_cvimage
+
+    cameras = {cam.image: name for name, cam in spec.cameras.items()}
+    last = {spec.odometry: -math.inf, **{topic: -math.inf for topic in cameras}}
+    T_base_child = T_child_base.inverse()
+    for conn, _, msg in _messages(reader, conns, list(last), report):
+        t = _stamp(msg.header.stamp)
+        if t <= last[conn.topic]:
+            report.skip(f"{conn.topic} at t = {t!r}: not after the previous message's t = {last[conn.topic]!r}")
+            continue
+        last[conn.topic] = t
+        if conn.topic == spec.odometry:
+            try:
+                state = _state(msg, t, T_child_base, T_base_child, first, spec.command_timeout)
+            except InputError as exc:  # e.g. a zero quaternion in one message
+                report.skip(f"{conn.topic} at t = {t!r}: {exc}")
+                continue
+            writer.add_state(state)
+            report.states += 1
+            continue
+        camera = cameras[conn.topic]
+        head = bytes(msg.data[:8])
+        if hasattr(msg, "format") and (head[:3] == b"\xff\xd8\xff" or head == b"\x89PNG\r\n\x1a\n"):
+            image = bytes(msg.data)  # already a JPEG or PNG: stored as is, without re-encoding
+        else:
+            try:
+                image = np.ascontiguousarray(message_to_cvimage(msg, "rgb8"))
+            except Exception as exc:  # rosbags-image / OpenCV on a broken or unsupported message
+                report.skip(f"{conn.topic} at t = {t!r}: cannot decode ({type(exc).__name__}: {exc})")
+                continue
+        writer.add_frame(camera, t, image)
+        report.frames[camera] += 1
+
+
+def _state(msg, t: float, T_child_base: Pose, T_base_child: Pose, first: _FirstPass, timeout: float) -> RobotState:
+    """One states.csv row: odometry pose and twist moved from its child frame to the base frame, and the command."""
+    p, q = msg.pose.pose.position, msg.pose.pose.orientation
+    T_world_child = Pose.from_xyz_quat((p.x, p.y, p.z), (q.x, q.y, q.z, q.w), what=f"odometry at t = {t!r}")
+    lin, ang = msg.twist.twist.linear, msg.twist.twist.angular
+    w = np.array([ang.x, ang.y, ang.z])
+    # rigid body: the base origin moves with v_child + w x r, r = base origin in the child frame
+    v = T_base_child.rotation @ (np.array([lin.x, lin.y, lin.z]) + np.cross(w, T_child_base.translation))
+    w_base = T_base_child.rotation @ w
+    i = int(np.searchsorted(first.command_t, t, side="right")) - 1
+    cmd = first.command[i] if i >= 0 and t - first.command_t[i] <= timeout else np.zeros(3)
+    return RobotState(t=t, T_world_base=T_world_child @ T_child_base, v=(float(v[0]), float(v[1])),
+                      cmd=(float(cmd[0]), float(cmd[1])), extra={"wz": float(w_base[2]), "cmd_wz": float(cmd[2])})
+
+
+def _camera(name: str, cam: CameraTopics, first: _FirstPass, base: str, label: str, bag: Path) -> CameraInfo:
+    info = first.camera_info.get(cam.camera_info)
+    if info is None:
+        raise ConfigError(f"{label}: cameras.{name}.camera_info = '{cam.camera_info}' has no messages in {bag}")
+    K = np.asarray(info.k if hasattr(info, "k") else info.K, dtype=np.float64)  # ROS 2 k, ROS 1 K
+    where = f"{bag}: {cam.camera_info} (cameras.{name}.camera_info)"
+    try:
+        K = check_intrinsics(K, what=f"{where} K")
+    except InputError as exc:
+        raise RecordingError(f"{exc}; the camera is not calibrated?") from None
+    if info.width <= 0 or info.height <= 0:
+        raise RecordingError(f"{where}: image size {info.width}x{info.height}; expected both sides > 0")
+    if cam.T_base_camera is not None:
+        try:
+            T = Pose.from_list(cam.T_base_camera, what=f"{label}: cameras.{name}.T_base_camera")
+        except InputError as exc:
+            raise ConfigError(str(exc)) from None
+    else:
+        frame = cam.frame or info.header.frame_id.strip("/")
+        T = _chain(first.tf, base, frame, f"cameras.{name} frame", label, bag)
+    return CameraInfo(name=name, width=int(info.width), height=int(info.height), K=K, T_base_camera=T,
+                      use_for_training=cam.use_for_training, weight=cam.weight)
+
+
+def _chain(tf: dict[tuple[str, str], Pose], source: str, target: str, what: str, label: str, bag: Path) -> Pose:
+    """T_source_target composed along /tf_static edges, walked in either direction."""
+    reached, todo = {source: Pose.identity()}, deque([source])
+    while todo:
+        frame = todo.popleft()
+        for (parent, child), T in tf.items():
+            for a, b, step in ((parent, child, T), (child, parent, None)):
+                if a == frame and b not in reached:
+                    reached[b] = reached[frame] @ (step if step is not None else T.inverse())
+                    todo.append(b)
+    if target not in reached:
+        frames = sorted({f for edge in tf for f in edge}) or ["none"]
+        raise ConfigError(
+            f"{label}: {what} '{target}' is not connected to base frame '{source}' by {TF_STATIC} in {bag} "
+            f"(frames there: {', '.join(frames)}); give T_base_camera in the topics file or name another frame"
+        )
+    return reached[target]
+
+
+def _stamp(stamp) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
