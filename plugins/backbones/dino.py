@@ -1,0 +1,162 @@
+"""DINO ViT patch features through timm (paper Sec. 3.2.1; Caron et al. 2021).
+
+Features are the patch tokens of the last block after the final LayerNorm, E x h x w
+with h = H / patch. Weights come from the Hugging Face hub (timm's copy of the official
+DINO weights), from a local file (the official DINO ``.pth`` files, DINO's full
+training checkpoints, or timm's ``.safetensors``/``.bin`` files), or are random
+(``none``, for tests). Files are read without running code (`wvn_plugins.weights`).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import timm
+import torch
+import torch.nn.functional as F
+from pydantic import Field
+from torch import nn
+
+from wvn_plugins import Backbone, Features, Params, hookimpl
+from wvn_plugins.errors import PluginError
+from wvn_plugins.weights import load_weights
+
+ViTModel = Literal[
+    "vit_small_patch8_224.dino",
+    "vit_small_patch16_224.dino",
+    "vit_base_patch8_224.dino",
+    "vit_base_patch16_224.dino",
+]
+VIT_BY_SHAPE = {(384, 8): "vit_small_patch8_224.dino", (384, 16): "vit_small_patch16_224.dino",
+                (768, 8): "vit_base_patch8_224.dino", (768, 16): "vit_base_patch16_224.dino"}
+WEIGHTS_HELP = "'hub' (download once from the Hugging Face hub), a local weights file, or 'none' (random, for tests)"
+
+
+def official_file(model: str) -> tuple[str, str]:
+    """The official DINO weights file of `model`: (file name, URL)."""
+    url = timm.models.get_pretrained_cfg(model).url
+    return url.rsplit("/", 1)[-1], url
+
+
+def download_hint(model: str) -> str:
+    name, url = official_file(model)
+    return (f"Download {name} from {url} and point the config at it: "
+            f"backbone.params.weights: /path/to/{name}")
+
+
+def vit_state_dict(raw: object, path: Path) -> dict[str, torch.Tensor]:
+    """The ViT weights in a DINO or timm file, with timm's key names.
+
+    Accepts a plain state dict (official DINO and timm files), DINO's full training
+    checkpoint (``teacher`` with ``module.backbone.`` prefixes) and wrappers holding
+    ``state_dict`` or ``model``. Projection and classifier heads (``head.*``) are dropped.
+    """
+    for key in ("teacher", "state_dict", "model"):
+        if isinstance(raw, dict) and isinstance(raw.get(key), dict):
+            raw = raw[key]
+            break
+    if not isinstance(raw, dict) or not all(isinstance(v, torch.Tensor) for v in raw.values()):
+        raise PluginError(f"weights file '{path}' holds no state dict of tensors (found {type(raw).__name__})")
+    out = {}
+    for key, value in raw.items():
+        for prefix in ("module.", "backbone."):
+            key = key.removeprefix(prefix)
+        if not key.startswith("head."):
+            out[key] = value
+    return out
+
+
+def load_vit_state(vit: nn.Module, state: dict[str, torch.Tensor], model: str, path: Path) -> None:
+    """Load `state` into `vit` exactly; a file for another ViT names the model it fits."""
+    own = vit.state_dict()
+    wrong = [f"{k} {list(v.shape)} (model: {list(own[k].shape)})" for k, v in state.items()
+             if k in own and own[k].shape != v.shape]
+    missing = [k for k in own if k not in state]
+    unexpected = [k for k in state if k not in own]
+    if wrong or missing or unexpected:
+        found = state.get("patch_embed.proj.weight")
+        fits = VIT_BY_SHAPE.get((found.shape[0], found.shape[-1])) if found is not None and found.ndim == 4 else None
+        advice = f" It holds a {fits} ViT: set backbone.params.model: {fits}." if fits and fits != model else ""
+        details = "; ".join(filter(None, [
+            f"shape mismatch: {', '.join(wrong[:3])}" if wrong else "",
+            f"missing: {', '.join(missing[:3])}" + (" ..." if len(missing) > 3 else "") if missing else "",
+            f"unexpected: {', '.join(unexpected[:3])}" + (" ..." if len(unexpected) > 3 else "") if unexpected else "",
+        ]))
+        raise PluginError(f"weights file '{path}' does not fit model '{model}' ({details}).{advice}")
+    vit.load_state_dict(state)
+
+
+def new_vit(model: str, pretrained: bool = False) -> nn.Module:
+    """A timm ViT without classifier that accepts any input size (position embeddings resampled)."""
+    return timm.create_model(model, pretrained=pretrained, num_classes=0, dynamic_img_size=True)
+
+
+def build_vit(model: str, weights: str, plugin: str) -> nn.Module:
+    """A timm DINO ViT with the asked-for weights, in eval mode, without gradients."""
+    if weights == "hub":
+        try:
+            vit = new_vit(model, pretrained=True)
+        except (OSError, RuntimeError, ValueError) as exc:  # no network, no cache, broken download
+            raise PluginError(
+                f"{plugin}: the pretrained weights of '{model}' could not be fetched from the Hugging Face hub "
+                f"({timm.models.get_pretrained_cfg(model).hf_hub_id}): {str(exc).splitlines()[0]} "
+                f"{download_hint(model)}"
+            ) from None
+    else:
+        vit = new_vit(model)
+        if weights != "none":
+            path = Path(weights).expanduser()
+            if not path.is_file():
+                raise PluginError(f"{plugin}: weights file '{path}' does not exist. {download_hint(model)}")
+            load_vit_state(vit, vit_state_dict(load_weights(path), path), model, path)
+    return vit.eval().requires_grad_(False)
+
+
+class DinoFeatures(nn.Module):
+    """ImageNet-normalised RGB -> last-block patch tokens, E x h x w."""
+
+    def __init__(self, vit: nn.Module):
+        super().__init__()
+        self.vit = vit
+        self.patch = vit.patch_embed.patch_size[0]
+        cfg = vit.pretrained_cfg
+        self.register_buffer("mean", torch.tensor(cfg["mean"]).view(1, 3, 1, 1))
+        self.register_buffer("std", torch.tensor(cfg["std"]).view(1, 3, 1, 1))
+
+    def forward(self, image: np.ndarray) -> torch.Tensor:
+        H, W = image.shape[:2]
+        x = torch.from_numpy(np.ascontiguousarray(image)).to(self.mean.device)
+        x = (x.permute(2, 0, 1)[None].float() / 255 - self.mean) / self.std
+        # The grid must tile the image: sizes that are not multiples of the patch are resized to the nearest ones.
+        h, w = max(1, round(H / self.patch)), max(1, round(W / self.patch))
+        if (h * self.patch, w * self.patch) != (H, W):
+            x = F.interpolate(x, size=(h * self.patch, w * self.patch), mode="bilinear", align_corners=False)
+        tokens = self.vit.forward_features(x)[0, self.vit.num_prefix_tokens:]
+        return tokens.T.reshape(-1, h, w).contiguous()
+
+
+class DinoBackbone(Backbone):
+    """DINO ViT patch features (timm): E=384 (ViT-S) or 768 (ViT-B), stride = patch size."""
+
+    name = "dino"
+
+    class Params(Params):
+        model: ViTModel = Field("vit_small_patch8_224.dino", description="timm DINO ViT; patch 8 or 16")
+        weights: str = Field("hub", min_length=1, description=WEIGHTS_HELP)
+
+    def __init__(self, params=None, context=None):
+        super().__init__(params, context)
+        self.net = DinoFeatures(build_vit(self.params.model, self.params.weights, self.name)).to(self.context.device)
+        self.dim = self.net.vit.embed_dim
+
+    @torch.no_grad()
+    def extract(self, image: np.ndarray) -> Features:
+        dense = self.net(image)
+        return Features(dense=dense, stride=image.shape[0] / dense.shape[1])
+
+
+@hookimpl
+def register_backbones(register):
+    register(DinoBackbone)

@@ -1,0 +1,81 @@
+"""Weight-free colour and texture features at several scales: the embedded default backbone.
+
+Per feature cell (a `stride` x `stride` block of the input):
+
+- colour: CIE Lab, smoothed over the cell and over a 4x wider context (6 channels);
+- texture, per scale s in `scales` (input pixels), from the grey level (L):
+  gradient energy of the structure tensor (log), its orientation weighted by its
+  coherence (2 channels: grass blades are vertical, bricks have horizontal and vertical
+  edges, gravel none), and blob energy from a difference of Gaussians (log).
+
+Textures are measured at full resolution and pooled to the cell grid, so fine grain
+(gravel, mud smoothed by water) still counts. Every channel is mapped to roughly
+[-1, 1] by fixed constants, the same for every image, so that features of one terrain
+stay put from frame to frame (a per-image normalisation would move them).
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import torch
+from pydantic import Field, PositiveFloat
+
+from wvn_plugins import Backbone, Features, Params, hookimpl
+
+EPS = 1e-4  # energy floor (grey levels in [0, 1]): below it a region counts as flat
+LAB_CENTRE, LAB_SPAN = np.float32([50, 0, 0]), np.float32(50)  # Lab to about [-1, 1]
+LOG_CENTRE, LOG_SPAN = -2.5, 1.5  # log10 energies of textures lie in about -4..-1
+
+
+class MultiscaleBackbone(Backbone):
+    """Lab colour + multiscale texture energies and orientation; no weights, E = 6 + 4 per scale."""
+
+    name = "multiscale"
+
+    class Params(Params):
+        stride: int = Field(4, ge=1, le=32, description="input pixels per feature cell")
+        scales: list[PositiveFloat] = Field(
+            [1.0, 2.0, 4.0], min_length=1, description="texture scales (Gaussian sigma in input pixels)"
+        )
+
+    def __init__(self, params=None, context=None):
+        super().__init__(params, context)
+        self.dim = 6 + 4 * len(self.params.scales)
+
+    def extract(self, image: np.ndarray) -> Features:
+        H, W = image.shape[:2]
+        s = self.params.stride
+        grid = (max(1, round(W / s)), max(1, round(H / s)))  # cv2: (w, h)
+
+        def pool(x: np.ndarray, sigma: float) -> np.ndarray:
+            """Average over the cell, then a Gaussian of `sigma` input pixels on the (small) cell grid."""
+            cells = cv2.resize(x, grid, interpolation=cv2.INTER_AREA)
+            return cv2.GaussianBlur(cells, (0, 0), sigma / s) if sigma > s else cells
+
+        lab = cv2.cvtColor(image.astype(np.float32) / 255, cv2.COLOR_RGB2LAB)  # L 0..100, a and b about -100..100
+        lab = (lab - LAB_CENTRE) / LAB_SPAN
+        channels = [c for sigma in (s / 2, 2 * s) for c in cv2.split(pool(lab, sigma))]
+        grey = np.ascontiguousarray(lab[..., 0] * 0.5 + 0.5)
+        for scale in self.params.scales:
+            smooth = cv2.GaussianBlur(grey, (0, 0), scale)
+            # Sobel / 8 is the per-pixel derivative; times sigma makes energies comparable across scales.
+            gx = cv2.Sobel(smooth, cv2.CV_32F, 1, 0, ksize=3) * (scale / 8)
+            gy = cv2.Sobel(smooth, cv2.CV_32F, 0, 1, ksize=3) * (scale / 8)
+            # Texture statistics need support: pool over at least 1.5 cells, whatever the scale.
+            window = max(2 * scale, 1.5 * s)
+            jxx, jxy, jyy = (pool(g, window) for g in (gx * gx, gx * gy, gy * gy))
+            energy = jxx + jyy + EPS
+            blob = pool((smooth - cv2.GaussianBlur(grey, (0, 0), 2 * scale)) ** 2, window) + EPS
+            channels += [_log(energy), (jxx - jyy) / energy, 2 * jxy / energy, _log(blob)]
+        dense = torch.from_numpy(np.stack(channels).astype(np.float32)).to(self.context.device)
+        return Features(dense=dense, stride=H / dense.shape[1])
+
+
+def _log(energy: np.ndarray) -> np.ndarray:
+    return (np.log10(energy) - LOG_CENTRE) / LOG_SPAN
+
+
+@hookimpl
+def register_backbones(register):
+    register(MultiscaleBackbone)

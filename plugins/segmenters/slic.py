@@ -1,0 +1,48 @@
+"""SLIC superpixels (scikit-image; Achanta et al. 2012): about `n_segments` segments per image.
+
+Clustering runs in CIE Lab (converted by OpenCV: the same Lab as scikit-image's, faster)
+on the image, optionally downscaled first; labels are then upsampled (nearest) and
+renumbered 0..N-1. It ignores the features, so the runtime runs it beside the backbone.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import torch
+from pydantic import Field
+from skimage.segmentation import slic
+
+from wvn_plugins import Params, Subsampler, hookimpl
+
+
+class SlicSubsampler(Subsampler):
+    """scikit-image SLIC superpixels in Lab, ~n_segments per image, ids renumbered 0..N-1."""
+
+    name = "slic"
+    needs_features = False
+
+    class Params(Params):
+        n_segments: int = Field(100, ge=1, description="approximate number of superpixels")
+        compactness: float = Field(10.0, gt=0, description="colour vs. space trade-off; higher: squarer segments")
+        iterations: int = Field(10, ge=1, description="k-means iterations (scikit-image's max_num_iter)")
+        downscale: int = Field(1, ge=1, le=8, description="run SLIC on the image shrunk by this factor (faster)")
+
+    def segment(self, image: np.ndarray, features=None) -> torch.Tensor:
+        H, W = image.shape[:2]
+        small = image
+        if self.params.downscale > 1:
+            size = (max(1, W // self.params.downscale), max(1, H // self.params.downscale))
+            small = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+        lab = cv2.cvtColor(small.astype(np.float32) / 255, cv2.COLOR_RGB2LAB)
+        labels = slic(lab, n_segments=self.params.n_segments, compactness=self.params.compactness,
+                      max_num_iter=self.params.iterations, convert2lab=False, channel_axis=-1, start_label=0)
+        if labels.shape != (H, W):
+            labels = cv2.resize(labels.astype(np.int32), (W, H), interpolation=cv2.INTER_NEAREST)
+        present = np.bincount(labels.ravel()) > 0  # SLIC may leave ids unused: renumber consecutively
+        return torch.from_numpy((np.cumsum(present) - 1)[labels].astype(np.int64))
+
+
+@hookimpl
+def register_subsamplers(register):
+    register(SlicSubsampler)

@@ -1,0 +1,152 @@
+"""Feature extraction per camera frame (paper Fig. 3): image -> features -> segments -> embeddings.
+
+`FeatureExtractor` checks and converts the image, resizes it to the configured size,
+runs the backbone and the subsampler, checks what each returns (naming the plugin when
+it breaks its contract) and pools one mean embedding per segment. A subsampler that
+does not need the features (SLIC, random) runs in a worker thread beside the backbone:
+torch, OpenCV and scikit-image's SLIC release the GIL, so on two cores its time hides
+behind the backbone's.
+
+Image conversions: grey (H x W or H x W x 1) becomes RGB by repeating the channel;
+RGBA (H x W x 4) drops the alpha channel. Anything else that is not H x W x 3 uint8
+RGB is an `InputError`. Resizing uses area averaging when shrinking and bilinear
+interpolation when enlarging.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from concurrent.futures import ThreadPoolExecutor
+from typing import NamedTuple
+
+import cv2
+import numpy as np
+import torch
+
+from .errors import InputError, PluginError
+from .interfaces import Backbone, Subsampler
+from .pooling import segment_means
+from .types import Features, Segments
+
+EXPECTED_IMAGE = "an RGB image as a uint8 array H x W x 3 (grey H x W or H x W x 1 and RGBA H x W x 4 are converted)"
+
+
+class Extraction(NamedTuple):
+    image: np.ndarray  # the resized H x W x 3 uint8 RGB image the backbone saw
+    features: Features
+    segments: Segments
+    timings_ms: dict[str, float]  # per stage: resize, backbone, subsampler, pooling, total
+
+
+def as_rgb(image: object, source: str = "") -> np.ndarray:
+    """`image` as H x W x 3 uint8 RGB; grey is repeated to three channels, RGBA loses its alpha."""
+    name = f"image '{source}'" if source else "image"
+    if not isinstance(image, np.ndarray):
+        raise InputError(f"{name}: got a {type(image).__name__}; expected {EXPECTED_IMAGE}")
+    shape = "x".join(map(str, image.shape)) or "scalar"
+    if image.dtype != np.uint8:
+        raise InputError(f"{name}: got dtype {image.dtype} (shape {shape}); expected {EXPECTED_IMAGE}")
+    if image.size == 0 or image.ndim not in (2, 3) or (image.ndim == 3 and image.shape[2] not in (1, 3, 4)):
+        raise InputError(f"{name}: got shape {shape}; expected {EXPECTED_IMAGE}")
+    if image.ndim == 2 or image.shape[2] == 1:
+        return np.repeat(image.reshape(image.shape[0], image.shape[1], 1), 3, axis=2)
+    return np.ascontiguousarray(image[..., :3])
+
+
+def resize(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """H x W x 3 uint8 -> size = (height, width); area averaging when shrinking, bilinear when enlarging."""
+    height, width = size
+    if image.shape[:2] == (height, width):
+        return image
+    shrink = height * width < image.shape[0] * image.shape[1]
+    return cv2.resize(image, (width, height), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
+
+
+class FeatureExtractor:
+    """The per-frame stage: ``extractor(image, source) -> Extraction``.
+
+    `image_size` is (height, width) as in the config's ``image_size``. Call `close` (or
+    use it as a context manager) to stop the worker thread.
+    """
+
+    def __init__(self, backbone: Backbone, subsampler: Subsampler, image_size: tuple[int, int] = (224, 224)):
+        self.backbone, self.subsampler = backbone, subsampler
+        self.image_size = (int(image_size[0]), int(image_size[1]))
+        self._worker = None if subsampler.needs_features else ThreadPoolExecutor(1, thread_name_prefix="subsampler")
+
+    def __call__(self, image: np.ndarray, source: str = "") -> Extraction:
+        start = time.perf_counter()
+        resized = resize(as_rgb(image, source), self.image_size)
+        timings = {"resize": _ms(start)}
+        if self._worker is not None:  # the subsampler ignores the features: run it beside the backbone
+            pending = self._worker.submit(_timed, self.subsampler.segment, resized, None)
+            features, timings["backbone"] = _timed(self.backbone.extract, resized)
+            labels, timings["subsampler"] = pending.result()
+            self._check_features(features)
+        else:
+            features, timings["backbone"] = _timed(self.backbone.extract, resized)
+            self._check_features(features)
+            labels, timings["subsampler"] = _timed(self.subsampler.segment, resized, features)
+        self._check_segments(labels)
+        begin = time.perf_counter()
+        segments = Segments(map=labels, embeddings=segment_means(features.dense, labels))
+        timings["pooling"] = _ms(begin)
+        timings["total"] = _ms(start)
+        return Extraction(resized, features, segments, timings)
+
+    def close(self) -> None:
+        if self._worker is not None:
+            self._worker.shutdown()
+
+    def __enter__(self) -> FeatureExtractor:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def _check_features(self, features: object) -> None:
+        plugin = f"backbone '{self.backbone.name}'"
+        expected = f"Features with dense float32 {self.backbone.dim} x h x w (its declared dim E={self.backbone.dim})"
+        if not isinstance(features, Features):
+            raise PluginError(f"{plugin} returned a {type(features).__name__}; expected {expected}")
+        dense = features.dense
+        if not isinstance(dense, torch.Tensor) or dense.dtype != torch.float32 or dense.ndim != 3 \
+                or dense.shape[0] != self.backbone.dim or 0 in dense.shape:
+            seen = f"{dense.dtype} tensor of shape {list(dense.shape)}" if isinstance(dense, torch.Tensor) \
+                else type(dense).__name__
+            raise PluginError(f"{plugin} returned dense features as a {seen}; expected {expected}")
+        if not bool(torch.isfinite(dense).all()):
+            raise PluginError(f"{plugin} returned non-finite (NaN or inf) features; expected finite values")
+        if not (isinstance(features.stride, (int, float)) and math.isfinite(features.stride) and features.stride > 0):
+            raise PluginError(f"{plugin} returned stride {features.stride!r}; expected a positive number of pixels")
+        for key, extra in features.extras.items():
+            if not isinstance(extra, torch.Tensor) or extra.ndim != 3 or extra.shape[1:] != dense.shape[1:]:
+                seen = list(extra.shape) if isinstance(extra, torch.Tensor) else type(extra).__name__
+                raise PluginError(f"{plugin} returned extras['{key}'] of shape {seen}; "
+                                  f"expected a C x {dense.shape[1]} x {dense.shape[2]} tensor like the features")
+
+    def _check_segments(self, labels: object) -> None:
+        plugin = f"subsampler '{self.subsampler.name}'"
+        H, W = self.image_size
+        expected = f"an int64 tensor of shape [{H}, {W}] with ids 0..N-1 (each used) and -1 for no segment"
+        if not isinstance(labels, torch.Tensor) or labels.dtype != torch.int64 or tuple(labels.shape) != (H, W):
+            seen = f"{labels.dtype} tensor of shape {list(labels.shape)}" if isinstance(labels, torch.Tensor) \
+                else type(labels).__name__
+            raise PluginError(f"{plugin} returned a {seen}; expected {expected}")
+        ids = labels[labels >= 0]
+        if ids.numel() == 0 or int(labels.min()) < -1:
+            raise PluginError(f"{plugin} returned ids from {int(labels.min())} to {int(labels.max())}; expected {expected}")
+        used = torch.bincount(ids)
+        if bool((used == 0).any()):
+            gaps = torch.nonzero(used == 0).flatten()[:5].tolist()
+            raise PluginError(f"{plugin} returned ids up to {len(used) - 1} but no pixel has ids {gaps}; expected {expected}")
+
+
+def _timed(fn, *args):
+    start = time.perf_counter()
+    return fn(*args), _ms(start)
+
+
+def _ms(start: float) -> float:
+    return (time.perf_counter() - start) * 1000
