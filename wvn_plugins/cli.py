@@ -63,6 +63,23 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("config", help="a YAML file or a preset name")
         add_overrides(p)
         p.set_defaults(func=func)
+    p = sub.add_parser("sim", help="write a simulated demonstration recording with ground-truth labels")
+    p.add_argument("out", help="new output folder (docs/recordings.md)")
+    p.add_argument("--seed", type=int, default=0, help="world layout, drive noise and sensor noise")
+    p.add_argument("--duration", type=float, default=60.0, help="seconds of demonstration")
+    p.add_argument("--size", default="320x240", help="image WIDTHxHEIGHT")
+    p.add_argument("--fps", type=float, default=10.0, help="camera frames per second")
+    p.add_argument("--rate", type=float, default=50.0, help="states per second, a whole multiple of --fps")
+    p.add_argument("--speed", type=float, default=1.0, help="commanded forward speed, m/s")
+    p.add_argument("--rear-camera", nargs="?", const="infer", choices=["infer", "train"],
+                   help="add a rear camera: inference only (the default) or also for training")
+    p.add_argument("--heldout", type=int, default=24, help="labelled unseen views written to OUT/heldout/")
+    p.set_defaults(func=cmd_sim)
+    p = sub.add_parser("convert", help="convert a ROS 1 .bag or ROS 2 bag (sqlite3, MCAP) into a recording")
+    p.add_argument("bag", help="a .bag file or a ROS 2 bag folder")
+    p.add_argument("out", help="new output folder")
+    p.add_argument("--topics", required=True, help="YAML naming the topics, frames and robot (docs/recordings.md)")
+    p.set_defaults(func=cmd_convert)
     return parser
 
 
@@ -139,6 +156,25 @@ def cmd_config_check(args) -> int:
     config = load_config(args.config, args.overrides)
     print(f"{args.config}: ok (backbone={config.backbone.name}, subsampler={config.subsampler.name}, "
           f"score={config.score.name}, inference={config.inference.name})")
+    return 0
+
+
+def cmd_sim(args) -> int:
+    from .recording import Recording
+    from .sim import parse_size, simulate
+
+    out = simulate(args.out, seed=args.seed, duration=args.duration, size=parse_size(args.size), fps=args.fps,
+                   rate=args.rate, speed=args.speed, rear=args.rear_camera, heldout=args.heldout)
+    rec = Recording(out)
+    frames = ", ".join(f"{rec.frame_count(c)} frames of '{c}'" for c in rec.cameras)
+    print(f"{out}: {rec.state_count} states, {frames}; {args.heldout} held-out views in {out / 'heldout'}")
+    return 0
+
+
+def cmd_convert(args) -> int:
+    from .convert import convert
+
+    print(convert(args.bag, args.out, args.topics).summary())
     return 0
 
 
