@@ -162,6 +162,10 @@ def test_same_seed_same_bytes_other_seed_other_world(tmp_path):
     w5, w6 = sim.make_world(5, 30.0), sim.make_world(6, 30.0)
     assert np.abs(w5.route[-1, :2] - w6.route[-1, :2]).max() > 0.5 and len(w5.trunks) and len(w6.trunks)
     assert not np.allclose(w5.trunks[:3, :2], w6.trunks[:3, :2])
+    for world in (w5, w6):  # obstacles line the whole trail, clear of it
+        gap = np.hypot(*(world.trunks[:, None, :2] - world.route[None, :, :2]).transpose(2, 0, 1))
+        along = gap.argmin(1) * sim.ROUTE_STEP
+        assert along.min() < 8 and along.max() > 32 and np.all(gap.min(1) - world.trunks[:, 2] > 1.5)
 
 
 def test_cli_writes_a_recording_and_refuses_bad_options(tmp_path):

@@ -126,9 +126,9 @@ def make_world(seed: int, length: float) -> World:
                                size, size * rng.uniform(0.5, 1.0)))
     mud = np.full(shape, -1.0, np.float32)
     for cx, cy, a, b, yaw in patches:  # 1 - elliptic distance, over the patch's own window of cells
-        reach = 2 * max(a, b)  # beyond it 1 - distance <= -1, the background
-        c0, r0 = np.maximum((np.array([cx, cy]) - reach - origin) // GRID, 0).astype(int)
-        c1, r1 = np.minimum((np.array([cx, cy]) + reach - origin) // GRID + 1, shape[::-1]).astype(int)
+        extent = 2 * max(a, b)  # beyond it 1 - distance <= -1, the background
+        c0, r0 = np.maximum((np.array([cx, cy]) - extent - origin) // GRID, 0).astype(int)
+        c1, r1 = np.minimum((np.array([cx, cy]) + extent - origin) // GRID + 1, shape[::-1]).astype(int)
         rows, cols = slice(r0, max(r1, r0)), slice(c0, max(c1, c0))
         r, c = np.mgrid[rows, cols]
         dx, dy = origin[0] + c * GRID - cx, origin[1] + r * GRID - cy
@@ -170,7 +170,7 @@ def _mud_on_route(route, s: float) -> tuple:
     return _beside(route, s, 0.0, 0.6, 1.4)  # ~1.2 m long across the whole trail
 
 
-def _place_obstacles(rng, route, tree, length):
+def _place_obstacles(rng, route, tree, reach: float):
     """Trunks, bushes and a wall off the trail, spread along it so the demonstration sees them."""
     placed: list[tuple[float, float, float]] = []  # x, y, radius of everything so far
 
@@ -180,16 +180,16 @@ def _place_obstacles(rng, route, tree, length):
         return all(math.hypot(x - px, y - py) > r + pr + 0.5 for px, py, pr in placed)
 
     def spot(lo, hi):
-        s = rng.uniform(0.0, length)
+        s = rng.uniform(0.0, reach)
         return _at(route, s, rng.choice([-1, 1]) * rng.uniform(lo, hi))[:2]
 
     trunks, bushes = [], []
-    for _ in range(int(0.6 * length)):
+    for _ in range(int(0.6 * reach)):
         (x, y), r, h = spot(2.0, 11.0), rng.uniform(0.08, 0.3), rng.uniform(4.0, 9.0)
         if free(x, y, r, 1.6):
             placed.append((x, y, r))
             trunks.append((x, y, r, h, rng.uniform(0.8, 1.2)))
-    for _ in range(int(0.7 * length)):
+    for _ in range(int(0.7 * reach)):
         (x, y), r = spot(1.5, 9.0), rng.uniform(0.35, 0.9)
         rz = r * rng.uniform(0.6, 0.9)
         if free(x, y, r, 1.2):
@@ -197,7 +197,7 @@ def _place_obstacles(rng, route, tree, length):
             bushes.append((x, y, rz * rng.uniform(0.3, 0.6), r, rz, rng.uniform(0.8, 1.2)))
     walls = []
     for _ in range(20):  # one wall parallel to the trail, where it fits
-        s, side = rng.uniform(0.4, 0.6) * length, rng.choice([-1, 1])
+        s, side = rng.uniform(0.4, 0.6) * reach, rng.choice([-1, 1])
         wall_len = rng.uniform(4.0, 7.0)
         x, y, yaw = _at(route, s, side * rng.uniform(2.5, 3.5))
         ends = np.array([[x + k * math.cos(yaw), y + k * math.sin(yaw)] for k in np.linspace(-wall_len / 2, wall_len / 2, 9)])
