@@ -85,12 +85,20 @@ def load_vit_state(vit: nn.Module, state: dict[str, torch.Tensor], model: str, p
             f"unexpected: {', '.join(unexpected[:3])}" + (" ..." if len(unexpected) > 3 else "") if unexpected else "",
         ]))
         raise PluginError(f"weights file '{path}' does not fit model '{model}' ({details}).{advice}")
-    vit.load_state_dict(state)
+    vit.load_state_dict({k: v.float() for k, v in state.items()}, assign=True)
 
 
 def new_vit(model: str, pretrained: bool = False) -> nn.Module:
     """A timm ViT without classifier that accepts any input size (position embeddings resampled)."""
     return timm.create_model(model, pretrained=pretrained, num_classes=0, dynamic_img_size=True)
+
+
+def vit_from_file(model: str, state: dict[str, torch.Tensor], path: Path) -> nn.Module:
+    """A ViT holding `state` exactly; built on the meta device, as random init would be overwritten."""
+    with torch.device("meta"):
+        vit = new_vit(model)
+    load_vit_state(vit, state, model, path)
+    return vit
 
 
 def build_vit(model: str, weights: str, plugin: str) -> nn.Module:
@@ -104,13 +112,13 @@ def build_vit(model: str, weights: str, plugin: str) -> nn.Module:
                 f"({timm.models.get_pretrained_cfg(model).hf_hub_id}): {str(exc).splitlines()[0]} "
                 f"{download_hint(model)}"
             ) from None
-    else:
+    elif weights == "none":
         vit = new_vit(model)
-        if weights != "none":
-            path = Path(weights).expanduser()
-            if not path.is_file():
-                raise PluginError(f"{plugin}: weights file '{path}' does not exist. {download_hint(model)}")
-            load_vit_state(vit, vit_state_dict(load_weights(path), path), model, path)
+    else:
+        path = Path(weights).expanduser()
+        if not path.is_file():
+            raise PluginError(f"{plugin}: weights file '{path}' does not exist. {download_hint(model)}")
+        vit = vit_from_file(model, vit_state_dict(load_weights(path), path), path)
     return vit.eval().requires_grad_(False)
 
 

@@ -29,7 +29,7 @@ from wvn_plugins import Backbone, Features, Params, hookimpl
 from wvn_plugins.errors import PluginError
 from wvn_plugins.weights import load_weights
 
-from .dino import DinoFeatures, ViTModel, build_vit, load_vit_state, new_vit
+from .dino import DinoFeatures, ViTModel, build_vit, vit_from_file
 
 # ViT, linear branch, nonlinear branch: key prefixes per checkpoint layout.
 LAYOUTS = {
@@ -118,8 +118,7 @@ class StegoBackbone(Backbone):
             if not path.is_file():
                 raise PluginError(f"{self.name}: weights file '{path}' does not exist. {download_hint()}")
             vit_state, head_state = split_checkpoint(load_weights(path), path)
-            vit = new_vit(model)
-            load_vit_state(vit, vit_state, model, path)
+            vit = vit_from_file(model, vit_state, path)
             head = load_head(head_state, vit.embed_dim, path)
         self.net = DinoFeatures(vit.eval().requires_grad_(False)).to(self.context.device)
         self.head = head.eval().requires_grad_(False).to(self.context.device)
