@@ -55,7 +55,11 @@ def jpegs():
 
 
 def write_bag(path, kind, odom_child="base"):
-    """1.5 s of odometry (50 Hz), unstamped commands at 0.005 + 0.1 j s for j = 0..5, two cameras at 5 Hz."""
+    """1.5 s of odometry (50 Hz), commands at 0.005 + 0.1 j s for j = 0..5, two cameras at 5 Hz.
+
+    Commands are Twist, received at those times, except in sqlite3 bags: TwistStamped with
+    those stamps, received 30 ms later.
+    """
     ros1 = kind == "ros1"
     ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
     if ros1:  # rosbags' noetic store has no tf2_msgs: register it from its message definition
@@ -106,8 +110,13 @@ def write_bag(path, kind, odom_child="base"):
             twist=M["geometry_msgs/msg/TwistWithCovariance"](twist=twist, covariance=np.zeros(36)))
         events.append((t + 0.001, "/odom", "nav_msgs/msg/Odometry", odom))
     for j in range(6):
+        t = 0.005 + 0.1 * j
         cmd = M["geometry_msgs/msg/Twist"](linear=vec(1.0 + j / 10, 0.02 * j, 0), angular=vec(0, 0, 0.05 * j))
-        events.append((0.005 + 0.1 * j, "/cmd_vel", "geometry_msgs/msg/Twist", cmd))
+        if kind == "sqlite3":  # stamped, and received 30 ms late: the stamp is what counts
+            cmd = M["geometry_msgs/msg/TwistStamped"](header=header(t, "base"), twist=cmd)
+            events.append((t + 0.03, "/cmd_vel", "geometry_msgs/msg/TwistStamped", cmd))
+        else:  # unstamped: the receive time is all there is
+            events.append((t, "/cmd_vel", "geometry_msgs/msg/Twist", cmd))
     for j, (jpeg, rear) in enumerate(zip(jpegs(), pictures(5, 2))):
         t = 0.2 * j + 0.01
         events.append((t + 0.003, "/front/image/compressed", "sensor_msgs/msg/CompressedImage",
