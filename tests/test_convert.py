@@ -16,7 +16,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer as Writer2
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from wvn_plugins.convert import convert
-from wvn_plugins.errors import ConfigError
+from wvn_plugins.errors import ConfigError, RecordingError
 from wvn_plugins.geometry import Pose
 from wvn_plugins.recording import Recording
 
@@ -253,3 +253,10 @@ def test_topics_file_is_validated(tmp_path):
     with pytest.raises(ConfigError) as info:
         convert(tmp_path / "missing.bag", tmp_path / "rec", tmp_path / "t.yaml")
     assert "t.yaml" in str(info.value) and "command_timeout = -1" in str(info.value) and "camras" in str(info.value)
+
+
+def test_a_path_that_is_no_bag(tmp_path):
+    (tmp_path / "notes.bag").write_text("not a bag")
+    for path in (tmp_path / "missing", tmp_path / "notes.bag", tmp_path):
+        with pytest.raises(RecordingError, match="cannot be read as a ROS 1 .bag or ROS 2 bag folder"):
+            convert(path, tmp_path / "rec", TOPICS)
