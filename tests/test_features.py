@@ -1,0 +1,169 @@
+"""The per-frame feature extractor: image checks and conversions, plugin boundary checks, threading."""
+
+import threading
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from wvn_builtins.backbones.multiscale import MultiscaleBackbone
+from wvn_builtins.segmenters.slic import SlicSubsampler
+from wvn_builtins.segmenters.stego_knn import StegoKnnSubsampler
+from wvn_plugins.errors import InputError, PluginError
+from wvn_plugins.features import FeatureExtractor
+from wvn_plugins.interfaces import Backbone, Subsampler
+from wvn_plugins.pooling import segment_means
+from wvn_plugins.types import Features
+
+ASSETS = Path("/work/shared/data/wvn_assets")
+SOURCE = str(ASSETS / "forest_clean.png")
+
+
+@pytest.fixture(scope="module")
+def photo():
+    return cv2.cvtColor(cv2.imread(SOURCE), cv2.COLOR_BGR2RGB)  # 1440 x 1080
+
+
+@pytest.fixture
+def extractor():
+    with FeatureExtractor(MultiscaleBackbone(), SlicSubsampler(), image_size=(224, 224)) as fx:
+        yield fx
+
+
+def test_a_real_frame_gives_resized_image_features_segments_and_timings(extractor, photo):
+    resized, features, segments, timings = extractor(photo, SOURCE)
+    assert resized.shape == (224, 224, 3) and resized.dtype == np.uint8
+    assert features.dense.shape == (18, 56, 56)
+    assert segments.map.shape == (224, 224) and 50 <= segments.count <= 150
+    torch.testing.assert_close(segments.embeddings, segment_means(features.dense, segments.map))
+    assert set(timings) == {"resize", "backbone", "subsampler", "pooling", "total"}
+    assert timings["total"] >= timings["backbone"] > 0
+
+
+def test_a_non_square_image_size_is_height_by_width(photo):
+    with FeatureExtractor(MultiscaleBackbone(), SlicSubsampler(), image_size=(160, 240)) as fx:
+        resized, features, segments, _ = fx(photo)
+    assert resized.shape == (160, 240, 3) and features.dense.shape == (18, 40, 60)
+    assert segments.map.shape == (160, 240)
+
+
+def test_grey_and_rgba_images_are_converted(extractor, photo):
+    grey = cv2.cvtColor(photo, cv2.COLOR_RGB2GRAY)
+    expected = extractor(np.repeat(grey[..., None], 3, axis=2)).features.dense
+    for converted in (grey, grey[..., None]):
+        assert torch.equal(extractor(converted).features.dense, expected)
+    rgba = np.concatenate([photo, np.full(photo.shape[:2] + (1,), 77, np.uint8)], axis=2)
+    assert torch.equal(extractor(rgba).features.dense, extractor(photo).features.dense)
+
+
+@pytest.mark.parametrize("bad, seen", [
+    (np.zeros((32, 32, 3), np.float32), "dtype float32"),
+    (np.zeros((32, 32, 3), np.uint16), "dtype uint16"),
+    (np.zeros((2, 32, 32, 3), np.uint8), "shape 2x32x32x3"),
+    (np.zeros((32, 32, 2), np.uint8), "shape 32x32x2"),
+    (np.zeros((0, 32, 3), np.uint8), "shape 0x32x3"),
+    (np.zeros(5, np.uint8), "shape 5"),
+    ([[1, 2], [3, 4]], "got a list"),
+])
+def test_bad_images_are_input_errors_naming_the_source_and_what_is_expected(extractor, bad, seen):
+    with pytest.raises(InputError) as err:
+        extractor(bad, SOURCE)
+    message = str(err.value)
+    assert f"image '{SOURCE}'" in message and seen in message
+    assert "expected an RGB image as a uint8 array H x W x 3" in message
+
+
+# --- plugin boundary checks -----------------------------------------------------------
+
+
+class Broken(Backbone):
+    """A backbone that returns what `make` gives."""
+
+    name = "broken"
+    dim = 4
+
+    def __init__(self, make):
+        super().__init__()
+        self.make = make
+
+    def extract(self, image):
+        return self.make()
+
+
+@pytest.mark.parametrize("make, complaint", [
+    (lambda: Features(dense=torch.zeros(3, 7, 7), stride=32), r"dense features as a torch.float32 tensor of shape \[3, 7, 7\]"),
+    (lambda: Features(dense=torch.zeros(4, 7, 7, dtype=torch.float64), stride=32), "torch.float64 tensor"),
+    (lambda: Features(dense=torch.zeros(4, 49), stride=32), r"shape \[4, 49\]"),
+    (lambda: Features(dense=torch.full((4, 7, 7), float("nan")), stride=32), "non-finite"),
+    (lambda: Features(dense=torch.zeros(4, 7, 7), stride=0.0), "stride 0.0"),
+    (lambda: Features(dense=torch.zeros(4, 7, 7), stride=32, extras={"codes": torch.zeros(2, 3, 3)}), "extras"),
+    (lambda: torch.zeros(4, 7, 7), "returned a Tensor"),
+])
+def test_a_backbone_breaking_its_contract_is_named(make, complaint, photo):
+    with FeatureExtractor(Broken(make), SlicSubsampler()) as fx, pytest.raises(PluginError) as err:
+        fx(photo)
+    assert "backbone 'broken'" in str(err.value)
+    assert "expected" in str(err.value)
+    assert err.match(complaint)
+
+
+class Fixed(Subsampler):
+    """A subsampler that returns a fixed map (or whatever `labels` is)."""
+
+    name = "fixed"
+    needs_features = False
+
+    def __init__(self, labels):
+        super().__init__()
+        self.labels = labels
+
+    def segment(self, image, features):
+        return self.labels
+
+
+@pytest.mark.parametrize("labels, complaint", [
+    (torch.zeros(100, 100, dtype=torch.int64), r"shape \[100, 100\]"),
+    (torch.zeros(224, 224, dtype=torch.int32), "torch.int32"),
+    (np.zeros((224, 224), np.int64), "returned a ndarray"),
+    (torch.full((224, 224), -2, dtype=torch.int64), "ids from -2"),
+    (torch.full((224, 224), -1, dtype=torch.int64), "ids from -1 to -1"),
+    (torch.arange(224 * 224).view(224, 224) % 3 * 2, r"no pixel has ids \[1, 3\]"),
+])
+def test_a_subsampler_breaking_its_contract_is_named_with_the_expected_shape(labels, complaint, photo):
+    with FeatureExtractor(MultiscaleBackbone(), Fixed(labels)) as fx, pytest.raises(PluginError) as err:
+        fx(photo)
+    message = str(err.value)
+    assert "subsampler 'fixed'" in message and "expected an int64 tensor of shape [224, 224]" in message
+    assert err.match(complaint)
+
+
+# --- threading ------------------------------------------------------------------------
+
+
+class WhereItRuns(Subsampler):
+    name = "where"
+
+    def __init__(self, needs_features):
+        super().__init__()
+        self.needs_features = needs_features
+        self.thread = None
+
+    def segment(self, image, features):
+        self.thread = threading.current_thread()
+        assert (features is None) != self.needs_features
+        return torch.zeros(image.shape[:2], dtype=torch.int64)
+
+
+@pytest.mark.parametrize("needs_features", [False, True])
+def test_a_subsampler_without_features_runs_beside_the_backbone(needs_features, photo):
+    subsampler = WhereItRuns(needs_features)
+    with FeatureExtractor(MultiscaleBackbone(), subsampler) as fx:
+        fx(photo)
+    assert (subsampler.thread is threading.main_thread()) == needs_features
+
+
+def test_a_subsampler_needing_features_gets_them(photo):
+    with FeatureExtractor(MultiscaleBackbone(), StegoKnnSubsampler(StegoKnnSubsampler.Params(k=7))) as fx:
+        assert fx(photo).segments.count == 7

@@ -1,0 +1,113 @@
+"""Inference modes: the fast pixel path equals the naive one; segment painting; output contract."""
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+
+from wvn_builtins.backbones.dino import DinoBackbone
+from wvn_builtins.backbones.multiscale import MultiscaleBackbone
+from wvn_builtins.inference.pixel import PixelInference, squared_norm_upsampled
+from wvn_builtins.inference.segment import SegmentInference
+from wvn_builtins.segmenters.random import RandomSubsampler
+from wvn_builtins.segmenters.slic import SlicSubsampler
+from wvn_plugins.model import TraversabilityModel
+from wvn_plugins.pooling import segment_means
+from wvn_plugins.types import Features, Segments
+
+ASSETS = Path("/work/shared/data/wvn_assets")
+ORIGINAL = (224, 299)  # the WVN camera images: 299 x 224
+
+
+@pytest.fixture(scope="module")
+def image():
+    rgb = cv2.cvtColor(cv2.imread(str(ASSETS / "mountain_bike_trail_raw.png")), cv2.COLOR_BGR2RGB)
+    assert rgb.shape[:2] == ORIGINAL
+    return cv2.resize(rgb, (224, 224), interpolation=cv2.INTER_AREA)
+
+
+@pytest.fixture(scope="module")
+def dino_features(image):
+    return DinoBackbone(DinoBackbone.Params(model="vit_small_patch16_224.dino", weights="none")).extract(image)
+
+
+def model_for(features: Features, hidden=(256, 32)) -> TraversabilityModel:
+    """A random model whose confidence is not saturated on these features."""
+    torch.manual_seed(0)
+    model = TraversabilityModel(features.dim, hidden=hidden).eval()
+    pixels = F.interpolate(features.dense[None], scale_factor=4, mode="bilinear")[0].flatten(1).T
+    with torch.no_grad():
+        loss = model.reconstruction_loss(pixels, model(pixels)[1])
+    model.conf_mu.fill_(float(loss.quantile(0.2)))
+    model.conf_sigma.fill_(float(loss.std()) / 4)
+    return model
+
+
+def segments_of(labels: torch.Tensor, features: Features) -> Segments:
+    return Segments(map=labels, embeddings=segment_means(features.dense, labels))
+
+
+@pytest.mark.parametrize("hidden", [(256, 32), (64, 32, 16)])
+def test_fast_pixel_inference_equals_the_naive_upsample_then_mlp(dino_features, image, hidden):
+    model = model_for(dino_features, hidden)
+    segments = segments_of(SlicSubsampler().segment(image), dino_features)
+    fast = PixelInference().predict(model, dino_features, segments, (224, 224))
+    naive = PixelInference(PixelInference.Params(method="naive")).predict(model, dino_features, segments, (224, 224))
+    assert 0.05 < naive.confidence.mean() < 0.95  # not saturated, so the comparison means something
+    np.testing.assert_allclose(fast.traversability, naive.traversability, atol=1e-5)
+    np.testing.assert_allclose(fast.confidence, naive.confidence, atol=1e-4)
+
+
+def test_fast_pixel_inference_equals_naive_on_multiscale_features_of_a_non_square_image():
+    rgb = cv2.cvtColor(cv2.imread(str(ASSETS / "mpi_outdoor_raw.png")), cv2.COLOR_BGR2RGB)
+    resized = cv2.resize(rgb, (240, 160), interpolation=cv2.INTER_AREA)
+    features = MultiscaleBackbone(MultiscaleBackbone.Params(stride=6)).extract(resized)  # 27 x 40 cells
+    model = model_for(features)
+    segments = segments_of(SlicSubsampler().segment(resized), features)
+    fast = PixelInference().predict(model, features, segments, ORIGINAL)
+    naive = PixelInference(PixelInference.Params(method="naive")).predict(model, features, segments, ORIGINAL)
+    np.testing.assert_allclose(fast.traversability, naive.traversability, atol=1e-5)
+    np.testing.assert_allclose(fast.confidence, naive.confidence, atol=1e-4)
+
+
+def test_squared_norm_of_upsampled_features_from_neighbour_dot_products():
+    f = torch.randn(7, 5, 9)
+    up = F.interpolate(f[None], size=(23, 31), mode="bilinear", align_corners=False)[0]
+    torch.testing.assert_close(squared_norm_upsampled(f, (23, 31)), (up**2).sum(0), atol=1e-5, rtol=1e-5)
+
+
+@pytest.mark.parametrize("mode", [SegmentInference(), PixelInference()], ids=["segment", "pixel"])
+def test_prediction_is_float32_in_unit_range_at_the_original_size(mode, dino_features, image):
+    model = model_for(dino_features)
+    segments = segments_of(SlicSubsampler().segment(image), dino_features)
+    prediction = mode.predict(model, dino_features, segments, ORIGINAL)
+    for values in (prediction.traversability, prediction.confidence):
+        assert values.shape == ORIGINAL and values.dtype == np.float32
+        assert values.min() >= 0 and values.max() <= 1
+
+
+def test_segment_inference_paints_each_segment_with_its_score(dino_features, image):
+    model = model_for(dino_features)
+    labels = SlicSubsampler().segment(image)
+    segments = segments_of(labels, dino_features)
+    prediction = SegmentInference().predict(model, dino_features, segments, (224, 224))
+    trav, conf = model.score(segments.embeddings)
+    np.testing.assert_allclose(prediction.traversability, trav.numpy()[labels.numpy()], atol=1e-6)
+    np.testing.assert_allclose(prediction.confidence, conf.numpy()[labels.numpy()], atol=1e-6)
+
+
+def test_pixels_in_no_segment_take_the_nearest_segments_score(dino_features, image):
+    model = model_for(dino_features)
+    labels = RandomSubsampler().segment(image)
+    segments = segments_of(labels, dino_features)
+    prediction = SegmentInference().predict(model, dino_features, segments, (224, 224))
+    trav = model.score(segments.embeddings)[0].numpy()
+    points = torch.nonzero(labels >= 0).float()
+    for pixel in torch.tensor([[0, 0], [100, 37], [223, 223], [57, 190]]):
+        distance = torch.cdist(pixel[None].float(), points)[0]
+        nearest = points[distance == distance.min()].long()  # ties: any of the nearest will do
+        candidates = trav[labels[nearest[:, 0], nearest[:, 1]].numpy()]
+        assert np.abs(candidates - prediction.traversability[pixel[0], pixel[1]]).min() < 1e-6
