@@ -180,3 +180,5 @@ def test_cli_writes_a_recording_and_refuses_bad_options(tmp_path):
     assert done.returncode == 2 and "size '48by36': expected WIDTHxHEIGHT" in done.stderr
     with pytest.raises(InputError, match="rate a whole multiple of fps"):
         sim.simulate(tmp_path / "rec3", fps=7.0, rate=50.0)
+    with pytest.raises(InputError, match="seed = -1"):
+        sim.simulate(tmp_path / "rec3", seed=-1)

@@ -551,8 +551,9 @@ def simulate(out: str | Path, *, seed: int = 0, duration: float = 60.0, size: tu
     if not (duration > 0 and speed > 0 and fps > 0 and abs(step - round(step)) < 1e-9 and step >= 1):
         raise InputError(f"simulate: duration = {duration}, speed = {speed}, fps = {fps}, rate = {rate}: "
                          "expected duration, speed, fps > 0 and rate a whole multiple of fps")
-    if width < 32 or height < 24 or heldout < 0:
-        raise InputError(f"simulate: size = {width}x{height}, heldout = {heldout}: expected at least 32x24 and heldout >= 0")
+    if width < 32 or height < 24 or heldout < 0 or seed < 0:
+        raise InputError(f"simulate: size = {width}x{height}, heldout = {heldout}, seed = {seed}: expected at least "
+                         "32x24, heldout >= 0 and seed >= 0")
     if rear not in (None, "infer", "train"):
         raise InputError(f"simulate: rear = {rear!r}; expected None, 'infer' or 'train'")
     world = make_world(seed, speed * duration)
