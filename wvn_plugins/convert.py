@@ -127,16 +127,17 @@ def convert(bag: str | Path, out: str | Path, topics: str | Path | dict) -> Conv
         reader.open()
     except (AnyReaderError, OSError, ValueError) as exc:
         raise RecordingError(f"{bag} cannot be read as a ROS 1 .bag or ROS 2 bag folder: {exc}") from None
+    report = ConversionReport(out=Path(out))
     try:
         conns = _connections(reader, spec, label, bag)
-        first = _first_pass(reader, conns, spec)
+        first = _first_pass(reader, conns, spec, report)
         if not first.odometry_child:
             raise ConfigError(f"{label}: odometry = '{spec.odometry}' has no readable messages in {bag}")
         base = spec.base_frame or first.odometry_child
         T_child_base = _chain(first.tf, first.odometry_child, base, "odometry child_frame_id", label, bag)
         cameras = [_camera(name, cam, first, base, label, bag) for name, cam in spec.cameras.items()]
         robot = RobotInfo(spec.robot.footprint_width, spec.robot.footprint_length, spec.robot.base_height)
-        report = ConversionReport(out=Path(out), commands=len(first.command_t), frames={c.name: 0 for c in cameras})
+        report.commands, report.frames = len(first.command_t), {c.name: 0 for c in cameras}
         if not report.commands:
             report.notes.append(f"{spec.command}: no messages, so the command is 0 throughout")
         with RecordingWriter(out, robot=robot, cameras=cameras, extra_columns=("wz", "cmd_wz")) as writer:
@@ -183,7 +184,7 @@ class _FirstPass:
     odometry_child: str = ""
 
 
-def _messages(reader, conns, topics, report: ConversionReport | None = None):
+def _messages(reader, conns, topics, report: ConversionReport):
     """(connection, receive time ns, message) of these topics in bag order; unreadable ones skipped."""
     from rosbags.highlevel import AnyReaderError
 
@@ -191,20 +192,19 @@ def _messages(reader, conns, topics, report: ConversionReport | None = None):
         try:
             yield conn, stamp, reader.deserialize(raw, conn.msgtype)
         except AnyReaderError as exc:
-            if report is not None:
-                report.skip(f"{conn.topic} received at {stamp * 1e-9!r}: cannot deserialise ({exc})")
+            report.skip(f"{conn.topic} received at {stamp * 1e-9!r}: cannot deserialise ({exc})")
 
 
-def _first_pass(reader, conns, spec: Topics) -> _FirstPass:
+def _first_pass(reader, conns, spec: Topics, report: ConversionReport) -> _FirstPass:
+    """The small streams: first camera_info and odometry messages, all of /tf_static and the commands."""
     first = _FirstPass()
-    infos = {cam.camera_info for cam in spec.cameras.values()}
-    topics = [spec.command, spec.odometry, *infos] + ([TF_STATIC] if TF_STATIC in conns else [])
+    for topic in {cam.camera_info for cam in spec.cameras.values()}:  # of these, the first message is enough
+        first.camera_info[topic] = next((msg for _, _, msg in _messages(reader, conns, [topic], report)), None)
+    odometry = next((msg for _, _, msg in _messages(reader, conns, [spec.odometry], report)), None)
+    first.odometry_child = odometry.child_frame_id.strip("/") if odometry is not None else ""
     commands = []
-    for conn, stamp, msg in _messages(reader, conns, topics):
-        topic = conn.topic
-        if (topic in infos and topic in first.camera_info) or (topic == spec.odometry and first.odometry_child):
-            continue  # only the first message counts
-        if topic == TF_STATIC:
+    for conn, stamp, msg in _messages(reader, conns, [spec.command] + [TF_STATIC] * (TF_STATIC in conns), report):
+        if conn.topic == TF_STATIC:
             for tr in msg.transforms:
                 q, p = tr.transform.rotation, tr.transform.translation
                 edge = (tr.header.frame_id.strip("/"), tr.child_frame_id.strip("/"))
@@ -213,14 +213,10 @@ def _first_pass(reader, conns, spec: Topics) -> _FirstPass:
                                                         what=f"{TF_STATIC} {edge[0]} -> {edge[1]}")
                 except InputError as exc:
                     raise RecordingError(str(exc)) from None
-        elif topic == spec.command:
+        else:
             twist = msg.twist if hasattr(msg, "twist") else msg
             t = _stamp(msg.header.stamp) if hasattr(msg, "header") else stamp * 1e-9  # unstamped: receive time
             commands.append((t, twist.linear.x, twist.linear.y, twist.angular.z))
-        elif topic == spec.odometry:
-            first.odometry_child = msg.child_frame_id.strip("/")
-        else:
-            first.camera_info[topic] = msg
     if commands:
         array = np.array(sorted(commands))
         first.command_t, first.command = array[:, 0], array[:, 1:]
