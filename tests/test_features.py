@@ -1,5 +1,6 @@
 """The per-frame feature extractor: image checks and conversions, plugin boundary checks, threading."""
 
+import os
 import threading
 from pathlib import Path
 
@@ -156,12 +157,27 @@ class WhereItRuns(Subsampler):
         return torch.zeros(image.shape[:2], dtype=torch.int64)
 
 
-@pytest.mark.parametrize("needs_features", [False, True])
-def test_a_subsampler_without_features_runs_beside_the_backbone(needs_features, photo):
+@pytest.mark.parametrize("needs_features, parallel, beside", [
+    (False, True, True), (True, True, False), (False, False, False)])
+def test_a_subsampler_without_features_runs_beside_the_backbone(needs_features, parallel, beside, photo):
     subsampler = WhereItRuns(needs_features)
-    with FeatureExtractor(MultiscaleBackbone(), subsampler) as fx:
+    with FeatureExtractor(MultiscaleBackbone(), subsampler, parallel=parallel) as fx:
         fx(photo)
-    assert (subsampler.thread is threading.main_thread()) == needs_features
+    assert (subsampler.thread is not threading.main_thread()) == beside
+
+
+@pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="needs two cores")
+@pytest.mark.parametrize("threads, beside", [(1, True), (os.cpu_count(), False)])
+def test_by_default_it_runs_beside_only_when_torch_leaves_a_core_free(threads, beside, photo):
+    default = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        subsampler = WhereItRuns(False)
+        with FeatureExtractor(MultiscaleBackbone(), subsampler) as fx:
+            fx(photo)
+    finally:
+        torch.set_num_threads(default)
+    assert (subsampler.thread is not threading.main_thread()) == beside
 
 
 def test_a_subsampler_needing_features_gets_them(photo):

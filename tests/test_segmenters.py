@@ -48,7 +48,7 @@ def assert_consecutive_ids(labels, shape):
 
 
 @pytest.mark.parametrize("params, asked", [(dict(), 100), (dict(n_segments=40, compactness=20.0), 40),
-                                           (dict(downscale=2, iterations=5), 100)])
+                                           (dict(downscale=1), 100)])
 def test_slic_gives_about_the_asked_number_of_segments(images, params, asked):
     slic = SlicSubsampler(SlicSubsampler.Params(**params))
     for image in images:
@@ -62,13 +62,15 @@ def test_slic_covers_every_pixel_of_a_non_square_image():
     assert (labels >= 0).all()
 
 
-def test_slic_segments_follow_the_image():
-    """A two-colour image: no superpixel straddles the colour edge."""
+@pytest.mark.parametrize("downscale", [1, 2])
+def test_slic_segments_follow_the_image(downscale):
+    """A two-colour image: no superpixel reaches more than downscale - 1 pixels across the edge."""
     image = np.zeros((224, 224, 3), np.uint8)
     image[:, :101] = (200, 40, 40)
     image[:, 101:] = (40, 160, 60)
-    labels = SlicSubsampler().segment(image).numpy()
-    assert not set(np.unique(labels[:, :101])) & set(np.unique(labels[:, 101:]))
+    labels = SlicSubsampler(SlicSubsampler.Params(downscale=downscale)).segment(image).numpy()
+    margin = downscale - 1
+    assert not set(np.unique(labels[:, :101 - margin])) & set(np.unique(labels[:, 101 + margin:]))
 
 
 # --- stego_knn --------------------------------------------------------------------------

@@ -2,10 +2,15 @@
 
 `FeatureExtractor` checks and converts the image, resizes it to the configured size,
 runs the backbone and the subsampler, checks what each returns (naming the plugin when
-it breaks its contract) and pools one mean embedding per segment. A subsampler that
-does not need the features (SLIC, random) runs in a worker thread beside the backbone:
-torch, OpenCV and scikit-image's SLIC release the GIL, so on two cores its time hides
-behind the backbone's.
+it breaks its contract) and pools one mean embedding per segment.
+
+A subsampler that does not need the features (SLIC, random) can run in a worker thread
+beside the backbone: torch, OpenCV and scikit-image's SLIC release the GIL, so its time
+hides behind the backbone's - if a core is free for it. By default it runs beside a
+backbone on an accelerator, or when torch leaves a CPU core unused (``runtime.threads``
+below the core count). Measured on two cores: beside ViT-S/16 on one torch thread, SLIC
+costs the frame nothing (83 ms vs 112 ms in turn); beside two torch threads, the
+threads fight over the cores and the ViT slows several-fold.
 
 Image conversions: grey (H x W or H x W x 1) becomes RGB by repeating the channel;
 RGBA (H x W x 4) drops the alpha channel. Anything else that is not H x W x 3 uint8
@@ -16,6 +21,7 @@ interpolation when enlarging.
 from __future__ import annotations
 
 import math
+import os
 import time
 from concurrent.futures import ThreadPoolExecutor
 from typing import NamedTuple
@@ -66,14 +72,21 @@ def resize(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
 class FeatureExtractor:
     """The per-frame stage: ``extractor(image, source) -> Extraction``.
 
-    `image_size` is (height, width) as in the config's ``image_size``. Call `close` (or
-    use it as a context manager) to stop the worker thread.
+    `image_size` is (height, width) as in the config's ``image_size``. `parallel`: run a
+    subsampler that needs no features in a worker thread beside the backbone (True),
+    never (False), or when a core is free for it (None, see the module doc). Call `close`
+    (or use the extractor as a context manager) to stop that thread.
     """
 
-    def __init__(self, backbone: Backbone, subsampler: Subsampler, image_size: tuple[int, int] = (224, 224)):
+    def __init__(self, backbone: Backbone, subsampler: Subsampler, image_size: tuple[int, int] = (224, 224),
+                 parallel: bool | None = None):
         self.backbone, self.subsampler = backbone, subsampler
         self.image_size = (int(image_size[0]), int(image_size[1]))
-        self._worker = None if subsampler.needs_features else ThreadPoolExecutor(1, thread_name_prefix="subsampler")
+        if parallel is None:
+            on_cpu = backbone.context.device.type == "cpu"
+            parallel = not on_cpu or torch.get_num_threads() < (os.cpu_count() or 1)
+        beside = parallel and not subsampler.needs_features
+        self._worker = ThreadPoolExecutor(1, thread_name_prefix="subsampler") if beside else None
 
     def __call__(self, image: np.ndarray, source: str = "") -> Extraction:
         start = time.perf_counter()
@@ -87,7 +100,8 @@ class FeatureExtractor:
         else:
             features, timings["backbone"] = _timed(self.backbone.extract, resized)
             self._check_features(features)
-            labels, timings["subsampler"] = _timed(self.subsampler.segment, resized, features)
+            labels, timings["subsampler"] = _timed(
+                self.subsampler.segment, resized, features if self.subsampler.needs_features else None)
         self._check_segments(labels)
         begin = time.perf_counter()
         segments = Segments(map=labels, embeddings=segment_means(features.dense, labels))
