@@ -4,7 +4,14 @@ What a plugin author needs is importable from here: `hookimpl`, the slot base cl
 and `Params`. Names are resolved lazily so that ``wvn --help`` does not import torch.
 """
 
+import os
 from importlib import import_module
+
+# OpenMP threads that spin while waiting steal the cores that the other pipeline stages
+# (a subsampler thread, the learning process) need: measured 15x slower ViT frames on
+# a loaded 2-core machine. Passive waiting costs nothing measurable when idle. Only
+# effective when set before torch is first imported; a user's own setting wins.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 __version__ = "0.1.0"
 

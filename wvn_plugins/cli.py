@@ -12,7 +12,6 @@ import argparse
 import json
 import os
 import sys
-import textwrap
 
 from .errors import WvnError
 
@@ -29,8 +28,7 @@ def main(argv: list[str] | None = None) -> int:
     except WvnError as exc:
         if debug:
             raise
-        print(textwrap.fill(f"wvn: error: {exc}", width=100, break_long_words=False, break_on_hyphens=False),
-              file=sys.stderr)
+        print(f"wvn: error: {exc}", file=sys.stderr)  # one paragraph; the terminal wraps it
         return 2
     except KeyboardInterrupt:
         print("wvn: interrupted", file=sys.stderr)
@@ -63,6 +61,36 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("config", help="a YAML file or a preset name")
         add_overrides(p)
         p.set_defaults(func=func)
+    p = sub.add_parser("run", help="replay a recording: learn online, write model.pt, metrics and pictures",
+                       description="Replay a recording (SPEC section 5) on a simulated clock: the pipeline "
+                       "learns online as it would on the robot. Writes OUT/model.pt, metrics.json, "
+                       "learning_curves.png, overlays/ and a resumable checkpoint.pt.")
+    p.add_argument("config", nargs="?", help="a YAML file or a preset name (not with --resume)")
+    p.add_argument("--recording", help="the recording folder to replay")
+    p.add_argument("--out", help="output folder (created)")
+    p.add_argument("--resume", metavar="OUT", help="continue the run whose checkpoint is in OUT")
+    p.add_argument("--stop-at", type=float, metavar="T", help="stop at recording time T (resumable later)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_overrides(p)
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("predict", help="run a trained model on a folder of images",
+                       description="Writes <stem>_trav.png and <stem>_conf.png per image (SPEC section 6) "
+                       "with the backbone, subsampler, inference mode and threshold saved in the model.")
+    p.add_argument("--model", required=True, help="a model.pt written by `wvn run`")
+    p.add_argument("--images", required=True, help="folder of PNG/JPEG images")
+    p.add_argument("--out", required=True, help="output folder (created)")
+    p.add_argument("--labels", help="folder of label PNGs with the same stems: also report AUROC and accuracy")
+    p.add_argument("--overlays", action="store_true", help="also write <stem>_overlay.png pictures")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_predict)
+
+    recording = sub.add_parser("recording", help="inspect recordings")
+    recording_sub = recording.add_subparsers(title="recording commands", metavar="ACTION", required=True)
+    p = recording_sub.add_parser("check", help="validate a recording folder strictly and summarise it")
+    p.add_argument("folder")
+    p.set_defaults(func=cmd_recording_check)
+
     p = sub.add_parser("sim", help="write a simulated demonstration recording with ground-truth labels")
     p.add_argument("out", help="new output folder (docs/recordings.md)")
     p.add_argument("--seed", type=int, default=0, help="world layout, drive noise and sensor noise")
@@ -156,6 +184,59 @@ def cmd_config_check(args) -> int:
     config = load_config(args.config, args.overrides)
     print(f"{args.config}: ok (backbone={config.backbone.name}, subsampler={config.subsampler.name}, "
           f"score={config.score.name}, inference={config.inference.name})")
+    return 0
+
+
+def cmd_run(args) -> int:
+    from pathlib import Path
+
+    from .config import load_config
+    from .errors import ConfigError
+    from .replay import resume_replay, run_replay, summary
+
+    if args.resume:
+        if args.config or args.recording or args.overrides:
+            raise ConfigError("--resume OUT continues with the config and recording saved in OUT; "
+                              "give no CONFIG, --recording or --set with it")
+        out = Path(args.resume)
+        metrics = resume_replay(out, progress=not args.quiet, stop_at=args.stop_at)
+    else:
+        missing = [name for name, value in (("CONFIG", args.config), ("--recording", args.recording),
+                                            ("--out", args.out)) if not value]
+        if missing:
+            raise ConfigError(f"wvn run needs {', '.join(missing)}: wvn run CONFIG --recording DIR --out OUT "
+                              "(or wvn run --resume OUT)")
+        config = load_config(args.config, args.overrides)
+        out = Path(args.out)
+        metrics = run_replay(config, args.recording, out, progress=not args.quiet, stop_at=args.stop_at)
+    print(summary(metrics, out))
+    return 130 if metrics.get("interrupted") and args.stop_at is None else 0
+
+
+def cmd_predict(args) -> int:
+    from .predict import predict_folder
+
+    result = predict_folder(args.model, args.images, args.out, labels=args.labels, overlays=args.overlays,
+                            progress=not args.quiet)
+    line = f"{result['images']} images -> {args.out} at {result['frames_per_s']:.1f} images/s; threshold " \
+           f"{result['threshold']:.3f}"
+    if result["auroc"] is not None:
+        line += f"; AUROC {result['auroc']:.3f}, accuracy at threshold {result['accuracy']:.3f}"
+    print(line)
+    for problem in result["failed"]:
+        print(f"skipped: {problem}", file=sys.stderr)
+    return 0
+
+
+def cmd_recording_check(args) -> int:
+    from .recording import Recording
+
+    rec = Recording(args.folder)
+    t0, t1 = rec.time_span()
+    cams = ", ".join(f"{name} ({c.width}x{c.height}, {rec.frame_count(name)} frames"
+                     f"{', labels' if rec.has_labels(name) else ''}"
+                     f"{'' if c.use_for_training else ', inference only'})" for name, c in rec.cameras.items())
+    print(f"{args.folder}: ok; {t1 - t0:.1f} s, {rec.state_count} states; cameras: {cams}")
     return 0
 
 

@@ -89,12 +89,18 @@ class RuntimeConfig(Section):
     device: str = Field("auto", description="'auto' (CUDA when available), 'cpu', 'cuda', 'cuda:N' or 'mps'")
     threads: int | None = Field(None, ge=1, description="torch threads; null: torch's default")
     infer_every: int = Field(1, ge=1, description="run inference on every k-th frame")
+    max_frame_rate: float | None = Field(
+        None, gt=0, description="replay: frames the feature process takes per recording second (null: all)"
+    )
     weight_sync_period: float = Field(5.0, gt=0, description="seconds between weight hand-overs to inference")
     checkpoint_period: float = Field(60.0, gt=0, description="wall-clock seconds between mission checkpoints")
     on_plugin_error: Literal["skip", "stop"] = Field(
         "skip", description="a plugin raising on a frame: 'skip' the frame (counted) or 'stop' the run"
     )
     overlays: int = Field(6, ge=0, description="number of frames written as overlay pictures")
+    eval_period: float = Field(
+        1.0, gt=0, description="with labels: score a frame against its label every this many recording seconds"
+    )
 
     @field_validator("device")
     @classmethod

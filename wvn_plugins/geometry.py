@@ -203,3 +203,61 @@ class PinholeCamera:
         if len(clipped) < 3:
             return None
         return (clipped @ self.K.T)[:, :2] / clipped[:, 2:3]
+
+
+def interpolate_pose(a: Pose, b: Pose, w: float) -> Pose:
+    """The pose a fraction `w` in [0, 1] of the way from `a` to `b` (linear position, slerp rotation)."""
+    relative = Rotation.from_matrix(a.rotation.T @ b.rotation).as_rotvec()
+    m = np.eye(4)
+    m[:3, :3] = a.rotation @ Rotation.from_rotvec(w * relative).as_matrix()
+    m[:3, 3] = (1 - w) * a.translation + w * b.translation
+    return Pose(m)
+
+
+class PoseTrack:
+    """Recent base poses by time, to give each camera frame the pose at its own instant.
+
+    Odometry is much faster than cameras, so a frame's pose is interpolated between the
+    two odometry samples around it. A frame in a gap longer than `max_gap` seconds gets
+    no pose (the caller skips it): extrapolating over a gap would place it anywhere.
+    """
+
+    def __init__(self, max_gap: float = 0.5, keep: float = 5.0):
+        self.max_gap = max_gap
+        self.keep = keep  # seconds of history kept
+        self.times: list[float] = []
+        self.poses: list[Pose] = []
+
+    def add(self, t: float, pose: Pose) -> None:
+        self.times.append(t)
+        self.poses.append(pose)
+        if self.times[0] < t - self.keep and len(self.times) > 2:
+            cut = int(np.searchsorted(self.times, t - self.keep))
+            del self.times[: max(0, min(cut, len(self.times) - 2))]
+            del self.poses[: max(0, min(cut, len(self.poses) - 2))]
+
+    @property
+    def latest(self) -> float | None:
+        return self.times[-1] if self.times else None
+
+    def at(self, t: float) -> Pose | None:
+        """The pose at time t, or None if t is not between two samples at most `max_gap` apart."""
+        i = int(np.searchsorted(self.times, t))
+        if i < len(self.times) and self.times[i] == t:
+            return self.poses[i]
+        if i == 0 or i == len(self.times):
+            return None
+        t0, t1 = self.times[i - 1], self.times[i]
+        if t1 - t0 > self.max_gap:
+            return None
+        return interpolate_pose(self.poses[i - 1], self.poses[i], (t - t0) / (t1 - t0))
+
+    def state_dict(self) -> dict:
+        import torch  # checkpoints hold tensors, never numpy arrays (weights_only loading)
+
+        matrices = np.stack([p.matrix for p in self.poses]) if self.poses else np.zeros((0, 4, 4))
+        return {"times": list(self.times), "poses": torch.from_numpy(matrices)}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.times = [float(t) for t in state["times"]]
+        self.poses = [Pose(m) for m in state["poses"].numpy()]

@@ -56,6 +56,13 @@ class Plugin:
         self.params = params if params is not None else type(self).Params()
         self.context = context if context is not None else Context()
 
+    def state_dict(self) -> dict:
+        """State that must survive a checkpoint (filter state, random generators); plain data and tensors."""
+        return {}
+
+    def load_state_dict(self, state: dict) -> None:
+        pass
+
     @classmethod
     def summary(cls) -> str:
         """The first line of the class docstring: shown by ``wvn plugins``."""
@@ -101,13 +108,6 @@ class Score(Plugin):
 
     def flush(self) -> list[ScoredState]:
         return []
-
-    def state_dict(self) -> dict:
-        """Filter state to checkpoint (plain numbers and lists only)."""
-        return {}
-
-    def load_state_dict(self, state: dict) -> None:
-        pass
 
 
 class InferenceMode(Plugin):

@@ -31,6 +31,7 @@ from .types import CameraInfo, Frame, RobotState
 
 VERSION = 1
 STATE_COLUMNS = ("t", "x", "y", "z", "qx", "qy", "qz", "qw", "vx", "vy", "cmd_vx", "cmd_vy")
+VELOCITY_COLUMNS = {"vx", "vy", "cmd_vx", "cmd_vy"}
 INDEX_COLUMNS = ("t", "file")
 IMAGE_SUFFIXES = {"PNG": ".png", "JPEG": ".jpg"}
 LABEL_TRAVERSABLE, LABEL_UNTRAVERSABLE, LABEL_IGNORE = 255, 0, 127
@@ -61,8 +62,13 @@ class _Index:
 class Recording:
     """A recording folder, validated on open and streamed on demand."""
 
-    def __init__(self, path: str | Path):
+    def __init__(self, path: str | Path, *, lenient: bool = False):
+        """`lenient`: a bad index row or states.csv row is recorded in `problems` and skipped
+        instead of failing the open, and non-finite velocities pass through (the score
+        skips and counts them). For long runs that must use what can be used."""
         self.path = Path(path)
+        self.lenient = lenient
+        self.problems: list[RecordingError] = []
         meta_path = self.path / "recording.yaml"
         if not _is(self.path, "dir"):
             raise RecordingError(f"recording '{self.path}' is not a folder; expected a folder holding recording.yaml")
@@ -95,17 +101,27 @@ class Recording:
         self._states_path = self.path / "states.csv"
         if not _is(self._states_path, "file"):
             raise RecordingError(f"{self._states_path} is missing; expected columns {','.join(STATE_COLUMNS)}")
-        self.state_count = sum(1 for _ in self._state_rows())  # validates every row
+        self._state_span = [math.inf, -math.inf]
+        self.state_count = 0
+        for _, values, _ in self._state_rows(report=True):  # validates every row
+            self.state_count += 1
+            self._state_span = [min(self._state_span[0], values[0]), max(self._state_span[1], values[0])]
+
+    def time_span(self) -> tuple[float, float]:
+        """First and last time of any state or frame."""
+        times = [t for index in self._images.values() for t in index.times[[0, -1]].tolist() if len(index.times)]
+        times += [t for t in self._state_span if math.isfinite(t)]
+        return (min(times), max(times)) if times else (0.0, 0.0)
 
     # --- streams --------------------------------------------------------------------
 
     def states(self) -> Iterator[RobotState]:
         """Every row of states.csv in time order."""
-        for line, values, extra in self._state_rows():
+        for line, values, extra in self._state_rows(report=False):
             try:
                 pose = Pose.from_xyz_quat(values[1:4], values[4:8], what=f"{self._states_path} line {line}")
             except InputError as exc:
-                raise RecordingError(str(exc)) from None
+                raise RecordingError(str(exc)) from None  # _state_rows already checked it
             yield RobotState(t=values[0], T_world_base=pose, v=(values[8], values[9]),
                              cmd=(values[10], values[11]), extra=extra)
 
@@ -115,26 +131,38 @@ class Recording:
         A file that does not decode raises `RecordingError`, or, given `on_error`, is handed
         to it and skipped.
         """
-        index = self._images[self._camera_name(camera)]
-        info = self.cameras[camera]
-        for t, file, line in zip(index.times, index.files, index.lines):
-            image = _imread(file, cv2.IMREAD_COLOR)
-            if image is None or image.shape[:2] != (info.height, info.width):
-                got = "does not decode" if image is None else f"decodes to {image.shape[1]}x{image.shape[0]}"
-                error = RecordingError(
-                    f"{file} (named by {index.path} line {line}) {got}; expected a PNG or JPEG image of "
-                    f"{info.width}x{info.height}"
-                )
-                if on_error is None:
-                    raise error
-                on_error(error)
-                continue
-            yield Frame(camera=camera, t=float(t), image=cv2.cvtColor(image, cv2.COLOR_BGR2RGB), source=str(file))
+        for ref in self._frame_refs(self._camera_name(camera)):
+            frame = self._decode(ref, on_error)
+            if frame is not None:
+                yield frame
 
-    def events(self, on_error: Callable[[RecordingError], None] | None = None) -> Iterator[RobotState | Frame]:
-        """All states and the frames of all cameras merged by time; at equal times states come first."""
-        streams = [self.states()] + [self.frames(name, on_error) for name in self.cameras]
-        return heapq.merge(*streams, key=lambda event: event.t)
+    def events(self, on_error: Callable[[RecordingError], None] | None = None, start: int = 0) -> EventStream:
+        """All states and the frames of all cameras merged by time; at equal times states come first.
+
+        `start` skips that many merged events without decoding their images; the stream's
+        `position` says how many it has consumed, so a checkpoint can resume exactly there.
+        """
+        merged = heapq.merge(self.states(), *(self._frame_refs(name) for name in self.cameras), key=lambda e: e.t)
+        return EventStream(self, merged, on_error, start)
+
+    def _frame_refs(self, camera: str) -> Iterator[_FrameRef]:
+        index = self._images[camera]
+        for t, file, line in zip(index.times.tolist(), index.files, index.lines):
+            yield _FrameRef(t, camera, file, f"{index.path} line {line}")
+
+    def _decode(self, ref: _FrameRef, on_error) -> Frame | None:
+        info = self.cameras[ref.camera]
+        image = _imread(ref.file, cv2.IMREAD_COLOR)
+        if image is None or image.shape[:2] != (info.height, info.width):
+            got = "does not decode" if image is None else f"decodes to {image.shape[1]}x{image.shape[0]}"
+            error = RecordingError(
+                f"{ref.file} (named by {ref.where}) {got}; expected a PNG or JPEG image of {info.width}x{info.height}"
+            )
+            if on_error is None:
+                raise error
+            on_error(error)
+            return None
+        return Frame(camera=ref.camera, t=ref.t, image=cv2.cvtColor(image, cv2.COLOR_BGR2RGB), source=str(ref.file))
 
     def frame_count(self, camera: str) -> int:
         return len(self._images[self._camera_name(camera)].times)
@@ -175,16 +203,22 @@ class Recording:
             )
         times, files, lines = [], [], []
         for line, row in _csv_rows(path, INDEX_COLUMNS):
-            t = _number(row["t"], f"{path} line {line}: column 't'")
-            if times and t < times[-1]:
-                raise RecordingError(
-                    f"{path} line {line}: t = {t!r} is earlier than the previous row's t = {times[-1]!r}; "
-                    "expected rows in time order"
-                )
-            file = folder / row["file"]
-            if not row["file"] or not _is(file, "file"):
-                raise RecordingError(f"{path} line {line}: file '{row['file']}' does not exist in {folder}")
-            _check_header(file, camera, label=kind == "labels", where=f"{path} line {line}")
+            try:
+                t = _number(row["t"], f"{path} line {line}: column 't'")
+                if times and t < times[-1]:
+                    raise RecordingError(
+                        f"{path} line {line}: t = {t!r} is earlier than the previous row's t = {times[-1]!r}; "
+                        "expected rows in time order"
+                    )
+                file = folder / row["file"]
+                if not row["file"] or not _is(file, "file"):
+                    raise RecordingError(f"{path} line {line}: file '{row['file']}' does not exist in {folder}")
+                _check_header(file, camera, label=kind == "labels", where=f"{path} line {line}")
+            except RecordingError as exc:
+                if not self.lenient:
+                    raise
+                self.problems.append(exc)
+                continue
             times.append(t)
             files.append(file)
             lines.append(line)
@@ -198,25 +232,72 @@ class Recording:
                     f"{self._images[camera].path}; expected each label to belong to a frame"
                 )
 
-    def _state_rows(self) -> Iterator[tuple[int, list[float], dict[str, float]]]:
-        """(line, the 12 SPEC values, extra columns) per row, each cell checked."""
+    def _state_rows(self, report: bool) -> Iterator[tuple[int, list[float], dict[str, float]]]:
+        """(line, the 12 SPEC values, extra columns) per row, each cell checked.
+
+        Lenient: a bad row is skipped (and, with `report`, recorded in `problems`); time
+        going backwards and non-finite velocities pass, for the runtime to count.
+        """
         path, last = self._states_path, -math.inf
-        reader = _csv_rows(path, STATE_COLUMNS)
-        for line, row in reader:
-            values = [_number(row[c], f"{path} line {line}: column '{c}'") for c in STATE_COLUMNS]
-            extra = {c: _number(v, f"{path} line {line}: column '{c}'") for c, v in row.items() if c not in STATE_COLUMNS}
-            if values[0] < last:
-                raise RecordingError(
-                    f"{path} line {line}: t = {values[0]!r} is earlier than the previous row's t = {last!r}; "
-                    "expected rows in time order"
-                )
-            if math.hypot(*values[4:8]) < 1e-9:
-                raise RecordingError(
-                    f"{path} line {line}: quaternion (qx, qy, qz, qw) = {values[4:8]} has zero norm; "
-                    "expected a rotation, e.g. 0,0,0,1 for none"
-                )
+        for line, row in _csv_rows(path, STATE_COLUMNS):
+            try:
+                values = [_number(row[c], f"{path} line {line}: column '{c}'",
+                                  finite=not (self.lenient and c in VELOCITY_COLUMNS)) for c in STATE_COLUMNS]
+                extra = {c: _number(v, f"{path} line {line}: column '{c}'", finite=not self.lenient)
+                         for c, v in row.items() if c not in STATE_COLUMNS}
+                if values[0] < last and not self.lenient:
+                    raise RecordingError(
+                        f"{path} line {line}: t = {values[0]!r} is earlier than the previous row's t = {last!r}; "
+                        "expected rows in time order"
+                    )
+                if math.hypot(*values[4:8]) < 1e-9:
+                    raise RecordingError(
+                        f"{path} line {line}: quaternion (qx, qy, qz, qw) = {values[4:8]} has zero norm; "
+                        "expected a rotation, e.g. 0,0,0,1 for none"
+                    )
+            except RecordingError as exc:
+                if not self.lenient:
+                    raise
+                if report:
+                    self.problems.append(exc)
+                continue
             last = values[0]
             yield line, values, extra
+
+
+@dataclass(frozen=True)
+class _FrameRef:
+    """A frame before its image is decoded."""
+
+    t: float
+    camera: str
+    file: Path
+    where: str
+
+
+class EventStream:
+    """Iterator over a recording's merged events that counts what it has consumed."""
+
+    def __init__(self, recording: Recording, merged, on_error, start: int):
+        self._recording, self._merged, self._on_error = recording, merged, on_error
+        self.position = 0
+        for _ in range(start):  # skip without decoding images
+            if next(self._merged, None) is None:
+                break
+            self.position += 1
+
+    def __iter__(self) -> EventStream:
+        return self
+
+    def __next__(self) -> RobotState | Frame:
+        while True:
+            item = next(self._merged)
+            self.position += 1
+            if not isinstance(item, _FrameRef):
+                return item
+            frame = self._recording._decode(item, self._on_error)
+            if frame is not None:
+                return frame
 
 
 def _is(path: Path, kind: str) -> bool:
@@ -335,12 +416,12 @@ def _csv_rows(path: Path, required: Sequence[str]) -> Iterator[tuple[int, dict[s
             raise RecordingError(f"{path} line {reader.line_num}: not readable as CSV: {exc}") from None
 
 
-def _number(text: str, where: str) -> float:
+def _number(text: str, where: str, finite: bool = True) -> float:
     try:
         value = float(text)
     except ValueError:
-        value = math.nan
-    if not math.isfinite(value):
+        raise RecordingError(f"{where} = {text!r}; expected a finite number") from None
+    if finite and not math.isfinite(value):
         raise RecordingError(f"{where} = {text!r}; expected a finite number")
     return value
 

@@ -70,7 +70,7 @@ def save_learning_curves(path: Path, metrics: dict) -> None:
         ax.plot(t, steps["threshold"], "tab:purple", lw=0.8)
     ax.set(title="traversability threshold (self-chosen)", xlabel="recording time [s]", ylim=(0, 1))
     ax = axes[1, 0]
-    graph = metrics.get("mission", {})
+    graph = metrics.get("mission", {}).get("curve", {})
     if graph.get("t"):
         ax.plot(graph["t"], graph["nodes"], label="mission nodes")
         ax.plot(graph["t"], graph["valid_nodes"], label="valid nodes")

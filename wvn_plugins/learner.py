@@ -1,0 +1,122 @@
+"""The online learning process (paper Fig. 2, right half), shared by both runtimes.
+
+States go in and become scores, footprints and, reprojected into the mission graph,
+per-segment labels; extracted frames go in and become mission nodes; the trainer steps
+at `train_rate` per second of the stream's own clock; model weights come out. It never
+touches images beyond what a frame hands it and never runs the backbone.
+"""
+
+from __future__ import annotations
+
+from collections import Counter, defaultdict
+from dataclasses import asdict
+
+import torch
+
+from .config import Config
+from .interfaces import Score
+from .learning import StepResult, Trainer
+from .mission import MissionGraph
+from .recording import RobotInfo
+from .supervision import SupervisionGraph
+from .types import CameraInfo, RobotState, Segments
+from .geometry import Pose
+
+CURVE_KEYS = ("step", "t", "loss_total", "loss_trav", "loss_reco", "threshold")
+
+
+class Learner:
+    def __init__(self, config: Config, robot: RobotInfo, cameras: dict[str, CameraInfo], dim: int,
+                 score: Score, device: torch.device = torch.device("cpu")):
+        self.config = config
+        self.robot = robot
+        self.cameras = cameras
+        self.score = score
+        self.supervision = SupervisionGraph(config.supervision, robot.footprint_width, robot.base_height)
+        self.mission = MissionGraph(config.mission)
+        self.trainer = Trainer(dim, config.learning, device)
+        self.period = 1.0 / config.learning.train_rate
+        self.next_step: float | None = None  # stream time of the next training step
+        self.last_state_t: float | None = None
+        self.skipped: Counter[str] = Counter()
+        self.curves: dict[str, list] = defaultdict(list)  # per training step
+        self.threshold_kept = 0  # steps that kept the previous threshold (one-class batch)
+
+    @property
+    def model(self):
+        return self.trainer.model
+
+    def add_state(self, state: RobotState) -> int:
+        """Score a state and reproject the footprints it completes; returns the footprints added."""
+        if self.last_state_t is not None and state.t < self.last_state_t:
+            self.skipped["state_time_backwards"] += 1  # e.g. a clock reset: the score needs time order
+            return 0
+        self.last_state_t = state.t
+        footprints = 0
+        for scored in self.score.update(state):
+            for footprint in self.supervision.add(scored):
+                self.mission.reproject(footprint)
+                footprints += 1
+        return footprints
+
+    def add_frame(self, t: float, camera: str, T_world_base: Pose, image, segments: Segments) -> bool:
+        """Offer an extracted frame to the mission graph; True when it became a node."""
+        info = self.cameras[camera]
+        if not info.use_for_training:
+            return False
+        node = self.mission.add(t, info, T_world_base, image, segments, track=self.supervision.footprints)
+        return node is not None
+
+    def train_until(self, t: float) -> list[StepResult]:
+        """Run the training steps due up to stream time t (train_rate per second)."""
+        if self.next_step is None:
+            self.next_step = t
+        results = []
+        while self.next_step <= t:
+            result = self.trainer.step(self.mission.valid_nodes(), self.next_step)
+            self.next_step += self.period
+            if result is None:
+                continue
+            results.append(result)
+            for key in CURVE_KEYS:
+                self.curves[key].append(getattr(result, key))
+            self.threshold_kept += bool(result.threshold_kept)
+        return results
+
+    def finish(self) -> None:
+        """End of stream: score what the score still holds back."""
+        for scored in self.score.flush():
+            for footprint in self.supervision.add(scored):
+                self.mission.reproject(footprint)
+
+    # --- checkpoints --------------------------------------------------------------------
+
+    def state_dict(self) -> dict:
+        return {
+            "score": self.score.state_dict(),
+            "supervision": self.supervision.state_dict(),
+            "mission": self.mission.state_dict(),
+            "trainer": self.trainer.state_dict(),
+            "next_step": self.next_step,
+            "last_state_t": self.last_state_t,
+            "skipped": dict(self.skipped),
+            "curves": {k: list(v) for k, v in self.curves.items()},
+            "threshold_kept": self.threshold_kept,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        cfg = self.config
+        self.score.load_state_dict(state["score"])
+        self.supervision = SupervisionGraph.from_state_dict(
+            state["supervision"], cfg.supervision, self.robot.footprint_width, self.robot.base_height)
+        self.mission = MissionGraph.from_state_dict(state["mission"], cfg.mission)
+        self.trainer.load_state_dict(state["trainer"])
+        self.next_step = state["next_step"]
+        self.last_state_t = state["last_state_t"]
+        self.skipped = Counter(state["skipped"])
+        self.curves = defaultdict(list, {k: list(v) for k, v in state["curves"].items()})
+        self.threshold_kept = int(state["threshold_kept"])
+
+
+def step_summary(result: StepResult) -> dict:
+    return {k: v for k, v in asdict(result).items()}

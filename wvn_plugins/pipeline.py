@@ -1,0 +1,94 @@
+"""Building the stages of a validated config, and running one frame through them.
+
+`build_pipeline` is the only place plugins are constructed: by registered name, from
+the config, never from an import path. Both runtimes and `wvn predict` use it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from .config import Config
+from .errors import ConfigError, PluginError, WvnError
+from .features import Extraction, FeatureExtractor
+from .interfaces import Backbone, Context, InferenceMode, Score, Subsampler
+from .model import TraversabilityModel
+from .plugins import PluginRegistry, get_registry
+from .types import Prediction
+
+
+def resolve_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    device = torch.device(name)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ConfigError(f"runtime.device = '{name}' but CUDA is not available here; use 'auto' or 'cpu'")
+    if device.type == "mps" and not torch.backends.mps.is_available():
+        raise ConfigError(f"runtime.device = '{name}' but MPS is not available here; use 'auto' or 'cpu'")
+    return device
+
+
+@dataclass
+class Pipeline:
+    """The per-frame stages of one config: feature extraction and inference."""
+
+    config: Config
+    device: torch.device
+    backbone: Backbone
+    subsampler: Subsampler
+    inference: InferenceMode
+    extractor: FeatureExtractor
+    registry: PluginRegistry
+
+    def new_score(self) -> Score:
+        return build_plugin(self.registry, "score", self.config, self.device)
+
+    def predict(self, model: TraversabilityModel, extraction: Extraction, size: tuple[int, int]) -> Prediction:
+        """Inference on an extracted frame; the result is checked at the plugin's boundary."""
+        with torch.inference_mode():
+            prediction = self.inference.predict(model, extraction.features, extraction.segments, size)
+        _check_prediction(self.inference.name, prediction, size)
+        return prediction
+
+    def close(self) -> None:
+        self.extractor.close()
+
+
+def build_pipeline(config: Config, registry: PluginRegistry | None = None) -> Pipeline:
+    registry = registry or get_registry()
+    device = resolve_device(config.runtime.device)
+    if config.runtime.threads:
+        torch.set_num_threads(config.runtime.threads)
+    backbone = build_plugin(registry, "backbone", config, device)
+    subsampler = build_plugin(registry, "subsampler", config, device)
+    inference = build_plugin(registry, "inference", config, device)
+    extractor = FeatureExtractor(backbone, subsampler, tuple(config.image_size))
+    return Pipeline(config, device, backbone, subsampler, inference, extractor, registry)
+
+
+def build_plugin(registry: PluginRegistry, slot: str, config: Config, device: torch.device):
+    entry = getattr(config, slot)
+    info = registry.get(slot, entry.name)
+    try:
+        return info.build(entry.params, Context(device=device, seed=config.learning.seed))
+    except WvnError:
+        raise
+    except Exception as exc:  # a plugin's own bug: name it and its distribution
+        raise PluginError(
+            f"{slot} '{entry.name}' (distribution '{info.distribution}' {info.version}) failed to start: "
+            f"{type(exc).__name__}: {exc}"
+        ) from exc
+
+
+def _check_prediction(name: str, prediction: object, size: tuple[int, int]) -> None:
+    expected = f"a Prediction with float32 traversability and confidence arrays of shape {list(size)} in [0, 1]"
+    if not isinstance(prediction, Prediction):
+        raise PluginError(f"inference '{name}' returned a {type(prediction).__name__}; expected {expected}")
+    for field in ("traversability", "confidence"):
+        array = getattr(prediction, field)
+        shape = list(getattr(array, "shape", ()))
+        if shape != list(size) or getattr(array, "dtype", None) != "float32":
+            raise PluginError(f"inference '{name}' returned {field} of shape {shape} and dtype "
+                              f"{getattr(array, 'dtype', type(array).__name__)}; expected {expected}")

@@ -1,0 +1,104 @@
+"""`wvn predict`: a trained model on a folder of images (SPEC section 6).
+
+The model file carries the config it was trained with, so the same backbone,
+subsampler, inference mode and threshold are used. For every image ``<stem>.png|jpg``
+it writes ``<stem>_trav.png`` and ``<stem>_conf.png`` (8-bit, input size, 0..255 for
+0..1). With a labels folder (same stems, SPEC label values) it also scores the
+predictions: AUROC over all labelled pixels and accuracy at the model's threshold.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+from tqdm import tqdm
+
+from . import checkpoint, report
+from .config import Config, validate
+from .errors import RecordingError, WvnError
+from .evaluate import LabelScore
+from .model import TraversabilityModel
+from .pipeline import build_pipeline
+from .plugins import get_registry
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
+
+
+def load_model(path: str | Path) -> tuple[Config, TraversabilityModel, dict]:
+    payload = checkpoint.load(Path(path), "wvn-model")
+    config = validate(payload["config"], f"config saved in {path}", get_registry())
+    spec = payload["model"]["describe"]
+    model = TraversabilityModel(spec["dim"], spec["hidden"], spec["confidence"], spec["k_sigma"])
+    model.load_state_dict(payload["model"]["state_dict"])
+    return config, model.eval(), payload
+
+
+def predict_folder(model_path: str | Path, images: str | Path, out: str | Path, labels: str | Path | None = None,
+                   overlays: bool = False, progress: bool = True) -> dict:
+    images, out = Path(images), Path(out)
+    files = sorted(p for p in images.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES) if images.is_dir() else []
+    if not files:
+        raise RecordingError(f"--images '{images}' holds no PNG or JPEG images; expected a folder of <stem>.png/.jpg")
+    config, model, payload = load_model(model_path)
+    checkpoint.check_writable(out)
+    pipeline = build_pipeline(config)
+    model = model.to(pipeline.device)
+    threshold = float(model.threshold)
+    score = LabelScore()
+    failed, started = [], time.monotonic()
+    try:
+        for file in tqdm(files, desc="predict", unit="image", disable=not progress, leave=False):
+            image = cv2.imread(str(file), cv2.IMREAD_COLOR)
+            if image is None:
+                failed.append(f"{file}: does not decode as an image")
+                continue
+            image = cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+            try:
+                extraction = pipeline.extractor(image, str(file))
+                prediction = pipeline.predict(model, extraction, image.shape[:2])
+            except WvnError as exc:
+                failed.append(str(exc))
+                continue
+            _write_png(out / f"{file.stem}_trav.png", prediction.traversability)
+            _write_png(out / f"{file.stem}_conf.png", prediction.confidence)
+            label = _label(Path(labels), file.stem, image.shape[:2]) if labels else None
+            if label is not None:
+                score.add(prediction.traversability, label)
+            if overlays:
+                report.save_overlay(out / f"{file.stem}_overlay.png", image, prediction.traversability,
+                                    prediction.confidence, threshold, title=file.name, label=label)
+    finally:
+        pipeline.close()
+    done = len(files) - len(failed)
+    elapsed = time.monotonic() - started
+    result = {
+        "model": str(model_path), "images": done, "failed": failed, "threshold": threshold,
+        "frames_per_s": done / elapsed if elapsed > 0 else None,
+        "auroc": score.auroc() if labels else None,
+        "accuracy": score.accuracy(threshold) if labels else None,
+        "labelled_pixels": score.pixels,
+    }
+    (out / "predictions.json").write_text(json.dumps(result, indent=1))
+    if done == 0:
+        raise RecordingError(f"no image in '{images}' could be predicted; first problem: {failed[0]}")
+    return result
+
+
+def _write_png(path: Path, values: np.ndarray) -> None:
+    if not cv2.imwrite(str(path), np.clip(np.rint(values * 255), 0, 255).astype(np.uint8)):
+        raise WvnError(f"cannot write '{path}'")
+
+
+def _label(folder: Path, stem: str, shape: tuple[int, int]) -> np.ndarray | None:
+    path = folder / f"{stem}.png"
+    if not path.is_file():
+        return None
+    label = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if label is None or label.dtype != np.uint8 or label.shape != shape:
+        raise RecordingError(f"label '{path}' is not an 8-bit single-channel PNG of {shape[1]}x{shape[0]} "
+                             "like its image")
+    return label

@@ -1,0 +1,451 @@
+"""Replay: a recording on a simulated clock, deterministic (studies, tests, offline analysis).
+
+States and frames are taken in time order. Each frame gets the base pose interpolated
+at its own time, waits its turn in the camera scheduler, goes through feature
+extraction, may become a mission node, and is scored by an inference copy of the model
+that receives the trained weights every `weight_sync_period` seconds of recording
+time, as in the live runtime. Training steps run at `train_rate` per second of
+recording time. The whole mission is checkpointed every `checkpoint_period` wall-clock
+seconds and at exit; ``resume=True`` continues from the checkpoint.
+
+What cannot be used is skipped, counted by cause in ``metrics.json["skipped"]`` and
+shown in the summary: frames that do not decode, frames without a pose (odometry gap),
+frames or states going back in time, non-finite velocities, frames a plugin failed on.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import signal
+import statistics
+import time
+from collections import Counter, defaultdict, deque
+from contextlib import contextmanager
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from . import checkpoint, report
+from .config import Config, validate
+from .errors import CheckpointError, PluginError, RecordingError, WvnError
+from .evaluate import LabelScore, score_frame
+from .geometry import PoseTrack
+from .learner import Learner
+from .pipeline import Pipeline, build_pipeline
+from .recording import Recording
+from .scheduler import CameraScheduler
+from .types import Frame, FrameEvent, RobotState, RunSummary, TrainingStepEvent
+
+CHECKPOINT = "checkpoint.pt"
+MODEL = "model.pt"
+MAX_CONSECUTIVE_PLUGIN_ERRORS = 20  # then the pipeline is broken, not the frame: stop
+MAX_DETAILS = 20  # skip messages kept per cause
+
+
+@dataclass
+class ReplayState:
+    """Everything of a replay besides the learner's own state: all of it goes into checkpoints."""
+
+    events_done: int = 0
+    clock: float | None = None
+    next_sync: float | None = None
+    next_frame_slot: float | None = None  # with runtime.max_frame_rate
+    next_mission_sample: float | None = None
+    next_evaluation: float | None = None
+    frames_seen: int = 0
+    frames_processed: int = 0
+    frames_inferred: int = 0
+    frames_added: int = 0
+    consecutive_errors: int = 0
+    skipped: Counter = field(default_factory=Counter)
+    details: dict = field(default_factory=lambda: defaultdict(list))
+    last_frame_t: dict = field(default_factory=dict)
+    timings: dict = field(default_factory=lambda: defaultdict(list))
+    evaluation: dict = field(default_factory=lambda: defaultdict(list))
+    mission_curve: dict = field(default_factory=lambda: defaultdict(list))
+    overlays_done: int = 0
+    wall_s: float = 0.0
+    finished: bool = False
+
+    def skip(self, cause: str, message: str) -> None:
+        self.skipped[cause] += 1
+        if len(self.details[cause]) < MAX_DETAILS:
+            self.details[cause].append(message)
+
+    def to_state(self) -> dict:
+        state = {k: getattr(self, k) for k in self.__dataclass_fields__}
+        for key in ("skipped", "details", "last_frame_t", "timings", "evaluation", "mission_curve"):
+            state[key] = {k: (list(v) if isinstance(v, list) else v) for k, v in state[key].items()}
+        return state
+
+    @classmethod
+    def from_state(cls, state: dict) -> ReplayState:
+        out = cls(**{k: v for k, v in state.items()
+                     if k not in ("skipped", "details", "timings", "evaluation", "mission_curve")})
+        out.skipped = Counter(state["skipped"])
+        for key in ("details", "timings", "evaluation", "mission_curve"):
+            setattr(out, key, defaultdict(list, {k: list(v) for k, v in state[key].items()}))
+        return out
+
+
+class Replay:
+    def __init__(self, config: Config, recording: str | Path, out: str | Path, *, progress: bool = True,
+                 stop_at: float | None = None):
+        self.config = config
+        self.out = Path(out)
+        checkpoint.check_writable(self.out)
+        self.recording = Recording(recording, lenient=True)
+        self.progress = progress
+        self.stop_at = stop_at  # recording time at which to stop early (checkpoint kept, resumable)
+        self.pipeline: Pipeline = build_pipeline(config)
+        rec = self.recording
+        self.learner = Learner(config, rec.robot, rec.cameras, self.pipeline.backbone.dim,
+                               self.pipeline.new_score(), self.pipeline.device)
+        self.inference_model = copy.deepcopy(self.learner.model).eval()
+        self.scheduler = CameraScheduler({name: cam.weight for name, cam in rec.cameras.items()})
+        self.poses = PoseTrack()
+        self.waiting: deque[Frame] = deque()  # frames waiting for odometry at or after their time
+        self.state = ReplayState()
+        for problem in self.recording.problems:  # rows the lenient reader skipped on open
+            self.state.skip("bad_state_row" if "states.csv" in str(problem) else "bad_frame_row", str(problem))
+        self.labels = any(rec.has_labels(name) for name in rec.cameras)
+        self.t0, self.t1 = rec.time_span()
+        n = config.runtime.overlays
+        self.overlay_times = [self.t0 + (self.t1 - self.t0) * (i + 1) / n for i in range(n)]
+        self._last_checkpoint = time.monotonic()
+
+    # --- resume ---------------------------------------------------------------------------
+
+    @classmethod
+    def resume(cls, out: str | Path, *, progress: bool = True, stop_at: float | None = None) -> Replay:
+        saved = checkpoint.load(Path(out) / CHECKPOINT, "wvn-mission")
+        from .plugins import get_registry
+
+        config = validate(saved["config"], f"config saved in {Path(out) / CHECKPOINT}", get_registry())
+        replay = cls(config, saved["recording"], out, progress=progress, stop_at=stop_at)
+        if saved["replay"]["finished"]:
+            raise CheckpointError(f"the run in '{out}' already finished; start a new one with another --out")
+        replay.learner.load_state_dict(saved["learner"])
+        replay.inference_model.load_state_dict(saved["inference_model"])
+        replay.scheduler.load_state_dict(saved["scheduler"])
+        replay.poses.load_state_dict(saved["poses"])
+        replay.pipeline.subsampler.load_state_dict(saved["subsampler"])
+        replay.state = ReplayState.from_state(saved["replay"])
+        replay.waiting = deque(Frame(camera=f["camera"], t=f["t"], image=f["image"].numpy(), source=f["source"])
+                               for f in saved["waiting"])
+        return replay
+
+    def save_checkpoint(self) -> None:
+        payload = {
+            "config": self.config.model_dump(),
+            "recording": str(self.recording.path.resolve()),
+            "learner": self.learner.state_dict(),
+            "inference_model": self.inference_model.state_dict(),
+            "scheduler": self.scheduler.state_dict(),
+            "poses": self.poses.state_dict(),
+            "subsampler": self.pipeline.subsampler.state_dict(),
+            "replay": self.state.to_state(),
+            "waiting": [{"camera": f.camera, "t": f.t, "image": torch.from_numpy(f.image), "source": f.source}
+                        for f in self.waiting],
+        }
+        checkpoint.save_atomic(payload, self.out / CHECKPOINT, "wvn-mission")
+        self._last_checkpoint = time.monotonic()
+
+    # --- the loop ---------------------------------------------------------------------------
+
+    def run(self) -> dict:
+        st, cfg = self.state, self.config
+        started = time.monotonic()
+        wall_before = st.wall_s
+        bar = tqdm(total=round(self.t1 - self.t0, 1), unit="s", desc="replay", disable=not self.progress,
+                   bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s of recording "
+                              "[{elapsed}<{remaining}{postfix}]", leave=False)
+        interrupted = False
+        try:
+            with _terminate_as_interrupt():
+                events = self.recording.events(on_error=self._on_recording_error, start=st.events_done)
+                for event in events:
+                    if self.stop_at is not None and event.t > self.stop_at:
+                        interrupted = True
+                        break
+                    self._handle(event)
+                    st.events_done += 1
+                    self._tick(event.t)
+                    if bar.total and st.clock is not None:
+                        bar.n = round(min(st.clock - self.t0, bar.total), 1)
+                        bar.set_postfix_str(self._postfix(), refresh=False)
+                        bar.refresh() if st.events_done % 50 == 0 else None
+                    if time.monotonic() - self._last_checkpoint > cfg.runtime.checkpoint_period:
+                        st.wall_s = wall_before + time.monotonic() - started
+                        self.save_checkpoint()
+                else:
+                    self._drain()
+                    self.learner.finish()
+                    st.finished = True
+        except KeyboardInterrupt:
+            interrupted = True
+        finally:
+            bar.close()
+            st.wall_s = wall_before + time.monotonic() - started
+            self.pipeline.close()
+        self.save_checkpoint()
+        metrics = self.write_outputs()
+        metrics["interrupted"] = interrupted
+        return metrics
+
+    def _handle(self, event) -> None:
+        st = self.state
+        if isinstance(event, RobotState):
+            if event.T_world_base is not None and (self.poses.latest is None or event.t > self.poses.latest):
+                self.poses.add(event.t, event.T_world_base)
+            self.learner.add_state(event)
+            while self.waiting and self.waiting[0].t <= event.t:
+                self._offer(self.waiting.popleft())
+            return
+        st.frames_seen += 1
+        last = st.last_frame_t.get(event.camera)
+        if last is not None and event.t <= last:
+            st.skip("frame_time_backwards", f"{event.source}: t = {event.t} s is not after the previous "
+                                            f"frame of camera '{event.camera}' at {last} s")
+            return
+        st.last_frame_t[event.camera] = event.t
+        self.waiting.append(event)
+
+    def _offer(self, frame: Frame) -> None:
+        pose = self.poses.at(frame.t)
+        if pose is None:
+            self.state.skip("no_pose", f"{frame.source}: no odometry within {self.poses.max_gap} s around "
+                                       f"t = {frame.t} s (gap in states.csv)")
+            return
+        self.scheduler.offer(replace(frame, T_world_base=pose))
+
+    def _tick(self, t: float) -> None:
+        """Advance the simulated clock: frames due, training steps due, weight hand-over, curves."""
+        st, cfg = self.state, self.config
+        st.clock = t
+        rate = cfg.runtime.max_frame_rate
+        while True:
+            if rate is not None:
+                if st.next_frame_slot is not None and t < st.next_frame_slot:
+                    break
+            frame = self.scheduler.next()
+            if frame is None:
+                break
+            self._process(frame)
+            if rate is not None:
+                st.next_frame_slot = max(st.next_frame_slot or t, t) + 1.0 / rate
+        begin = time.perf_counter()
+        for result in self.learner.train_until(t):
+            problems = self.pipeline.registry.notify("on_training_step", event=TrainingStepEvent(
+                step=result.step, t=result.t, threshold=result.threshold,
+                losses={"total": result.loss_total, "trav": result.loss_trav, "reco": result.loss_reco}))
+            self._observer_problems(problems)
+            st.timings["training_step"].append((time.perf_counter() - begin) * 1000)
+            begin = time.perf_counter()
+        if st.next_sync is None or t >= st.next_sync:
+            self.inference_model.load_state_dict(self.learner.model.state_dict())
+            st.next_sync = t + cfg.runtime.weight_sync_period
+        if st.next_mission_sample is None or t >= st.next_mission_sample:
+            mission = self.learner.mission
+            st.mission_curve["t"].append(t)
+            st.mission_curve["nodes"].append(len(mission))
+            st.mission_curve["valid_nodes"].append(len(mission.valid_ids))
+            st.next_mission_sample = t + 1.0
+
+    def _drain(self) -> None:
+        """End of the recording: frames still waiting for odometry get what there is."""
+        while self.waiting:
+            self._offer(self.waiting.popleft())
+        while (frame := self.scheduler.next()) is not None:
+            self._process(frame)
+
+    def _process(self, frame: Frame) -> None:
+        st, cfg = self.state, self.config
+        try:
+            extraction = self.pipeline.extractor(frame.image, frame.source)
+            added = self.learner.add_frame(frame.t, frame.camera, frame.T_world_base, extraction.image,
+                                           extraction.segments)
+            prediction = None
+            if st.frames_processed % cfg.runtime.infer_every == 0:
+                begin = time.perf_counter()
+                prediction = self.pipeline.predict(self.inference_model, extraction, frame.image.shape[:2])
+                st.timings["inference"].append((time.perf_counter() - begin) * 1000)
+        except WvnError as exc:
+            self._plugin_failed(frame, exc)
+            return
+        except Exception as exc:  # a plugin's own bug on this frame
+            self._plugin_failed(frame, exc)
+            return
+        st.consecutive_errors = 0
+        st.frames_processed += 1
+        st.frames_added += added
+        for stage, ms in extraction.timings_ms.items():
+            st.timings[stage].append(ms)
+        if prediction is not None:
+            st.frames_inferred += 1
+            self._evaluate(frame, prediction)
+        self._observer_problems(self.pipeline.registry.notify("on_frame_processed", event=FrameEvent(
+            frame=frame, segments=extraction.segments.count, prediction=prediction, added_to_mission=added,
+            timings_ms=dict(extraction.timings_ms))))
+
+    def _evaluate(self, frame: Frame, prediction) -> None:
+        st = self.state
+        threshold = float(self.inference_model.threshold)
+        overlay_due = st.overlays_done < len(self.overlay_times) and frame.t >= self.overlay_times[st.overlays_done]
+        evaluation_due = st.next_evaluation is None or frame.t >= st.next_evaluation
+        label = None
+        if self.labels and (evaluation_due or overlay_due):
+            label = self.recording.label_for(frame.camera, frame.t)
+        if label is not None and evaluation_due:
+            st.next_evaluation = frame.t + self.config.runtime.eval_period
+            scores = score_frame(prediction.traversability, label, threshold)
+            if scores["auroc"] is not None:
+                st.evaluation["t"].append(frame.t)
+                st.evaluation["auroc"].append(scores["auroc"])
+                st.evaluation["accuracy"].append(scores["accuracy"])
+        if overlay_due:
+            folder = self.out / "overlays"
+            folder.mkdir(exist_ok=True)
+            report.save_overlay(folder / f"overlay_{st.overlays_done:02d}_{frame.camera}_{frame.t:08.2f}s.png",
+                                frame.image, prediction.traversability, prediction.confidence, threshold,
+                                title=f"{frame.camera}, t = {frame.t:.1f} s, {self.learner.trainer.steps} steps",
+                                label=label)
+            st.overlays_done += 1
+
+    def _plugin_failed(self, frame: Frame, exc: BaseException) -> None:
+        st = self.state
+        cause = "plugin_error" if isinstance(exc, PluginError) or not isinstance(exc, WvnError) else "bad_frame"
+        message = f"{frame.source or frame.camera} at t = {frame.t} s: {type(exc).__name__}: {exc}"
+        st.skip(cause, message)
+        st.consecutive_errors += 1
+        if self.config.runtime.on_plugin_error == "stop" or st.consecutive_errors >= MAX_CONSECUTIVE_PLUGIN_ERRORS:
+            why = ("runtime.on_plugin_error is 'stop'" if self.config.runtime.on_plugin_error == "stop"
+                   else f"{st.consecutive_errors} frames in a row failed")
+            raise PluginError(f"stopping the run ({why}); what was learned is in '{self.out}'. Last failure: {message}") from exc
+
+    def _on_recording_error(self, error: RecordingError) -> None:
+        text = str(error)
+        cause = "bad_state" if "states.csv" in text else "corrupt_image"
+        self.state.skip(cause, text)
+
+    def _observer_problems(self, problems: list[str]) -> None:
+        for problem in problems:
+            self.state.skip("observer_error", problem)
+
+    def _postfix(self) -> str:
+        mission = self.learner.mission
+        curves = self.learner.curves
+        loss = f", loss {curves['loss_total'][-1]:.3g}" if curves.get("loss_total") else ""
+        return f"{len(mission)} nodes, {len(mission.valid_ids)} valid, {self.learner.trainer.steps} steps{loss}"
+
+    # --- outputs ----------------------------------------------------------------------------
+
+    def write_outputs(self) -> dict:
+        metrics = self.metrics()
+        model = self.learner.model
+        checkpoint.save_atomic({
+            "config": self.config.model_dump(),
+            "model": {"describe": model.describe(), "state_dict": model.state_dict()},
+            "steps": self.learner.trainer.steps,
+            "recording": str(self.recording.path.resolve()),
+        }, self.out / MODEL, "wvn-model")
+        (self.out / "metrics.json").write_text(json.dumps(metrics, indent=1))
+        report.save_learning_curves(self.out / "learning_curves.png", metrics)
+        self.pipeline.registry.notify("on_run_finished", summary=RunSummary(out_dir=str(self.out), metrics=metrics))
+        return metrics
+
+    def metrics(self) -> dict:
+        st, learner = self.state, self.learner
+        curves = {k: list(v) for k, v in learner.curves.items()}
+        skipped = Counter(st.skipped)
+        skipped.update(learner.skipped)
+        for cause, n in getattr(learner.score, "skipped", {}).items():
+            if n:
+                skipped[f"score_{cause}"] += n
+        mission = learner.mission
+        frames_per_s = st.frames_processed / st.wall_s if st.wall_s > 0 else None
+        ev = dict(st.evaluation)
+        last = {k: statistics.fmean(v[-10:]) for k, v in ev.items() if k != "t" and v}
+        return {
+            "recording": str(self.recording.path.resolve()),
+            "config": self.config.model_dump(),
+            "frames": {"seen": st.frames_seen, "processed": st.frames_processed, "inferred": st.frames_inferred,
+                       "added_to_mission": st.frames_added, "superseded": self.scheduler.superseded},
+            "skipped": dict(skipped),
+            "skip_details": {k: list(v) for k, v in st.details.items()},
+            "mission": {"nodes": len(mission), "valid_nodes": len(mission.valid_ids), "curve": dict(st.mission_curve)},
+            "training": {**curves, "steps": learner.trainer.steps, "threshold_kept": learner.threshold_kept},
+            "threshold": float(learner.model.threshold),
+            "evaluation": {**ev, "last10": last} if ev else {},
+            "timings_ms": {stage: _stats(values) for stage, values in st.timings.items()},
+            "throughput": {"wall_s": st.wall_s, "frames_per_s": frames_per_s,
+                           "recording_s": (st.clock - self.t0) if st.clock is not None else 0.0},
+            "finished": st.finished,
+        }
+
+
+def run_replay(config: Config, recording, out, *, progress: bool = True, stop_at: float | None = None) -> dict:
+    return Replay(config, recording, out, progress=progress, stop_at=stop_at).run()
+
+
+def resume_replay(out, *, progress: bool = True, stop_at: float | None = None) -> dict:
+    return Replay.resume(out, progress=progress, stop_at=stop_at).run()
+
+
+def summary(metrics: dict, out: Path) -> str:
+    """The few lines printed at the end of a run."""
+    f, m, tr = metrics["frames"], metrics["mission"], metrics["training"]
+    skipped = metrics["skipped"]
+    lines = [f"{'interrupted' if metrics.get('interrupted') else 'finished'}: {f['seen']} frames seen, "
+             f"{f['processed']} processed, {f['inferred']} inferred"
+             + (f"; skipped {', '.join(f'{n} {k}' for k, n in sorted(skipped.items()))}" if skipped else "")]
+    lines.append(f"mission: {m['nodes']} nodes, {m['valid_nodes']} valid; {tr['steps']} training steps; "
+                 f"threshold {metrics['threshold']:.3f}"
+                 + (f" (kept on {tr['threshold_kept']} one-class batches)" if tr.get("threshold_kept") else ""))
+    if tr.get("loss_total"):
+        tail = slice(-50, None)
+        lines.append("loss (mean of last 50 steps): " + ", ".join(
+            f"{k.removeprefix('loss_')} {statistics.fmean(tr[k][tail]):.4g}" for k in ("loss_total", "loss_trav", "loss_reco")))
+    if metrics["evaluation"]:
+        last = metrics["evaluation"]["last10"]
+        lines.append(f"against labels (last 10 labelled frames): AUROC {last['auroc']:.3f}, "
+                     f"accuracy at threshold {last['accuracy']:.3f}")
+    t = metrics["timings_ms"]
+    stages = ", ".join(f"{k} {t[k]['median']:.1f}" for k in ("backbone", "subsampler", "pooling", "inference",
+                                                            "training_step") if k in t)
+    fps = metrics["throughput"]["frames_per_s"]
+    lines.append(f"speed: {fps:.2f} frames/s over {metrics['throughput']['wall_s']:.1f} s; median ms: {stages}"
+                 if fps else "speed: no frame processed")
+    lines.append(f"wrote: {out / MODEL}, {out / 'metrics.json'}, {out / 'learning_curves.png'}"
+                 + (f", {out / 'overlays'}/" if (out / "overlays").is_dir() else ""))
+    if not metrics["finished"]:
+        lines.append(f"resume with: wvn run --resume {out}")
+    return "\n".join(lines)
+
+
+def _stats(values: list[float]) -> dict:
+    if not values:
+        return {}
+    a = np.asarray(values)
+    return {"median": float(np.median(a)), "mean": float(a.mean()), "p90": float(np.percentile(a, 90)),
+            "count": len(a)}
+
+
+@contextmanager
+def _terminate_as_interrupt():
+    """SIGTERM stops the run the way Ctrl-C does: checkpoint and outputs are written."""
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+    try:
+        previous = signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread: leave signals alone
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
