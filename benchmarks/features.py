@@ -106,8 +106,7 @@ def run_parts(images: list[np.ndarray], count: int) -> list[dict]:
         ms, _ = timed(lambda i: backbone.extract(resized[i % len(resized)]), count)
         features[label] = [backbone.extract(image) for image in resized]
         rows.append({"kind": "backbone", "name": label, "median_ms": round(ms, 2), "dim": backbone.dim})
-    subsamplers = {"slic (half resolution)": ("slic", {}, None),
-                   "slic full resolution": ("slic", {"downscale": 1}, None),
+    subsamplers = {"slic": ("slic", {}, None), "slic downscale 1": ("slic", {"downscale": 1}, None),
                    "stego_knn on stego S/8 codes": ("stego_knn", {}, "stego S/8"),
                    "stego_knn on multiscale": ("stego_knn", {}, "multiscale"), "random": ("random", {}, None)}
     segments = {}

@@ -34,16 +34,11 @@ VIT_BY_SHAPE = {(384, 8): "vit_small_patch8_224.dino", (384, 16): "vit_small_pat
 WEIGHTS_HELP = "'hub' (download once from the Hugging Face hub), a local weights file, or 'none' (random, for tests)"
 
 
-def official_file(model: str) -> tuple[str, str]:
-    """The official DINO weights file of `model`: (file name, URL)."""
-    url = timm.models.get_pretrained_cfg(model).url
-    return url.rsplit("/", 1)[-1], url
-
-
 def download_hint(model: str) -> str:
-    name, url = official_file(model)
-    return (f"Download {name} from {url} and point the config at it: "
-            f"backbone.params.weights: /path/to/{name}")
+    """Where the official DINO weights of `model` are and which config key takes them."""
+    url = timm.models.get_pretrained_cfg(model).url
+    name = url.rsplit("/", 1)[-1]
+    return f"Download {name} from {url} and point the config at it: backbone.params.weights: /path/to/{name}"
 
 
 def vit_state_dict(raw: object, path: Path) -> dict[str, torch.Tensor]:
@@ -79,11 +74,8 @@ def load_vit_state(vit: nn.Module, state: dict[str, torch.Tensor], model: str, p
         found = state.get("patch_embed.proj.weight")
         fits = VIT_BY_SHAPE.get((found.shape[0], found.shape[-1])) if found is not None and found.ndim == 4 else None
         advice = f" It holds a {fits} ViT: set backbone.params.model: {fits}." if fits and fits != model else ""
-        details = "; ".join(filter(None, [
-            f"shape mismatch: {', '.join(wrong[:3])}" if wrong else "",
-            f"missing: {', '.join(missing[:3])}" + (" ..." if len(missing) > 3 else "") if missing else "",
-            f"unexpected: {', '.join(unexpected[:3])}" + (" ..." if len(unexpected) > 3 else "") if unexpected else "",
-        ]))
+        details = "; ".join(f"{label}: {', '.join(keys[:3])}{' ...' if len(keys) > 3 else ''}" for label, keys in
+                            (("shape mismatch", wrong), ("missing", missing), ("unexpected", unexpected)) if keys)
         raise PluginError(f"weights file '{path}' does not fit model '{model}' ({details}).{advice}")
     vit.load_state_dict({k: v.float() for k, v in state.items()}, assign=True)
 

@@ -122,8 +122,7 @@ class StegoBackbone(Backbone):
             head = load_head(head_state, vit.embed_dim, path)
         self.net = DinoFeatures(vit.eval().requires_grad_(False)).to(self.context.device)
         self.head = head.eval().requires_grad_(False).to(self.context.device)
-        self.code_dim = self.head.linear[0].out_channels
-        self.dim = self.code_dim if self.params.output == "codes" else vit.embed_dim
+        self.dim = self.head.linear[0].out_channels if self.params.output == "codes" else vit.embed_dim
 
     def _release(self, model: str) -> Path:
         """The published STEGO checkpoint for `model`, downloaded once into torch's hub cache."""
