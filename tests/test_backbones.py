@@ -207,7 +207,8 @@ def stego_checkpoint(path, vit, head, layout, payload=None):
 @pytest.fixture(scope="module")
 def head():
     g = torch.Generator().manual_seed(3)
-    return {"linear.weight": torch.randn(90, 384, 1, 1, generator=g) * 0.05, "linear.bias": torch.randn(90, generator=g),
+    return {"linear.weight": torch.randn(90, 384, 1, 1, generator=g) * 0.05,
+            "linear.bias": torch.randn(90, generator=g),
             "nonlinear.0.weight": torch.randn(384, 384, 1, 1, generator=g) * 0.05,
             "nonlinear.0.bias": torch.randn(384, generator=g),
             "nonlinear.2.weight": torch.randn(90, 384, 1, 1, generator=g) * 0.05,

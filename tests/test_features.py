@@ -94,7 +94,8 @@ class Broken(Backbone):
 
 
 @pytest.mark.parametrize("make, complaint", [
-    (lambda: Features(dense=torch.zeros(3, 7, 7), stride=32), r"dense features as a torch.float32 tensor of shape \[3, 7, 7\]"),
+    (lambda: Features(dense=torch.zeros(3, 7, 7), stride=32),
+     r"dense features as a torch.float32 tensor of shape \[3, 7, 7\]"),
     (lambda: Features(dense=torch.zeros(4, 7, 7, dtype=torch.float64), stride=32), "torch.float64 tensor"),
     (lambda: Features(dense=torch.zeros(4, 49), stride=32), r"shape \[4, 49\]"),
     (lambda: Features(dense=torch.full((4, 7, 7), float("nan")), stride=32), "non-finite"),

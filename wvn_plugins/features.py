@@ -150,11 +150,13 @@ class FeatureExtractor:
             raise PluginError(f"{plugin} returned a {seen}; expected {expected}")
         ids = labels[labels >= 0]
         if ids.numel() == 0 or int(labels.min()) < -1:
-            raise PluginError(f"{plugin} returned ids from {int(labels.min())} to {int(labels.max())}; expected {expected}")
+            raise PluginError(
+                f"{plugin} returned ids from {int(labels.min())} to {int(labels.max())}; expected {expected}")
         used = torch.bincount(ids)
         if bool((used == 0).any()):
             gaps = torch.nonzero(used == 0).flatten()[:5].tolist()
-            raise PluginError(f"{plugin} returned ids up to {len(used) - 1} but no pixel has ids {gaps}; expected {expected}")
+            raise PluginError(
+                f"{plugin} returned ids up to {len(used) - 1} but no pixel has ids {gaps}; expected {expected}")
 
 
 def _timed(fn, *args):

@@ -34,10 +34,12 @@ from .dino import DinoFeatures, ViTModel, build_vit, vit_from_file
 # ViT, linear branch, nonlinear branch: key prefixes per checkpoint layout.
 LAYOUTS = {
     "STEGO release": ("net.model.", "net.cluster1.", "net.cluster2."),
-    "WVN self_supervised_segmentation": ("backbone.model.", "segmentation_head.linear.", "segmentation_head.nonlinear."),
+    "WVN self_supervised_segmentation": (
+        "backbone.model.", "segmentation_head.linear.", "segmentation_head.nonlinear."),
 }
 RELEASE_URL = "https://marhamilresearch4.blob.core.windows.net/stego-public/saved_models/cocostuff27_vit_base_5.ckpt"
-WEIGHTS_HELP = "'hub' (download the STEGO release once; ViT-B/8 only), a local STEGO .ckpt, or 'none' (random, for tests)"
+WEIGHTS_HELP = ("'hub' (download the STEGO release once; ViT-B/8 only), a local STEGO .ckpt, "
+                "or 'none' (random, for tests)")
 RELEASES = {"vit_base_patch8_224.dino": RELEASE_URL}  # the only published STEGO head on a DINO ViT we know of
 
 
@@ -71,7 +73,8 @@ def split_checkpoint(raw: object, path: Path) -> tuple[dict, dict]:
     for vit_prefix, linear, nonlinear in LAYOUTS.values():
         if any(k.startswith(vit_prefix) for k in state):
             vit = {k.removeprefix(vit_prefix): v for k, v in state.items() if k.startswith(vit_prefix)}
-            head = {f"{branch}.{k.removeprefix(prefix)}": v for branch, prefix in (("linear", linear), ("nonlinear", nonlinear))
+            head = {f"{branch}.{k.removeprefix(prefix)}": v
+                    for branch, prefix in (("linear", linear), ("nonlinear", nonlinear))
                     for k, v in state.items() if k.startswith(prefix)}
             return vit, head
     expected = "; ".join(f"{name}: {', '.join(p + '*' for p in prefixes)}" for name, prefixes in LAYOUTS.items())
@@ -102,9 +105,10 @@ class StegoBackbone(Backbone):
     class Params(Params):
         model: ViTModel = Field("vit_small_patch8_224.dino", description="timm DINO ViT under the head")
         weights: str = Field("hub", min_length=1, description=WEIGHTS_HELP)
-        dim: int = Field(90, ge=1, description="code dimension of a random head (weights: none); a checkpoint sets its own")
+        dim: int = Field(
+            90, ge=1, description="code dimension of a random head (weights: none); a checkpoint sets its own")
         output: Literal["codes", "dino"] = Field(
-            "codes", description="dense features: STEGO 'codes' or the 'dino' features under them (codes stay in extras)"
+            "codes", description="dense features: STEGO 'codes' or the 'dino' features under them (codes in extras)"
         )
 
     def __init__(self, params=None, context=None):
