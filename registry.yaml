@@ -38,8 +38,9 @@ presets:
 
   paper-stego:
     <<: *release
-    description: STEGO codes (DINO ViT-S/8 + STEGO head, E=90), STEGO + k-means segments (k=20), pixel inference; the authors' release default
-    backbone: {name: stego, params: {model: vit_small_patch8_224.dino, weights: hub}}
+    description: STEGO codes (DINO ViT-B/8 + STEGO head; E is the checkpoint's code size), STEGO + k-means segments (k=20), pixel inference; the authors' release default
+    # the published STEGO checkpoints (and the WVN authors' fine-tuned one) sit on ViT-B/8
+    backbone: {name: stego, params: {model: vit_base_patch8_224.dino, weights: hub}}
     subsampler: {name: stego_knn, params: {k: 20}}
     inference: {name: pixel}
 
