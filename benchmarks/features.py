@@ -36,7 +36,7 @@ from wvn_plugins.plugins import get_registry
 from wvn_plugins.pooling import segment_means
 from wvn_plugins.types import Segments
 
-ASSETS = Path("/work/shared/data/wvn_assets")
+ASSETS = Path(__file__).resolve().parent.parent / "tests" / "data" / "wvn_assets"  # WVN release assets, MIT
 IMAGES = ["bahnhofstrasse_raw.png", "mountain_bike_trail_raw.png", "mpi_indoor_raw.png", "mpi_outdoor_raw.png"]
 PRESETS = ["offline", "paper-slic", "paper-stego", "dino-random"]
 BACKBONES = {

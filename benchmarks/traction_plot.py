@@ -24,7 +24,7 @@ from wvn_plugins.geometry import Pose  # noqa: E402
 from wvn_plugins.types import RobotState  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
-ASSETS = Path("/work/shared/data/wvn_assets")
+ASSETS = Path(__file__).resolve().parent.parent / "tests" / "data" / "wvn_assets"  # WVN release assets, MIT
 FILTERS = {"per_sample": "per-sample (release)", "time_aware": "time-aware (default)"}
 WINDOWS = {"tracking": (2, 8), "stuck": (20, 25), "stuck again": (30, 34)}
 

@@ -16,7 +16,7 @@ from wvn_builtins.backbones.multiscale import MultiscaleBackbone
 from wvn_builtins.backbones.stego import RELEASE_URL, StegoBackbone
 from wvn_plugins.errors import CheckpointError, PluginError
 
-ASSETS = Path("/work/shared/data/wvn_assets")
+from assets import ASSETS
 VIT16 = "vit_small_patch16_224.dino"
 DINO16_URL = "https://dl.fbaipublicfiles.com/dino/dino_deitsmall16_pretrain/dino_deitsmall16_pretrain.pth"
 IMAGENET_MEAN, IMAGENET_STD = (0.485, 0.456, 0.406), (0.229, 0.224, 0.225)

@@ -18,7 +18,7 @@ from wvn_plugins.interfaces import Backbone, Subsampler
 from wvn_plugins.pooling import segment_means
 from wvn_plugins.types import Features
 
-ASSETS = Path("/work/shared/data/wvn_assets")
+from assets import ASSETS
 SOURCE = str(ASSETS / "forest_clean.png")
 
 

@@ -18,7 +18,7 @@ from wvn_plugins.model import TraversabilityModel
 from wvn_plugins.pooling import segment_means
 from wvn_plugins.types import Features, Segments
 
-ASSETS = Path("/work/shared/data/wvn_assets")
+from assets import ASSETS
 ORIGINAL = (224, 299)  # the WVN camera images: 299 x 224
 
 

@@ -13,7 +13,7 @@ from wvn_builtins.segmenters.slic import SlicSubsampler
 from wvn_plugins.errors import InputError
 from wvn_plugins.pooling import segment_means, upsample
 
-ASSETS = Path("/work/shared/data/wvn_assets")
+from assets import ASSETS
 
 
 def naive_means(features: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:

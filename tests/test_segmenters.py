@@ -16,7 +16,7 @@ from wvn_plugins.errors import InputError
 from wvn_plugins.interfaces import Context
 from wvn_plugins.types import Features
 
-ASSETS = Path("/work/shared/data/wvn_assets")
+from assets import ASSETS
 NAMES = ["bahnhofstrasse_raw.png", "mountain_bike_trail_raw.png", "mpi_indoor_raw.png", "mpi_outdoor_raw.png",
          "forest_grass.png"]
 

@@ -18,7 +18,7 @@ from wvn_plugins.interfaces import Params, Score
 from wvn_plugins.plugins import PluginRegistry, get_registry
 from wvn_plugins.types import RobotState, ScoredState
 
-ASSETS = Path("/work/shared/data/wvn_assets")
+from assets import ASSETS
 RELEASE = dict(filter="per_sample", pairing="nearest")
 POSE = Pose.identity()
 
