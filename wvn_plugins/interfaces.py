@@ -3,7 +3,8 @@
 A plugin class has a registered `name`, a `Params` model that declares its parameters
 (type, default, one-line help, range), and a constructor ``(params, context)``. The
 core validates a config against `Params` before anything is built, and checks what a
-plugin returns at its boundary (`wvn_plugins.pipeline`), naming the plugin on error.
+plugin returns at its boundary (`wvn_plugins.features` for backbones and subsamplers,
+`wvn_plugins.pipeline` for inference modes), naming the plugin on error.
 
     class Sobel(Subsampler):
         '''Segments from thresholded image gradients.'''

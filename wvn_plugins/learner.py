@@ -9,18 +9,16 @@ touches images beyond what a frame hands it and never runs the backbone.
 from __future__ import annotations
 
 from collections import Counter, defaultdict
-from dataclasses import asdict
-
 import torch
 
 from .config import Config
+from .geometry import Pose
 from .interfaces import Score
 from .learning import StepResult, Trainer
 from .mission import MissionGraph
 from .recording import RobotInfo
 from .supervision import SupervisionGraph
 from .types import CameraInfo, RobotState, Segments
-from .geometry import Pose
 
 CURVE_KEYS = ("step", "t", "loss_total", "loss_trav", "loss_reco", "threshold")
 
@@ -117,6 +115,3 @@ class Learner:
         self.curves = defaultdict(list, {k: list(v) for k, v in state["curves"].items()})
         self.threshold_kept = int(state["threshold_kept"])
 
-
-def step_summary(result: StepResult) -> dict:
-    return {k: v for k, v in asdict(result).items()}

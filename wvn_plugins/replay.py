@@ -32,7 +32,7 @@ from tqdm import tqdm
 from . import checkpoint, report
 from .config import Config, validate
 from .errors import CheckpointError, PluginError, RecordingError, WvnError
-from .evaluate import LabelScore, score_frame
+from .evaluate import score_frame
 from .geometry import PoseTrack
 from .learner import Learner
 from .pipeline import Pipeline, build_pipeline

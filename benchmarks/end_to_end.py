@@ -1,0 +1,100 @@
+"""End-to-end throughput: the replay runtime against the backbone alone, per preset.
+
+For each preset that runs here (DINO/STEGO with random weights, which cost what real
+ones do), on the same frames of one simulated recording: frames/s of the backbone
+alone (resized frames in a loop, warm), frames/s of the whole replay (`wvn run`:
+features, segments, mission graph, supervision, training at 10 Hz of recording time,
+inference on every frame), their ratio (target >= 0.85), and ms per training step.
+
+    .venv/bin/python benchmarks/end_to_end.py [--presets offline paper-slic] [--seconds 12]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+
+import wvn_plugins  # noqa: F401  (thread policy before torch loads)
+from wvn_plugins.config import load_config
+from wvn_plugins.features import resize
+from wvn_plugins.pipeline import build_pipeline
+from wvn_plugins.recording import Recording
+from wvn_plugins.replay import run_replay
+from wvn_plugins.sim import simulate
+
+PRESETS = {
+    "offline": [],
+    "paper-slic": ["backbone.params.weights=none"],
+    "dino-random": ["backbone.params.weights=none"],
+    "paper-stego": ["backbone.params.weights=none"],
+}
+COMMON = ["runtime.overlays=0", "runtime.checkpoint_period=100000"]
+WARMUP = 3
+
+
+def backbone_fps(config, frames) -> float:
+    pipeline = build_pipeline(config)
+    images = [resize(f.image, tuple(config.image_size)) for f in frames]
+    with torch.inference_mode():
+        for image in images[:WARMUP]:
+            pipeline.backbone.extract(image)
+        start = time.perf_counter()
+        for image in images:
+            pipeline.backbone.extract(image)
+        elapsed = time.perf_counter() - start
+    pipeline.close()
+    return len(images) / elapsed
+
+
+def run(preset: str, recording: Path, device: str = "cpu") -> dict:
+    config = load_config(preset, PRESETS[preset] + COMMON + [f"runtime.device={device}"])
+    frames = list(Recording(recording).frames("front"))
+    alone = backbone_fps(config, frames)
+    with tempfile.TemporaryDirectory() as out:
+        metrics = run_replay(config, recording, out, progress=False)
+    replay = metrics["throughput"]["frames_per_s"]
+    step = metrics["timings_ms"].get("training_step", {})
+    return {
+        "preset": preset,
+        "device": torch.cuda.get_device_name() if device.startswith("cuda") else "cpu",
+        "threads": torch.get_num_threads(),
+        "frames": metrics["frames"]["processed"],
+        "backbone_fps": alone,
+        "replay_fps": replay,
+        "ratio": replay / alone,
+        "training_step_ms": step.get("median", float("nan")),
+        "training_steps": metrics["training"]["steps"],
+        "target_met": replay / alone >= 0.85,
+    }
+
+
+def main(presets=tuple(PRESETS), seconds: float = 12.0, fps: float = 5.0, device: str = "cpu") -> list[dict]:
+    with tempfile.TemporaryDirectory() as tmp:
+        recording = simulate(Path(tmp) / "rec", seed=0, duration=seconds, fps=fps, heldout=0)
+        return [run(preset, recording, device) for preset in presets]
+
+
+def table(rows: list[dict]) -> str:
+    lines = ["| preset | device | backbone frames/s | replay frames/s | ratio (>= 0.85) | training step ms |",
+             "| --- | --- | --- | --- | --- | --- |"]
+    for r in rows:
+        lines.append(f"| {r['preset']} | {r['device']} | {r['backbone_fps']:.2f} | {r['replay_fps']:.2f} | "
+                     f"{r['ratio']:.2f} {'met' if r['target_met'] else 'not met'} | {r['training_step_ms']:.2f} |")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--presets", nargs="+", default=list(PRESETS), choices=list(PRESETS))
+    parser.add_argument("--seconds", type=float, default=12.0, help="simulated recording length")
+    parser.add_argument("--fps", type=float, default=5.0, help="camera frames per second of the recording")
+    parser.add_argument("--device", default="cpu", help="cpu or cuda")
+    args = parser.parse_args()
+    rows = main(args.presets, args.seconds, args.fps, args.device)
+    print(table(rows))
+    print(f"median ratio {statistics.median(r['ratio'] for r in rows):.2f}")

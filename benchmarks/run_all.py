@@ -1,0 +1,188 @@
+"""`make bench`: every benchmark, repeated in fresh processes, written to BENCHMARKS.md.
+
+Each benchmark module exposes ``main(**kwargs) -> list[dict]``. A run is one fresh
+Python process (no warm caches shared between runs); rows of repeated runs are matched
+by their non-float fields, and every float is reported as the median with the spread
+(min-max) over the repeats. Timings on a shared 2-core machine are noisy: compare
+ratios measured in the same run (the end-to-end ratio, the per-node flatness), not
+absolute numbers across days.
+
+    .venv/bin/python benchmarks/run_all.py [--quick] [--only features training]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@dataclass
+class Bench:
+    name: str
+    repeats: int
+    kwargs: dict = field(default_factory=dict)
+    quick: dict = field(default_factory=dict)  # kwargs for --quick
+
+
+BENCHES = [
+    Bench("features", 3, {"frames_per_run": 20}, {"frames_per_run": 8}),
+    Bench("training", 3, {}, {"steps": 100}),
+    Bench("supervision", 1, {}, {"sizes": (100, 1000)}),
+    Bench("end_to_end", 3, {}, {"presets": ("offline", "paper-slic"), "seconds": 6.0}),
+    Bench("long_mission", 1, {}, {"minutes": 3}),
+    Bench("quality", 1, {}, {"seeds": (0,), "durations": (30, 60)}),
+]
+
+
+def run_once(bench: Bench, kwargs: dict) -> list[dict]:
+    code = (
+        "import json, runpy, sys; "
+        f"module = runpy.run_path({str(ROOT / 'benchmarks' / (bench.name + '.py'))!r}); "
+        f"rows = module['main'](**json.loads(sys.argv[1])); "
+        "print('\\n@@ROWS@@' + json.dumps(rows, default=str))"
+    )
+    result = subprocess.run([sys.executable, "-c", code, json.dumps(kwargs)], capture_output=True, text=True,
+                            cwd=ROOT / "benchmarks")
+    if result.returncode != 0:
+        raise RuntimeError(f"benchmark {bench.name} failed:\n{result.stderr[-3000:]}")
+    return json.loads(result.stdout.rsplit("@@ROWS@@", 1)[1])
+
+
+def aggregate(runs: list[list[dict]]) -> list[dict]:
+    """Match rows across runs by their non-float fields; floats become (median, min, max)."""
+    matched: dict[tuple, list[dict]] = {}
+    for rows in runs:
+        for row in rows:
+            matched.setdefault(tuple((k, v) for k, v in row.items() if not isinstance(v, float)), []).append(row)
+    return [{k: _spread([r[k] for r in rows]) if isinstance(v, float) else v for k, v in rows[0].items()}
+            for rows in matched.values()]
+
+
+def _spread(values: list[float]) -> dict:
+    return {"median": statistics.median(values), "min": min(values), "max": max(values), "n": len(values)}
+
+
+def cell(value) -> str:
+    if isinstance(value, dict) and "median" in value:
+        m, lo, hi = value["median"], value["min"], value["max"]
+        return f"{m:.3g}" if value["n"] == 1 or lo == hi else f"{m:.3g} ({lo:.3g}-{hi:.3g})"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    return str(value)
+
+
+def markdown_table(rows: list[dict]) -> str:
+    columns: list[str] = []
+    for row in rows:
+        columns += [c for c in row if c not in columns]
+    lines = ["| " + " | ".join(columns) + " |", "|" + " --- |" * len(columns)]
+    lines += ["| " + " | ".join(cell(row.get(c, "")) for c in columns) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def median(value) -> float:
+    return value["median"] if isinstance(value, dict) else float(value)
+
+
+# --- targets (issues #3, #4, #6, #7, #8) -------------------------------------------------
+
+
+def targets(results: dict[str, list[dict]]) -> list[tuple[str, bool, str]]:
+    out = []
+    for row in results.get("end_to_end", []):
+        ratio = median(row["ratio"])
+        out.append((f"replay >= 0.85 x backbone-only throughput, {row['preset']} ({row['device']})", ratio >= 0.85,
+                    f"{ratio:.2f} ({median(row['replay_fps']):.1f} vs {median(row['backbone_fps']):.1f} frames/s)"))
+    for row in results.get("training", []):
+        if row["part"] == "step" and row["segments"] >= 700:
+            ms = median(row["median_ms"])
+            out.append((f"training step (8 nodes, {row['segments']} segments, E=384) <= 10 ms, "
+                        f"{row['threads']} threads", ms <= 10, f"{ms:.2f} ms"))
+    sup = {row["nodes"]: median(row["update_ms_median"]) for row in results.get("supervision", [])}
+    if len(sup) >= 2:
+        small, large = sup[min(sup)], sup[max(sup)]
+        out.append((f"footprint update flat from {min(sup)} to {max(sup)} mission nodes (ratio <= 1.5)",
+                    large / small <= 1.5, f"{small:.2f} -> {large:.2f} ms ({large / small:.2f}x)"))
+    for row in results.get("features", []):
+        if row.get("kind") == "preset":
+            pct = median(row["outside_pct_of_backbone"])
+            out.append((f"outside the backbone <= 15% of backbone time, {row['name']}", pct <= 15, f"{pct:.1f}%"))
+            if "pixel_pct_of_backbone" in row:
+                pct = median(row["pixel_pct_of_backbone"])
+                out.append((f"pixel inference <= 10% of backbone time, {row['name']}", pct <= 10, f"{pct:.1f}%"))
+    for row in results.get("long_mission", []):
+        for key, text in (("rss_flat", "resident memory bounded over the mission"),
+                          ("time_flat", "per-frame time flat from first to last minute")):
+            if key in row:
+                out.append((text, bool(row[key]), row.get(key.replace("flat", "note"), "")))
+    for row in results.get("quality", []):
+        if "auroc_60" in row:
+            a = median(row["auroc_60"])
+            out.append((f"AUROC on unseen frames >= 0.95 after 60 s, seed {row['seed']}", a >= 0.95, f"{a:.3f}"))
+        if "mud_below_threshold" in row:
+            out.append((f"mud patch below threshold, seed {row['seed']}", bool(row["mud_below_threshold"]),
+                        str(row.get("mud_note", ""))))
+    return out
+
+
+def machine() -> list[str]:
+    import torch
+
+    cpu = next((line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name")),
+               platform.processor()) if Path("/proc/cpuinfo").exists() else platform.processor()
+    memory = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30
+    gpu = torch.cuda.get_device_name() if torch.cuda.is_available() else "none"
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=ROOT).stdout
+    return [
+        f"- machine: {cpu}, {os.cpu_count()} cores, {memory:.0f} GiB; GPU: {gpu}",
+        f"- Python {platform.python_version()}, torch {torch.__version__}, default torch threads "
+        f"{torch.get_num_threads()}, OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY', 'PASSIVE (wvn default)')}",
+        f"- commit {commit.strip() or '?'}, {datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC",
+        f"- command: `make bench` (`{' '.join(['python', 'benchmarks/run_all.py', *sys.argv[1:]])}`)",
+    ]
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer repeats and smaller sizes (a smoke run)")
+    parser.add_argument("--only", nargs="+", choices=[b.name for b in BENCHES], help="run only these")
+    parser.add_argument("--out", type=Path, default=ROOT / "BENCHMARKS.md")
+    args = parser.parse_args()
+    import wvn_plugins  # noqa: F401  (the thread policy every benchmark process inherits)
+
+    results, durations = {}, {}
+    for bench in BENCHES:
+        if args.only and bench.name not in args.only:
+            continue
+        kwargs = {**bench.kwargs, **(bench.quick if args.quick else {})}
+        repeats = 1 if args.quick else bench.repeats
+        print(f"{bench.name}: {repeats} run(s) {kwargs or ''}", flush=True)
+        start = time.monotonic()
+        results[bench.name] = aggregate([run_once(bench, kwargs) for _ in range(repeats)])
+        durations[bench.name] = time.monotonic() - start
+    text = ["# Benchmarks", "", "Written by `make bench` (benchmarks/run_all.py); do not edit by hand.", "",
+            *machine(), "", "## Targets", "", "| target | met | measured |", "| --- | --- | --- |"]
+    text += [f"| {name} | {'met' if ok else '**not met**'} | {value} |" for name, ok, value in targets(results)]
+    for name, rows in results.items():
+        repeats = 1 if args.quick else next(b.repeats for b in BENCHES if b.name == name)
+        doc = (ROOT / "benchmarks" / f"{name}.py").read_text().split('"""')[1].strip().splitlines()[0]
+        text += ["", f"## {name}", "", f"{doc} `benchmarks/{name}.py`, {repeats} run(s), "
+                 f"{durations[name]:.0f} s; floats are median (min-max) over runs.", "", markdown_table(rows)]
+    args.out.write_text("\n".join(text) + "\n")
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
