@@ -74,6 +74,20 @@ def build_parser() -> argparse.ArgumentParser:
     add_overrides(p)
     p.set_defaults(func=cmd_run)
 
+    p = sub.add_parser("live", help="the live runtime (two processes) on a recording played in wall-clock time",
+                       description="Play a recording in wall-clock time through the live runtime: a feature "
+                       "process (extraction + inference) and a learning process exchanging features and "
+                       "weights (docs/live.md). Writes OUT/model.pt, metrics.json and learning_curves.png; "
+                       "Ctrl-C stops it cleanly (exit status 130).")
+    p.add_argument("config", help="a YAML file or a preset name")
+    p.add_argument("--recording", required=True, help="the recording folder to play")
+    p.add_argument("--out", required=True, help="output folder (created)")
+    p.add_argument("--speed", type=float, default=1.0, help="playback speed (2 = twice real time)")
+    p.add_argument("--duration", type=float, help="stop after this many wall-clock seconds")
+    p.add_argument("--learner-threads", type=int, default=1, help="torch threads of the learning process")
+    add_overrides(p)
+    p.set_defaults(func=cmd_live)
+
     p = sub.add_parser("predict", help="run a trained model on a folder of images",
                        description="Writes <stem>_trav.png and <stem>_conf.png per image (SPEC section 6) "
                        "with the backbone, subsampler, inference mode and threshold saved in the model.")
@@ -108,6 +122,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("out", help="new output folder")
     p.add_argument("--topics", required=True, help="YAML naming the topics, frames and robot (docs/recordings.md)")
     p.set_defaults(func=cmd_convert)
+    p = sub.add_parser("study", help="run a grid of configs x seeds x recordings in parallel; tables and loss curves",
+                       description="Run every cell of STUDY.yaml (docs/studies.md) not done yet, each in its own "
+                       "process, and write OUT/study.csv, study.md, cells.csv and loss_curves.png.")
+    p.add_argument("study", help="a STUDY.yaml")
+    p.add_argument("--out", help="output folder (default: the STUDY.yaml path without its suffix)")
+    p.add_argument("--workers", type=int, default=1, help="cells run at the same time (default 1)")
+    p.add_argument("--threads", type=int, help="torch threads per cell (default: CPU cores // workers)")
+    p.set_defaults(func=cmd_study)
     return parser
 
 
@@ -213,6 +235,24 @@ def cmd_run(args) -> int:
     return 130 if metrics.get("interrupted") and args.stop_at is None else 0
 
 
+def cmd_live(args) -> int:
+    from pathlib import Path
+
+    from .config import load_config
+    from .live import LiveRun, summary
+    from .sources import RecordingPlayback
+
+    config = load_config(args.config, args.overrides)
+    live = LiveRun(config, RecordingPlayback(args.recording, args.speed), args.out, duration=args.duration,
+                   learner_threads=args.learner_threads)
+    live.start()
+    print(f"live: feature process pid {os.getpid()} ({live.threads['feature']} threads), learning process pid "
+          f"{live.learner_pid} ({live.threads['learner']}); playing {args.recording} at {args.speed:g}x", flush=True)
+    metrics = live.run()
+    print(summary(metrics, Path(args.out)))
+    return 130 if metrics["interrupted"] else 0
+
+
 def cmd_predict(args) -> int:
     from .predict import predict_folder
 
@@ -257,6 +297,12 @@ def cmd_convert(args) -> int:
 
     print(convert(args.bag, args.out, args.topics).summary())
     return 0
+
+
+def cmd_study(args) -> int:
+    from .study import run_study
+
+    return 1 if run_study(args.study, out=args.out, workers=args.workers, threads=args.threads)["failed"] else 0
 
 
 def _type(annotation) -> str:
