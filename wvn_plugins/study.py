@@ -145,9 +145,10 @@ def load_study(path: str | Path) -> Study:
             raise ConfigError(f"{path}: heldout.{name}: no recording named {name!r}; "
                               f"recordings: {', '.join(spec.recordings)}")
         root = _here(here, folder)
-        if not ((root / "images").is_dir() and (root / "labels").is_dir()):
-            raise ConfigError(f"{path}: heldout.{name} = {folder!r}: expected a folder holding images/ and "
-                              f"labels/ (as `wvn sim` writes in RECORDING/heldout), but {root} does not")
+        images = sorted((root / "images").glob("*")) if (root / "images").is_dir() else []
+        if not (any(p.suffix.lower() in (".png", ".jpg", ".jpeg") for p in images) and (root / "labels").is_dir()):
+            raise ConfigError(f"{path}: heldout.{name} = {folder!r}: expected a folder holding images/ (PNG or "
+                              f"JPEG) and labels/ (as `wvn sim` writes in RECORDING/heldout), but {root} does not")
     cells = []
     for name, source in spec.configs.items():
         source = _source(here, source, f"{path}: configs.{name}")
