@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections import Counter, defaultdict
 import torch
 
+from . import checkpoint
 from .config import Config
 from .geometry import Pose
 from .interfaces import Score
@@ -115,3 +116,15 @@ class Learner:
         self.curves = defaultdict(list, {k: list(v) for k, v in state["curves"].items()})
         self.threshold_kept = int(state["threshold_kept"])
 
+
+def save_model(path, config: Config, model, steps: int, source: str) -> None:
+    """Write the model file `wvn predict` loads (`predict.load_model`): config, architecture, weights.
+
+    `source` names what it learned from (the recording's path, a live source's name).
+    """
+    checkpoint.save_atomic({
+        "config": config.model_dump(),
+        "model": {"describe": model.describe(), "state_dict": model.state_dict()},
+        "steps": steps,
+        "recording": source,
+    }, path, "wvn-model")

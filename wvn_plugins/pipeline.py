@@ -15,7 +15,7 @@ from .errors import ConfigError, PluginError, WvnError
 from .features import Extraction, FeatureExtractor
 from .interfaces import Backbone, Context, InferenceMode, Score, Subsampler
 from .model import TraversabilityModel
-from .plugins import PluginRegistry, get_registry
+from .plugins import PluginInfo, PluginRegistry, get_registry
 from .types import Prediction
 
 
@@ -69,10 +69,14 @@ def build_pipeline(config: Config, registry: PluginRegistry | None = None) -> Pi
 
 
 def build_plugin(registry: PluginRegistry, slot: str, config: Config, device: torch.device):
-    entry = getattr(config, slot)
-    info = registry.get(slot, entry.name)
+    return construct(registry.get(slot, getattr(config, slot).name), config, device)
+
+
+def construct(info: PluginInfo, config: Config, device: torch.device):
+    """Build a looked-up plugin with the config's params for its slot (also where no registry is loaded)."""
+    slot = info.slot
     try:
-        return info.build(entry.params, Context(device=device, seed=config.learning.seed))
+        return info.build(getattr(config, slot).params, Context(device=device, seed=config.learning.seed))
     except WvnError:
         raise
     except Exception as exc:  # a plugin's own bug: name it and its distribution

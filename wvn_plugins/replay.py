@@ -34,7 +34,7 @@ from .config import Config, validate
 from .errors import CheckpointError, PluginError, RecordingError, WvnError
 from .evaluate import score_frame
 from .geometry import PoseTrack
-from .learner import Learner
+from .learner import Learner, save_model
 from .pipeline import Pipeline, build_pipeline
 from .recording import Recording
 from .scheduler import CameraScheduler
@@ -347,12 +347,8 @@ class Replay:
     def write_outputs(self) -> dict:
         metrics = self.metrics()
         model = self.learner.model
-        checkpoint.save_atomic({
-            "config": self.config.model_dump(),
-            "model": {"describe": model.describe(), "state_dict": model.state_dict()},
-            "steps": self.learner.trainer.steps,
-            "recording": str(self.recording.path.resolve()),
-        }, self.out / MODEL, "wvn-model")
+        save_model(self.out / MODEL, self.config, model, self.learner.trainer.steps,
+                   str(self.recording.path.resolve()))
         (self.out / "metrics.json").write_text(json.dumps(metrics, indent=1))
         report.save_learning_curves(self.out / "learning_curves.png", metrics)
         self.pipeline.registry.notify("on_run_finished", summary=RunSummary(out_dir=str(self.out), metrics=metrics))
