@@ -23,10 +23,12 @@ from .errors import ConfigError, PluginError
 from .interfaces import SLOTS
 
 DEVICE = re.compile(r"^(auto|cpu|cuda(:\d+)?|mps)$")
+MAX_CONFIG_BYTES = 1 << 20  # a config file larger than this is refused unread
+MAX_CONFIG_NODES = 100_000  # values a config may expand to, aliases counted each time they are used
 
 
 class Section(BaseModel):
-    model_config = ConfigDict(strict=True, extra="forbid")
+    model_config = ConfigDict(strict=True, extra="forbid", allow_inf_nan=False)  # .inf, .nan: refused
 
 
 class SlotConfig(Section):
@@ -72,14 +74,14 @@ class LearningConfig(Section):
     reduction: Literal["sum", "mean"] = Field(
         "sum", description="'sum' over segments (paper, SPEC) or 'mean' (release: L_trav over all, L_reco over traversed)"
     )
-    train_rate: float = Field(10.0, gt=0, description="training steps per second of recording time")
-    seed: int = Field(0, ge=0, description="seed of every random choice (sampling, init, random segments)")
+    train_rate: float = Field(10.0, gt=0, le=1000, description="training steps per second of recording time")
+    seed: int = Field(0, ge=0, lt=2**63, description="seed of every random choice (sampling, init, random segments)")
 
     @field_validator("hidden")
     @classmethod
     def _positive(cls, widths: list[int]) -> list[int]:
-        if any(w < 1 for w in widths):
-            raise ValueError("every width must be >= 1")
+        if any(w < 1 or w > 65536 for w in widths):
+            raise ValueError("every width must be >= 1 and <= 65536")
         return widths
 
 
@@ -87,7 +89,7 @@ class RuntimeConfig(Section):
     """How the pipeline runs; changes neither the method nor, in replay, its result."""
 
     device: str = Field("auto", description="'auto' (CUDA when available), 'cpu', 'cuda', 'cuda:N' or 'mps'")
-    threads: int | None = Field(None, ge=1, description="torch threads; null: torch's default")
+    threads: int | None = Field(None, ge=1, le=1024, description="torch threads; null: torch's default")
     infer_every: int = Field(1, ge=1, description="run inference on every k-th frame")
     max_frame_rate: float | None = Field(
         None, gt=0, description="replay: frames the feature process takes per recording second (null: all)"
@@ -97,7 +99,7 @@ class RuntimeConfig(Section):
     on_plugin_error: Literal["skip", "stop"] = Field(
         "skip", description="a plugin raising on a frame: 'skip' the frame (counted) or 'stop' the run"
     )
-    overlays: int = Field(6, ge=0, description="number of frames written as overlay pictures")
+    overlays: int = Field(6, ge=0, le=1000, description="number of frames written as overlay pictures")
     eval_period: float = Field(
         1.0, gt=0, description="with labels: score a frame against its label every this many recording seconds"
     )
@@ -127,8 +129,8 @@ class Config(Section):
     @field_validator("image_size")
     @classmethod
     def _size(cls, size: list[int]) -> list[int]:
-        if any(s < 16 for s in size):
-            raise ValueError("each side must be >= 16 pixels")
+        if any(s < 16 or s > 4096 for s in size):
+            raise ValueError("each side must be >= 16 and <= 4096 pixels")
         return size
 
     def to_yaml(self) -> str:
@@ -196,7 +198,7 @@ def validate(raw: Any, label: str, registry, origins: dict[tuple, str] | None = 
         if not isinstance(params, dict):
             continue  # already reported by the Config model
         try:
-            validated = info.cls.Params(**params).model_dump()
+            validated = info.cls.Params.model_validate(params).model_dump()  # keys may be any YAML scalar
         except ValidationError as exc:
             problems += [
                 _describe(err, info.cls.Params, params, origins, prefix=(slot, "params"), plugin=info.name)
@@ -220,14 +222,23 @@ def _load_file(path: Path, origins: dict, chain: tuple) -> dict:
     if path.resolve() in chain:
         raise ConfigError(f"config '{path}': 'extends' forms a cycle: {' -> '.join(map(str, chain + (path,)))}")
     try:
+        if path.exists() and not path.is_file():  # a device (/dev/zero), a pipe or a folder
+            raise ConfigError(f"config '{path}' is not a regular file; expected a YAML file")
+        if path.exists() and path.stat().st_size > MAX_CONFIG_BYTES:
+            raise ConfigError(f"config '{path}' has {path.stat().st_size} bytes; a config has at most "
+                              f"{MAX_CONFIG_BYTES} (is it the right file?)")
         text = path.read_text()
-    except OSError as exc:
-        raise ConfigError(f"config '{path}' cannot be read: {exc.strerror or exc}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"config '{path}' cannot be read: {getattr(exc, 'strerror', None) or exc}") from None
     try:
+        node = yaml.compose(text)
+        _check_expansion(node, path)  # before anything is built from the nodes
         data = yaml.safe_load(text)
-        lines = _key_lines(yaml.compose(text))
+        lines = _key_lines(node)
     except yaml.YAMLError as exc:
         raise ConfigError(f"config '{path}' is not valid YAML (safe subset, no Python tags): {exc}") from None
+    except RecursionError:
+        raise ConfigError(f"config '{path}' nests too deeply to be a config") from None
     if data is None:
         data = {}
     if not isinstance(data, dict):
@@ -274,6 +285,32 @@ def _merge(base: dict, override: dict) -> dict:
         else:
             out[key] = value
     return out
+
+
+def _check_expansion(node, path: Path) -> None:
+    """Refuse aliases that refer to themselves or expand to more than MAX_CONFIG_NODES nodes."""
+    sizes: dict[int, int] = {}
+    open_: set[int] = set()
+
+    def size(n) -> int:
+        if id(n) in sizes:
+            return sizes[id(n)]
+        if id(n) in open_:
+            raise ConfigError(f"config '{path}' line {n.start_mark.line + 1}: an alias refers to the node "
+                              "that contains it (a recursive structure); expected plain data")
+        open_.add(id(n))
+        children = n.value if isinstance(n, yaml.SequenceNode) else \
+            [c for pair in n.value for c in pair] if isinstance(n, yaml.MappingNode) else []
+        total = 1 + sum(size(c) for c in children)
+        open_.discard(id(n))
+        if total > MAX_CONFIG_NODES:
+            raise ConfigError(f"config '{path}': its aliases expand to more than {MAX_CONFIG_NODES} values "
+                              "(an alias bomb?); expected a config of plain keys and values")
+        sizes[id(n)] = total
+        return total
+
+    if node is not None:
+        size(node)
 
 
 def _key_lines(node, prefix=()) -> dict[tuple, int]:

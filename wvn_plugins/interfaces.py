@@ -34,9 +34,9 @@ if TYPE_CHECKING:  # the model is core, but importing it here would be circular
 
 
 class Params(BaseModel):
-    """Base of a plugin's declared parameters: strict types, unknown keys rejected."""
+    """Base of a plugin's declared parameters: strict types; unknown keys, NaN and inf rejected."""
 
-    model_config = ConfigDict(strict=True, extra="forbid", frozen=True)
+    model_config = ConfigDict(strict=True, extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 @dataclass(frozen=True)
