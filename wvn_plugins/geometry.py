@@ -38,7 +38,11 @@ class Pose:
                 f"{what}: position {xyz.tolist()} / quaternion {q.tolist()} is not finite; "
                 "expected finite numbers"
             )
-        norm = float(np.linalg.norm(q))
+        with np.errstate(over="ignore"):
+            norm = float(np.linalg.norm(q))
+        if not np.isfinite(norm):  # entries of 1e154 or more overflow the sum of squares: scale first
+            q = q / np.abs(q).max()
+            norm = float(np.linalg.norm(q))
         if norm < 1e-9:
             raise InputError(
                 f"{what}: quaternion (qx, qy, qz, qw) = {q.tolist()} has zero norm; "

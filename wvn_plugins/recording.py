@@ -202,7 +202,7 @@ class Recording:
                 "must hold index.csv and the files it names"
             )
         times, files, lines = [], [], []
-        for line, row in _csv_rows(path, INDEX_COLUMNS):
+        for line, row in _csv_rows(path, INDEX_COLUMNS, self.problems.append if self.lenient else None):
             try:
                 t = _number(row["t"], f"{path} line {line}: column 't'")
                 if times and t < times[-1]:
@@ -211,6 +211,9 @@ class Recording:
                         "expected rows in time order"
                     )
                 file = folder / row["file"]
+                if Path(row["file"]).is_absolute() or ".." in Path(row["file"]).parts:
+                    raise RecordingError(f"{path} line {line}: file '{row['file']}' lies outside {folder}; "
+                                         "expected the name of a file in that folder")
                 if not row["file"] or not _is(file, "file"):
                     raise RecordingError(f"{path} line {line}: file '{row['file']}' does not exist in {folder}")
                 _check_header(file, camera, label=kind == "labels", where=f"{path} line {line}")
@@ -227,10 +230,13 @@ class Recording:
     def _check_label_times(self, camera: str, labels: _Index) -> None:
         for t, line in zip(labels.times.tolist(), labels.lines):
             if _at_time(self._images[camera].times, t) is None:
-                raise RecordingError(
+                error = RecordingError(
                     f"{labels.path} line {line}: t = {t!r} has no frame at that time in "
                     f"{self._images[camera].path}; expected each label to belong to a frame"
                 )
+                if not self.lenient:
+                    raise error
+                self.problems.append(error)  # e.g. its frame's row was skipped: the label is never asked for
 
     def _state_rows(self, report: bool) -> Iterator[tuple[int, list[float], dict[str, float]]]:
         """(line, the 12 SPEC values, extra columns) per row, each cell checked.
@@ -239,7 +245,8 @@ class Recording:
         going backwards and non-finite velocities pass, for the runtime to count.
         """
         path, last = self._states_path, -math.inf
-        for line, row in _csv_rows(path, STATE_COLUMNS):
+        bad_row = (self.problems.append if report else lambda error: None) if self.lenient else None
+        for line, row in _csv_rows(path, STATE_COLUMNS, bad_row):
             try:
                 values = [_number(row[c], f"{path} line {line}: column '{c}'",
                                   finite=not (self.lenient and c in VELOCITY_COLUMNS)) for c in STATE_COLUMNS]
@@ -345,7 +352,7 @@ def _robot(spec, path: Path) -> RobotInfo:
         if key not in spec and key != "base_height":
             raise RecordingError(f"{path}: robot.{key} is missing; expected a length in metres > 0")
         value = spec.get(key, 0.0)
-        number = value if isinstance(value, (int, float)) and not isinstance(value, bool) else None
+        number = value if _is_number(value) else None
         if number is None or not math.isfinite(number) or (key != "base_height" and number <= 0):
             raise RecordingError(
                 f"{path}: robot.{key} = {value!r}; expected a finite number of metres"
@@ -379,10 +386,10 @@ def _camera(name: str, spec, path: Path) -> CameraInfo:
         raise RecordingError(f"{where}.weight = {weight!r}; expected a whole number >= 1")
     K, T = spec["K"], spec["T_base_camera"]
     try:
-        if not (isinstance(K, list) and all(isinstance(k, (int, float)) and not isinstance(k, bool) for k in K)):
+        if not (isinstance(K, list) and all(_is_number(k) for k in K)):
             raise InputError(f"{where}.K = {K!r}: expected a list of 9 numbers [fx, 0, cx, 0, fy, cy, 0, 0, 1]")
         K = check_intrinsics(K, what=f"{where}.K")
-        if not (isinstance(T, list) and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in T)):
+        if not (isinstance(T, list) and all(_is_number(v) for v in T)):
             raise InputError(f"{where}.T_base_camera = {T!r}: expected 7 numbers [x, y, z, qx, qy, qz, qw]")
         T = Pose.from_list(T, what=f"{where}.T_base_camera")
     except InputError as exc:
@@ -390,30 +397,52 @@ def _camera(name: str, spec, path: Path) -> CameraInfo:
     return CameraInfo(name=name, K=K, T_base_camera=T, use_for_training=use, weight=weight, **size)
 
 
-def _csv_rows(path: Path, required: Sequence[str]) -> Iterator[tuple[int, dict[str, str]]]:
-    """(line number, {column: cell}) per data row, after checking the header and row lengths."""
+def _is_number(value) -> bool:
+    """An int or float that converts to a float (10**400 would raise OverflowError); not a bool."""
+    return isinstance(value, float) or (isinstance(value, int) and not isinstance(value, bool) and abs(value) < 2**1023)
+
+
+def _csv_rows(path: Path, required: Sequence[str],
+              bad_row: Callable[[RecordingError], None] | None = None) -> Iterator[tuple[int, dict[str, str]]]:
+    """(line number, {column: cell}) per data row, after checking the header and row lengths.
+
+    With `bad_row`, a row that is not CSV or has the wrong number of cells (a line cut
+    short by a crash, a stray byte) goes to it and is skipped; bytes that are not UTF-8
+    become U+FFFD, so the cell fails its own check. The header is always checked.
+    """
     try:
-        handle = path.open(newline="", encoding="utf-8")
+        handle = path.open(newline="", encoding="utf-8", errors="strict" if bad_row is None else "replace")
     except OSError as exc:
         raise RecordingError(f"{path} cannot be read: {exc.strerror or exc}") from None
     with handle:
         reader = csv.reader(handle)
         try:
             header = [c.strip() for c in next(reader, [])]
-            missing = [c for c in required if c not in header]
-            if missing or len(set(header)) != len(header):
-                problem = f"missing column(s) {missing}" if missing else "a column name repeats"
-                raise RecordingError(f"{path} line 1: header {header} has {problem}; expected columns {','.join(required)}")
-            for row in reader:
+        except (csv.Error, UnicodeDecodeError) as exc:
+            raise RecordingError(f"{path} line 1: not readable as CSV: {exc}") from None
+        missing = [c for c in required if c not in header]
+        if missing or len(set(header)) != len(header):
+            problem = f"missing column(s) {missing}" if missing else "a column name repeats"
+            raise RecordingError(f"{path} line 1: header {header} has {problem}; expected columns {','.join(required)}")
+        while True:
+            try:
+                row = next(reader, None)
+                if row is None:
+                    return
                 if not row:
                     continue
                 if len(row) != len(header):
                     raise RecordingError(
                         f"{path} line {reader.line_num}: {len(row)} cells {row}; expected {len(header)} as in the header"
                     )
-                yield reader.line_num, dict(zip(header, row))
-        except (csv.Error, UnicodeDecodeError) as exc:
-            raise RecordingError(f"{path} line {reader.line_num}: not readable as CSV: {exc}") from None
+            except (csv.Error, UnicodeDecodeError, RecordingError) as exc:
+                error = exc if isinstance(exc, RecordingError) else \
+                    RecordingError(f"{path} line {reader.line_num}: not readable as CSV: {exc}")
+                if bad_row is None or isinstance(exc, UnicodeDecodeError):
+                    raise error from None
+                bad_row(error)
+                continue
+            yield reader.line_num, dict(zip(header, row))
 
 
 def _number(text: str, where: str, finite: bool = True) -> float:
