@@ -18,6 +18,9 @@ from wvn_plugins.interfaces import Params, Score
 from wvn_plugins.types import RobotState, ScoredState
 
 
+MAX_SCALE = 1e6  # time-aware filter: a longer gap than 1e6 reference periods forgets as much as this one
+
+
 class TractionScore(Score):
     """Velocity-tracking error, smoothed by a 1-D Kalman filter, through a sigmoid.
 
@@ -159,7 +162,11 @@ class TractionScore(Score):
         if command is None or abs(command[0] - t) > self.params.max_pair_gap:
             self._skip("no_command", f"measurement at t = {t} s has no command within max_pair_gap")
             return []
-        error = 0.5 * ((command[1] - vx) ** 2 + (command[2] - vy) ** 2) / self.params.max_velocity
+        dx, dy = command[1] - vx, command[2] - vy
+        error = 0.5 * (dx * dx + dy * dy) / self.params.max_velocity  # * not **: overflows to inf, never raises
+        if not math.isfinite(error):  # |v| near 1e154 m/s: a broken sensor, not a velocity
+            self._skip("v_not_finite", f"velocity error of v = ({vx}, {vy}) at t = {t} s overflows")
+            return []
         self._filter(t, error)
         if pose is None:
             self.skipped["no_pose"] += 1
@@ -172,7 +179,7 @@ class TractionScore(Score):
             scale = 1.0
         else:
             dt = p.reference_period if self._t_filter is None else t - self._t_filter
-            scale = dt / p.reference_period
+            scale = min(dt / p.reference_period, MAX_SCALE)  # a gap of 1e300 s must not make P infinite
         self._t_filter = t
         if scale == 0:
             return  # a second measurement at the same instant carries no new time to average over
