@@ -24,7 +24,7 @@ import yaml
 import scenes
 from wvn_plugins.errors import ConfigError
 from wvn_plugins.geometry import Pose
-from wvn_plugins.study import finished_metrics, load_study, run_study
+from wvn_plugins.study import finished_metrics, load_study, run_study, simulate_missing
 
 WVN = str(Path(sys.executable).with_name("wvn"))
 GOOD = ["slic/walk/seed0", "slic/walk/seed1", "random/walk/seed0", "random/walk/seed1"]
@@ -238,3 +238,24 @@ def test_relative_paths_are_relative_to_the_study_file(scene):
     assert [c.name for c in study.cells] == GOOD
     assert all(c.identity["recording"] == str((scene / "walk").resolve()) for c in study.cells)
     assert [c.identity["config"]["learning"]["seed"] for c in study.cells] == [0, 1, 0, 1]
+
+
+def test_simulated_recordings_are_written_once_whole_and_bring_their_heldout_views(tmp_path):
+    path = tmp_path / "sim.yaml"
+    sim = {"duration": 1.0, "size": "64x48", "heldout": 1}
+    path.write_text(yaml.safe_dump({"configs": {"slic": "offline"}, "recordings": {"park": {"sim": sim}}}))
+    study = load_study(path, out=tmp_path / "out")
+    folder = tmp_path / "out" / "recordings" / "park"
+    assert study.recordings["park"] == folder and not folder.exists()  # nothing written while checking
+    assert study.cells[0].heldout == str((folder / "heldout").resolve())
+    simulate_missing(study, echo=lambda line: None)
+    assert json.loads((folder / "sim.json").read_text())["duration"] == 1.0 and study.starts["park"] == 0.0
+    assert len(list((folder / "heldout" / "images").glob("*.png"))) == 1
+    assert [p.name for p in folder.parent.iterdir()] == ["park"]  # no temporary folder left
+    path.write_text(yaml.safe_dump({"configs": {"slic": "offline"},
+                                    "recordings": {"park": {"sim": {**sim, "seed": 2}}}}))
+    with pytest.raises(ConfigError, match=r"recordings\.park\.sim = .*'seed': 2.* was simulated with .*remove it"):
+        load_study(path, out=tmp_path / "out")
+    path.write_text(yaml.safe_dump({"configs": {"slic": "offline"}, "recordings": {"park": {"sim": {"secs": 3}}}}))
+    with pytest.raises(ConfigError, match=r"unknown key 'recordings\.park\.sim\.secs'; valid keys: seed, duration"):
+        load_study(path, out=tmp_path / "out")

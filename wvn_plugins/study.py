@@ -38,7 +38,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from .config import load_config
-from .errors import ConfigError, RecordingError
+from .errors import ConfigError, InputError, RecordingError
 from .recording import Recording
 
 CELL, METRICS, LOG, HELDOUT = "cell.json", "metrics.json", "log.txt", "heldout"
@@ -58,11 +58,24 @@ class ReportSpec(_Strict):
     bootstrap_hold: int = Field(3, ge=0, description="evaluations after the first one that must stay at or above it")
 
 
+class SimSpec(_Strict):
+    """A recording `wvn sim` writes on first use into OUT/recordings/NAME (its held-out views beside it)."""
+
+    seed: int = Field(0, ge=0, description="world layout and noise (wvn sim --seed)")
+    duration: float = Field(60.0, gt=0, description="seconds of demonstration")
+    size: str = Field("320x240", description="image WIDTHxHEIGHT")
+    fps: float = Field(10.0, gt=0, description="camera frames per second")
+    rate: float = Field(50.0, gt=0, description="states per second, a whole multiple of fps")
+    speed: float = Field(1.0, gt=0, description="commanded forward speed, m/s")
+    heldout: int = Field(24, ge=0, description="labelled unseen views, used as the recording's held-out set")
+
+
 class StudySpec(_Strict):
     configs: dict[str, Any] = Field(min_length=1, description="name -> preset name, YAML path or inline config")
     seeds: list[Annotated[int, Field(ge=0)]] = Field(
         [0], min_length=1, description="distinct integers >= 0; each cell sets learning.seed")
-    recordings: dict[str, str] = Field(min_length=1, description="name -> recording folder, or a list of folders")
+    recordings: dict[str, Any] = Field(
+        min_length=1, description="name -> recording folder or {sim: {...}}, or a list of folders")
     set: list[str] = Field([], description="KEY.PATH=VALUE overrides applied to every cell")
     heldout: dict[str, str] = Field({}, description="recording name -> folder holding images/ and labels/")
     report: ReportSpec = Field(default_factory=ReportSpec)
@@ -82,7 +95,6 @@ class Cell:
     seed: int
     identity: dict  # what the run in the folder must have been started with: config, recording, seed
     heldout: str | None
-    t0: float  # first time of the recording: bootstrap times count from it
 
     @property
     def name(self) -> str:
@@ -95,15 +107,21 @@ class Cell:
 @dataclass
 class Study:
     path: Path
+    out: Path
     spec: StudySpec
     cells: list[Cell]
+    recordings: dict[str, Path]
+    sims: dict[str, SimSpec]  # recordings to simulate (into OUT/recordings/NAME) where not there yet
+    starts: dict[str, float]  # first time of each recording: bootstrap times count from it
 
 
 # --- loading: everything checked before anything runs ----------------------------------
 
 
-def load_study(path: str | Path) -> Study:
+def load_study(path: str | Path, out: str | Path | None = None) -> Study:
+    """Read and check a STUDY.yaml; `out` defaults to runs/<its stem>."""
     path = Path(path)
+    out = Path(out) if out is not None else Path("runs") / path.stem
     try:
         data = yaml.safe_load(path.read_text())
     except OSError as exc:
@@ -121,10 +139,7 @@ def load_study(path: str | Path) -> Study:
             raise ConfigError(f"{path}: recordings = {folders!r}: folders named {', '.join(twice)} twice; "
                               "expected distinct folder names, or a mapping of name -> folder")
         data = {**data, "recordings": dict(zip(names, folders))}
-    try:
-        spec = StudySpec.model_validate(data)
-    except ValidationError as exc:
-        raise ConfigError(f"{path}: " + " ".join(_describe(err) for err in exc.errors())) from None
+    spec = _validated(StudySpec, data, path)
     here = path.parent
     for key in ("configs", "recordings"):
         for name in getattr(spec, key):
@@ -134,17 +149,31 @@ def load_study(path: str | Path) -> Study:
     for item in spec.set:
         if item.partition("=")[0].strip() == "learning.seed":
             raise ConfigError(f"{path}: set: {item!r}: learning.seed is set per cell by seeds:; remove it from set:")
-    starts = {}
-    for name, folder in spec.recordings.items():
+    recordings, sims, starts, heldouts = {}, {}, {}, {}
+    for name, entry in spec.recordings.items():
+        if isinstance(entry, dict) and list(entry) == ["sim"]:
+            sims[name] = sim = _validated(SimSpec, entry["sim"] or {}, path, ("recordings", name, "sim"))
+            recordings[name] = folder = out / "recordings" / name
+            saved = folder / "sim.json"
+            if saved.is_file() and json.loads(saved.read_text()) != sim.model_dump():
+                raise ConfigError(f"{path}: recordings.{name}.sim = {sim.model_dump()}: {folder} was simulated "
+                                  f"with {saved.read_text().strip()}; remove it or choose another --out")
+            if sim.heldout:
+                heldouts[name] = folder / HELDOUT
+            continue
+        if not isinstance(entry, str):
+            raise ConfigError(f"{path}: recordings.{name} = {entry!r}: expected a recording folder or "
+                              "{sim: {seed: 0, duration: 60, ...}}")
+        recordings[name] = _here(here, entry)
         try:
-            starts[name] = Recording(_here(here, folder), lenient=True).time_span()[0]
+            starts[name] = Recording(recordings[name], lenient=True).time_span()[0]
         except RecordingError as exc:
-            raise ConfigError(f"{path}: recordings.{name} = {folder!r}: {exc}") from None
+            raise ConfigError(f"{path}: recordings.{name} = {entry!r}: {exc}") from None
     for name, folder in spec.heldout.items():
         if name not in spec.recordings:
             raise ConfigError(f"{path}: heldout.{name}: no recording named {name!r}; "
                               f"recordings: {', '.join(spec.recordings)}")
-        root = _here(here, folder)
+        heldouts[name] = root = _here(here, folder)
         images = sorted((root / "images").glob("*")) if (root / "images").is_dir() else []
         if not (any(p.suffix.lower() in (".png", ".jpg", ".jpeg") for p in images) and (root / "labels").is_dir()):
             raise ConfigError(f"{path}: heldout.{name} = {folder!r}: expected a folder holding images/ (PNG or "
@@ -157,12 +186,32 @@ def load_study(path: str | Path) -> Study:
                 config = load_config(source, [*spec.set, f"learning.seed={seed}"])
             except ConfigError as exc:
                 raise ConfigError(f"{path}: configs.{name}: {exc}") from None
-            for rec, folder in spec.recordings.items():
+            for rec, folder in recordings.items():
                 identity = {"config": json.loads(json.dumps(config.model_dump())),
-                            "recording": str(_here(here, folder).resolve()), "seed": seed}
-                heldout = str(_here(here, spec.heldout[rec]).resolve()) if rec in spec.heldout else None
-                cells.append(Cell(name, rec, seed, identity, heldout, starts[rec]))
-    return Study(path, spec, cells)
+                            "recording": str(folder.resolve()), "seed": seed}
+                heldout = str(heldouts[rec].resolve()) if rec in heldouts else None
+                cells.append(Cell(name, rec, seed, identity, heldout))
+    return Study(path, out, spec, cells, recordings, sims, starts)
+
+
+def simulate_missing(study: Study, echo=print) -> None:
+    """Write the {sim: ...} recordings not there yet (whole or not at all) and note where each starts."""
+    from .sim import parse_size, simulate
+
+    for name, sim in study.sims.items():
+        folder = study.recordings[name]
+        if not (folder / "sim.json").is_file():
+            echo(f"simulating recording {name} ({sim.duration:g} s, seed {sim.seed}) -> {folder}")
+            tmp = folder.with_name(f".{name}.tmp")
+            shutil.rmtree(tmp, ignore_errors=True)
+            params = sim.model_dump()
+            try:
+                simulate(tmp, **{**params, "size": parse_size(params["size"])})
+            except InputError as exc:
+                raise ConfigError(f"{study.path}: recordings.{name}.sim: {exc}") from None
+            (tmp / "sim.json").write_text(json.dumps(params))
+            os.replace(tmp, folder)
+        study.starts[name] = Recording(folder, lenient=True).time_span()[0]
 
 
 def _here(base: Path, path: str) -> Path:
@@ -185,13 +234,26 @@ def _source(here: Path, source, where: str):
                       "or an inline config mapping")
 
 
-def _describe(err: dict) -> str:
+def _validated(model: type[BaseModel], data, path: Path, prefix: tuple = ()):
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(f"{path}: " + " ".join(_describe(err, model, prefix) for err in exc.errors())) from None
+
+
+def _describe(err: dict, model: type[BaseModel], prefix: tuple) -> str:
     loc = tuple(str(p) for p in err["loc"])
-    owner = ReportSpec if loc[0] == "report" and len(loc) > 1 else StudySpec
-    field = owner.model_fields.get(loc[1] if owner is ReportSpec else loc[0])
-    dotted = ".".join(loc)
+    owner, field = model, None
+    for key in loc:  # the innermost field named by the location, and the model that holds it
+        found = owner.model_fields.get(key) if owner is not None else None
+        if found is None:
+            break
+        field = found
+        owner = found.annotation if isinstance(found.annotation, type) and issubclass(found.annotation, BaseModel) \
+            else None
+    dotted = ".".join(prefix + loc)
     if err["type"] == "extra_forbidden":
-        return f"unknown key '{dotted}'; valid keys: {', '.join(owner.model_fields)}."
+        return f"unknown key '{dotted}'; valid keys: {', '.join(owner.model_fields if owner else ())}."
     expected = f"; expected {field.description}" if field is not None and field.description else ""
     if err["type"] == "missing":
         return f"missing key '{dotted}'{expected}."
@@ -229,12 +291,13 @@ def finished_metrics(folder: Path) -> dict | None:
 def run_study(path: str | Path, out: str | Path | None = None, workers: int = 1, threads: int | None = None,
               echo=print) -> dict:
     """Run what is not done yet, then write the tables and the picture; returns counts and file paths."""
-    study = load_study(path)
-    out = Path(out) if out is not None else study.path.with_suffix("")
     if workers < 1 or (threads is not None and threads < 1):
         raise ConfigError(f"--workers {workers}, --threads {threads}: expected integers >= 1")
+    study = load_study(path, out)
+    out = study.out
     threads = threads or max(1, (os.cpu_count() or 1) // workers)
     states = {cell.name: cell_state(cell, out) for cell in study.cells}
+    simulate_missing(study, echo)
     todo = [cell for cell in study.cells if states[cell.name] != "done"]
     spec = study.spec
     echo(f"study {study.path}: {len(study.cells)} cells ({len(spec.configs)} configs x {len(spec.seeds)} seeds x "
@@ -344,7 +407,7 @@ def _exit(rc: int) -> str:
 def _brief(folder: Path) -> str:
     metrics = finished_metrics(folder) or {}
     ev = metrics.get("evaluation", {}).get("auroc")
-    return f" ({metrics['training']['steps']} steps" + (f", AUROC {ev[-1]:.3f})" if ev else ")") if metrics else ""
+    return f" ({metrics['training']['steps']} steps" + (f", last AUROC {ev[-1]:.3f})" if ev else ")") if metrics else ""
 
 
 def _last_line(log: Path) -> str:
@@ -438,7 +501,7 @@ def write_results(study: Study, out: Path) -> dict:
         predictions = folder / HELDOUT / "predictions.json"
         heldout = json.loads(predictions.read_text()) if cell.heldout and predictions.is_file() else None
         ok = metrics is not None and (cell.heldout is None or heldout is not None)
-        values = cell_values(metrics, cell.t0, report, heldout) if ok else {}
+        values = cell_values(metrics, study.starts[cell.recording], report, heldout) if ok else {}
         rows.append((cell, ok, values))
         if ok and metrics["training"].get("loss_total"):
             curves.setdefault(cell.recording, {}).setdefault(cell.config, []).append(metrics["training"]["loss_total"])
