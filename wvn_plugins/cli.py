@@ -123,10 +123,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--topics", required=True, help="YAML naming the topics, frames and robot (docs/recordings.md)")
     p.set_defaults(func=cmd_convert)
     p = sub.add_parser("study", help="run a grid of configs x seeds x recordings in parallel; tables and loss curves",
-                       description="Run every cell of STUDY.yaml (docs/studies.md) not done yet, each in its own "
-                       "process, and write OUT/study.csv, study.md, cells.csv and loss_curves.png.")
+                       description="Run every cell of STUDY.yaml (docs/studies.md) not done yet, in worker processes, "
+                       "and write OUT/study.csv, study.md, cells.csv and loss_curves.png.")
     p.add_argument("study", help="a STUDY.yaml")
-    p.add_argument("--out", help="output folder (default: the STUDY.yaml path without its suffix)")
+    p.add_argument("--out", help="output folder (default: runs/<the STUDY.yaml's stem>)")
     p.add_argument("--workers", type=int, default=1, help="cells run at the same time (default 1)")
     p.add_argument("--threads", type=int, help="torch threads per cell (default: CPU cores // workers)")
     p.set_defaults(func=cmd_study)
