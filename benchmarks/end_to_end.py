@@ -6,7 +6,7 @@ alone (resized frames in a loop, warm), frames/s of the whole replay (`wvn run`:
 features, segments, mission graph, supervision, training at 10 Hz of recording time,
 inference on every frame), their ratio (target >= 0.85), and ms per training step.
 
-    .venv/bin/python benchmarks/end_to_end.py [--presets offline paper-slic] [--seconds 12]
+    .venv/bin/python benchmarks/end_to_end.py [--presets offline paper-slic] [--seconds 8] [--devices cpu cuda]
 """
 
 from __future__ import annotations
@@ -73,10 +73,12 @@ def run(preset: str, recording: Path, device: str = "cpu") -> dict:
     }
 
 
-def main(presets=tuple(PRESETS), seconds: float = 12.0, fps: float = 5.0, device: str = "cpu") -> list[dict]:
+def main(presets=tuple(PRESETS), seconds: float = 8.0, fps: float = 10.0, devices=None) -> list[dict]:
+    """`devices`: default the CPU, plus CUDA where available (rows name the GPU)."""
+    devices = devices or (["cpu"] + (["cuda"] if torch.cuda.is_available() else []))
     with tempfile.TemporaryDirectory() as tmp:
         recording = simulate(Path(tmp) / "rec", seed=0, duration=seconds, fps=fps, heldout=0)
-        return [run(preset, recording, device) for preset in presets]
+        return [run(preset, recording, device) for device in devices for preset in presets]
 
 
 def table(rows: list[dict]) -> str:
@@ -91,10 +93,10 @@ def table(rows: list[dict]) -> str:
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--presets", nargs="+", default=list(PRESETS), choices=list(PRESETS))
-    parser.add_argument("--seconds", type=float, default=12.0, help="simulated recording length")
-    parser.add_argument("--fps", type=float, default=5.0, help="camera frames per second of the recording")
-    parser.add_argument("--device", default="cpu", help="cpu or cuda")
+    parser.add_argument("--seconds", type=float, default=8.0, help="simulated recording length")
+    parser.add_argument("--fps", type=float, default=10.0, help="camera frames per second of the recording")
+    parser.add_argument("--devices", nargs="+", help="default: cpu, and cuda where available")
     args = parser.parse_args()
-    rows = main(args.presets, args.seconds, args.fps, args.device)
+    rows = main(args.presets, args.seconds, args.fps, args.devices)
     print(table(rows))
     print(f"median ratio {statistics.median(r['ratio'] for r in rows):.2f}")

@@ -39,7 +39,7 @@ BENCHES = [
     Bench("features", 3, {"frames_per_run": 20}, {"frames_per_run": 8}),
     Bench("training", 3, {}, {"steps": 100}),
     Bench("supervision", 1, {}, {"sizes": (100, 1000)}),
-    Bench("end_to_end", 3, {}, {"presets": ("offline", "paper-slic"), "seconds": 6.0}),
+    Bench("end_to_end", 3, {}, {"presets": ("offline", "paper-slic"), "seconds": 4.0}),
     Bench("long_mission", 1, {}, {"minutes": 3}),
     Bench("quality", 1, {}, {"seeds": (0,), "durations": (30, 60)}),
 ]
