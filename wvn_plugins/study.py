@@ -7,7 +7,7 @@ recordings and the held-out folders. The cells then run in ``workers`` worker pr
 one cell at a time each: a cell that raises fails alone, a worker that dies (a segfault,
 the OOM killer) fails only the cell it ran and is replaced. Each cell's log is kept in its
 folder. A cell is done when its folder holds a finished metrics.json (and, with
-held-out views, their predictions); a half-done cell continues from its checkpoint
+held-out views, its heldout.json); a half-done cell continues from its checkpoint
 (`resume_replay`, bit for bit the uninterrupted run). At the end the tables
 (study.csv, study.md, cells.csv) and the loss curves (loss_curves.png) are written from
 what the cell folders hold, so they always describe every finished cell.
@@ -238,7 +238,10 @@ def _validated(model: type[BaseModel], data, path: Path, prefix: tuple = ()):
     try:
         return model.model_validate(data)
     except ValidationError as exc:
-        raise ConfigError(f"{path}: " + " ".join(_describe(err, model, prefix) for err in exc.errors())) from None
+        problems = [_describe(err, model, prefix) for err in exc.errors()]
+        if len(problems) > 1:
+            problems = [f"{len(problems)} problems:"] + [f"({i}) {p}" for i, p in enumerate(problems, 1)]
+        raise ConfigError(f"{path}: " + " ".join(problems)) from None
 
 
 def _describe(err: dict, model: type[BaseModel], prefix: tuple) -> str:
@@ -273,11 +276,18 @@ def cell_state(cell: Cell, out: Path) -> str:
         if changed:
             raise ConfigError(f"{folder} holds a run with another {' and '.join(changed)} than cell {cell.name} "
                               "of the study now asks for; remove that folder or choose another --out")
-        if saved.get("heldout") != cell.heldout:
-            shutil.rmtree(folder / HELDOUT, ignore_errors=True)  # other held-out views: predict again
     if finished_metrics(folder) is not None:
-        return "done" if cell.heldout is None or (folder / HELDOUT / "predictions.json").is_file() else "heldout"
+        return "done" if cell.heldout is None or heldout_result(folder, cell.heldout) else "heldout"
     return "resume" if (folder / "checkpoint.pt").is_file() else "new"
+
+
+def heldout_result(folder: Path, heldout: str) -> dict | None:
+    """The cell's scores on the held-out views, if they were made from `heldout`."""
+    try:
+        result = json.loads((folder / "heldout.json").read_text())
+    except (OSError, ValueError):
+        return None
+    return result if result.get("heldout") == heldout else None
 
 
 def finished_metrics(folder: Path) -> dict | None:
@@ -335,25 +345,26 @@ def _run(todo: list[Cell], states: dict, out: Path, workers: int, threads: int, 
                                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
                                             start_new_session=True)
                     live.add(proc)
-            folder = cell.folder(out)
-            folder.mkdir(parents=True, exist_ok=True)
-            (folder / CELL).write_text(json.dumps({**cell.identity, "heldout": cell.heldout}, indent=1))
-            with open(folder / LOG, "a") as log:
-                log.write(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')} {states[cell.name]}\n")
             begin = time.monotonic()
             try:
+                folder = cell.folder(out)
+                folder.mkdir(parents=True, exist_ok=True)
+                (folder / CELL).write_text(json.dumps({**cell.identity, "heldout": cell.heldout}, indent=1))
+                with open(folder / LOG, "a") as log:
+                    log.write(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')} {states[cell.name]}\n")
                 proc.stdin.write(f"{folder}\n")
                 proc.stdin.flush()
                 answer = proc.stdout.readline().strip()
-            except OSError:
-                answer = ""
+            except OSError as exc:  # a full disk, or the worker gone before it read the cell
+                answer = "" if proc.poll() is not None else f"cannot prepare its folder: {exc}"
             if answer.lstrip("-").isdigit():
                 rc = int(answer)
+            elif answer:
+                rc = answer
             else:  # the worker died with the cell
-                rc = proc.wait()
                 with lock:
                     live.discard(proc)
-                proc, rc = None, f"its worker process died ({_exit(rc)})"
+                proc, rc = None, f"its worker process died ({_exit(proc.wait())})"
             done.put((cell, rc, time.monotonic() - begin))
         if proc is not None:
             proc.stdin.close()
@@ -411,7 +422,10 @@ def _brief(folder: Path) -> str:
 
 
 def _last_line(log: Path) -> str:
-    lines = [line.strip() for line in log.read_text(errors="replace").splitlines() if line.strip()]
+    try:
+        lines = [line.strip() for line in log.read_text(errors="replace").splitlines() if line.strip()]
+    except OSError:
+        return "no log"
     return lines[-1] if lines else "no output"
 
 
@@ -448,6 +462,8 @@ def _work(folder: Path, threads: int) -> int:
         heldout = Path(cell["heldout"])
         result = predict_folder(folder / MODEL, heldout / "images", folder / HELDOUT, labels=heldout / "labels",
                                 progress=False)
+        keep = {k: result[k] for k in ("images", "auroc", "accuracy", "labelled_pixels")}
+        (folder / "heldout.json").write_text(json.dumps({"heldout": cell["heldout"], **keep}, indent=1))
         print(f"held-out: {result['images']} images, AUROC {result['auroc']}, accuracy {result['accuracy']}")
     return 0
 
@@ -498,8 +514,7 @@ def write_results(study: Study, out: Path) -> dict:
     for cell in study.cells:
         folder = cell.folder(out)
         metrics = finished_metrics(folder)
-        predictions = folder / HELDOUT / "predictions.json"
-        heldout = json.loads(predictions.read_text()) if cell.heldout and predictions.is_file() else None
+        heldout = heldout_result(folder, cell.heldout) if cell.heldout else None
         ok = metrics is not None and (cell.heldout is None or heldout is not None)
         values = cell_values(metrics, study.starts[cell.recording], report, heldout) if ok else {}
         rows.append((cell, ok, values))
