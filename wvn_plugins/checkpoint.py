@@ -33,11 +33,39 @@ def save_atomic(payload: dict, path: Path, kind: str) -> None:
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
-    except OSError as exc:
+    except (OSError, RuntimeError) as exc:  # torch.save reports a full disk as RuntimeError ("unexpected pos")
+        reason = getattr(exc, "strerror", None) or _write_failure(path.parent, exc)
         tmp.unlink(missing_ok=True)
-        raise CheckpointError(f"cannot write {kind} '{path}': {exc.strerror or exc}; the previous file is kept") from exc
+        raise CheckpointError(f"cannot write {kind} '{path}': {reason}; the previous file is kept") from exc
     _fsync_dir(path.parent)
     _remove_orphans(path)
+
+
+def write_text_atomic(path: Path, text: str) -> None:
+    """A text file (metrics.json) replaced in one step like a checkpoint: never seen half written."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except OSError as exc:
+        reason = exc.strerror or _write_failure(path.parent, exc)
+        tmp.unlink(missing_ok=True)
+        raise CheckpointError(f"cannot write '{path}': {reason}; the previous file is kept") from exc
+
+
+def _write_failure(folder: Path, exc: BaseException) -> str:
+    """Why a write failed, in words: torch's own message for a full disk names a file position."""
+    try:
+        free = shutil.disk_usage(folder).free  # measured before the partial file is removed
+    except OSError:
+        free = None
+    if free is not None and free < 2**20:
+        return f"No space left on device ({free // 1024} KiB free)"
+    return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
 
 
 def _remove_orphans(path: Path) -> None:
