@@ -30,7 +30,7 @@ import cv2
 import numpy as np
 import torch
 
-from .errors import InputError, PluginError
+from .errors import InputError, PluginError, WvnError
 from .interfaces import Backbone, Subsampler
 from .pooling import segment_means
 from .types import Features, Segments
@@ -43,6 +43,28 @@ class Extraction(NamedTuple):
     features: Features
     segments: Segments
     timings_ms: dict[str, float]  # per stage: resize, backbone, subsampler, pooling, total
+
+
+def plugin_label(slot: str, plugin: object) -> str:
+    """How messages name a plugin: "backbone 'dino' (distribution 'wvn-plugins' 0.1.0)".
+
+    The distribution is known when the plugin was built from the registry
+    (`wvn_plugins.pipeline.construct` records it); otherwise only the slot and name.
+    """
+    origin = getattr(plugin, "_wvn_origin", None)
+    return f"{slot} '{getattr(plugin, 'name', type(plugin).__name__)}'" + (f" ({origin})" if origin else "")
+
+
+def guarded(label: str, fn):
+    """`fn`, with an exception that is not a `WvnError` turned into a `PluginError` naming the plugin."""
+    def call(*args):
+        try:
+            return fn(*args)
+        except WvnError:
+            raise
+        except Exception as exc:  # the plugin's own bug on this input
+            raise PluginError(f"{label} raised {type(exc).__name__}: {exc}") from exc
+    return call
 
 
 def as_rgb(image: object, source: str = "") -> np.ndarray:
@@ -87,21 +109,23 @@ class FeatureExtractor:
             parallel = not on_cpu or torch.get_num_threads() < (os.cpu_count() or 1)
         beside = parallel and not subsampler.needs_features
         self._worker = ThreadPoolExecutor(1, thread_name_prefix="subsampler") if beside else None
+        self._extract = guarded(plugin_label("backbone", backbone), backbone.extract)
+        self._segment = guarded(plugin_label("subsampler", subsampler), subsampler.segment)
 
     def __call__(self, image: np.ndarray, source: str = "") -> Extraction:
         start = time.perf_counter()
         resized = resize(as_rgb(image, source), self.image_size)
         timings = {"resize": _ms(start)}
         if self._worker is not None:  # the subsampler ignores the features: run it beside the backbone
-            pending = self._worker.submit(_timed, self.subsampler.segment, resized, None)
-            features, timings["backbone"] = _timed(self.backbone.extract, resized)
+            pending = self._worker.submit(_timed, self._segment, resized, None)
+            features, timings["backbone"] = _timed(self._extract, resized)
             labels, timings["subsampler"] = pending.result()
             self._check_features(features)
         else:
-            features, timings["backbone"] = _timed(self.backbone.extract, resized)
+            features, timings["backbone"] = _timed(self._extract, resized)
             self._check_features(features)
             labels, timings["subsampler"] = _timed(
-                self.subsampler.segment, resized, features if self.subsampler.needs_features else None)
+                self._segment, resized, features if self.subsampler.needs_features else None)
         self._check_segments(labels)
         begin = time.perf_counter()
         segments = Segments(map=labels, embeddings=segment_means(features.dense, labels))
@@ -120,7 +144,7 @@ class FeatureExtractor:
         self.close()
 
     def _check_features(self, features: object) -> None:
-        plugin = f"backbone '{self.backbone.name}'"
+        plugin = plugin_label("backbone", self.backbone)
         expected = f"Features with dense float32 {self.backbone.dim} x h x w (its declared dim E={self.backbone.dim})"
         if not isinstance(features, Features):
             raise PluginError(f"{plugin} returned a {type(features).__name__}; expected {expected}")
@@ -141,7 +165,7 @@ class FeatureExtractor:
                                   f"expected a C x {dense.shape[1]} x {dense.shape[2]} tensor like the features")
 
     def _check_segments(self, labels: object) -> None:
-        plugin = f"subsampler '{self.subsampler.name}'"
+        plugin = plugin_label("subsampler", self.subsampler)
         H, W = self.image_size
         expected = f"an int64 tensor of shape [{H}, {W}] with ids 0..N-1 (each used) and -1 for no segment"
         if not isinstance(labels, torch.Tensor) or labels.dtype != torch.int64 or tuple(labels.shape) != (H, W):

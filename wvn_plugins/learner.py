@@ -13,6 +13,7 @@ import torch
 
 from . import checkpoint
 from .config import Config
+from .features import guarded, plugin_label
 from .geometry import Pose
 from .interfaces import Score
 from .learning import StepResult, Trainer
@@ -52,7 +53,7 @@ class Learner:
             return 0
         self.last_state_t = state.t
         footprints = 0
-        for scored in self.score.update(state):
+        for scored in guarded(plugin_label("score", self.score), self.score.update)(state):
             for footprint in self.supervision.add(scored):
                 self.mission.reproject(footprint)
                 footprints += 1
@@ -84,7 +85,7 @@ class Learner:
 
     def finish(self) -> None:
         """End of stream: score what the score still holds back."""
-        for scored in self.score.flush():
+        for scored in guarded(plugin_label("score", self.score), self.score.flush)():
             for footprint in self.supervision.add(scored):
                 self.mission.reproject(footprint)
 

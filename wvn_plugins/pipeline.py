@@ -8,11 +8,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 
 from .config import Config
 from .errors import ConfigError, PluginError, WvnError
-from .features import Extraction, FeatureExtractor
+from .features import Extraction, FeatureExtractor, guarded, plugin_label
 from .interfaces import Backbone, Context, InferenceMode, Score, Subsampler
 from .model import TraversabilityModel
 from .plugins import PluginInfo, PluginRegistry, get_registry
@@ -47,9 +48,10 @@ class Pipeline:
 
     def predict(self, model: TraversabilityModel, extraction: Extraction, size: tuple[int, int]) -> Prediction:
         """Inference on an extracted frame; the result is checked at the plugin's boundary."""
+        label = plugin_label("inference", self.inference)
         with torch.inference_mode():
-            prediction = self.inference.predict(model, extraction.features, extraction.segments, size)
-        _check_prediction(self.inference.name, prediction, size)
+            prediction = guarded(label, self.inference.predict)(model, extraction.features, extraction.segments, size)
+        _check_prediction(label, prediction, size)
         return prediction
 
     def close(self) -> None:
@@ -75,24 +77,31 @@ def build_plugin(registry: PluginRegistry, slot: str, config: Config, device: to
 def construct(info: PluginInfo, config: Config, device: torch.device):
     """Build a looked-up plugin with the config's params for its slot (also where no registry is loaded)."""
     slot = info.slot
+    origin = f"distribution '{info.distribution}' {info.version}".rstrip()
     try:
-        return info.build(getattr(config, slot).params, Context(device=device, seed=config.learning.seed))
+        plugin = info.build(getattr(config, slot).params, Context(device=device, seed=config.learning.seed))
     except WvnError:
         raise
     except Exception as exc:  # a plugin's own bug: name it and its distribution
-        raise PluginError(
-            f"{slot} '{entry.name}' (distribution '{info.distribution}' {info.version}) failed to start: "
-            f"{type(exc).__name__}: {exc}"
-        ) from exc
+        raise PluginError(f"{slot} '{info.name}' ({origin}) failed to start: {type(exc).__name__}: {exc}") from exc
+    try:
+        plugin._wvn_origin = origin  # error messages name the distribution too (features.plugin_label)
+    except AttributeError:  # a plugin with __slots__: messages name it without its distribution
+        pass
+    return plugin
 
 
 def _check_prediction(name: str, prediction: object, size: tuple[int, int]) -> None:
+    """`name`: the plugin as messages name it, e.g. "inference 'segment' (distribution ...)"."""
     expected = f"a Prediction with float32 traversability and confidence arrays of shape {list(size)} in [0, 1]"
     if not isinstance(prediction, Prediction):
-        raise PluginError(f"inference '{name}' returned a {type(prediction).__name__}; expected {expected}")
+        raise PluginError(f"{name} returned a {type(prediction).__name__}; expected {expected}")
     for field in ("traversability", "confidence"):
         array = getattr(prediction, field)
         shape = list(getattr(array, "shape", ()))
         if shape != list(size) or getattr(array, "dtype", None) != "float32":
-            raise PluginError(f"inference '{name}' returned {field} of shape {shape} and dtype "
+            raise PluginError(f"{name} returned {field} of shape {shape} and dtype "
                               f"{getattr(array, 'dtype', type(array).__name__)}; expected {expected}")
+        if not bool(((array >= 0) & (array <= 1)).all()):  # NaN fails both comparisons
+            raise PluginError(f"{name} returned {field} with values from {np.nanmin(array)} to {np.nanmax(array)}"
+                              f"{' and NaN' if np.isnan(array).any() else ''}; expected {expected}")
