@@ -19,7 +19,7 @@ from tqdm import tqdm
 
 from . import checkpoint, report
 from .config import Config, validate
-from .errors import RecordingError, WvnError
+from .errors import CheckpointError, RecordingError, WvnError
 from .evaluate import LabelScore
 from .model import TraversabilityModel
 from .pipeline import build_pipeline
@@ -30,10 +30,15 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 
 def load_model(path: str | Path) -> tuple[Config, TraversabilityModel, dict]:
     payload = checkpoint.load(Path(path), "wvn-model")
-    config = validate(payload["config"], f"config saved in {path}", get_registry())
-    spec = payload["model"]["describe"]
-    model = TraversabilityModel(spec["dim"], spec["hidden"], spec["confidence"], spec["k_sigma"])
-    model.load_state_dict(payload["model"]["state_dict"])
+    try:
+        config = validate(payload["config"], f"config saved in {path}", get_registry())
+        spec = payload["model"]["describe"]
+        model = TraversabilityModel(spec["dim"], spec["hidden"], spec["confidence"], spec["k_sigma"])
+        model.load_state_dict(payload["model"]["state_dict"])
+    except (KeyError, TypeError, ValueError, IndexError, AttributeError, RuntimeError) as exc:
+        raise CheckpointError(f"model '{path}' does not hold a complete model of this wvn version "
+                              f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}); "
+                              "expected a model.pt written by `wvn run`") from None
     return config, model.eval(), payload
 
 

@@ -60,7 +60,8 @@ class ReplayState:
     frames_processed: int = 0
     frames_inferred: int = 0
     frames_added: int = 0
-    consecutive_errors: int = 0
+    consecutive_errors: int = 0  # frames in a row a plugin failed on
+    consecutive_state_errors: int = 0  # states in a row the score failed on
     skipped: Counter = field(default_factory=Counter)
     details: dict = field(default_factory=lambda: defaultdict(list))
     last_frame_t: dict = field(default_factory=dict)
@@ -111,7 +112,10 @@ class Replay:
         self.waiting: deque[Frame] = deque()  # frames waiting for odometry at or after their time
         self.state = ReplayState()
         for problem in self.recording.problems:  # rows the lenient reader skipped on open
-            self.state.skip("bad_state_row" if "states.csv" in str(problem) else "bad_frame_row", str(problem))
+            text = str(problem)
+            cause = ("bad_state_row" if text.startswith(str(self.recording.path / "states.csv"))
+                     else "bad_label_row" if text.startswith(str(self.recording.path / "labels")) else "bad_frame_row")
+            self.state.skip(cause, text)
         self.labels = any(rec.has_labels(name) for name in rec.cameras)
         self.t0, self.t1 = rec.time_span()
         n = config.runtime.overlays
@@ -122,21 +126,32 @@ class Replay:
 
     @classmethod
     def resume(cls, out: str | Path, *, progress: bool = True, stop_at: float | None = None) -> Replay:
-        saved = checkpoint.load(Path(out) / CHECKPOINT, "wvn-mission")
+        path = Path(out) / CHECKPOINT
+        saved = checkpoint.load(path, "wvn-mission")
         from .plugins import get_registry
 
-        config = validate(saved["config"], f"config saved in {Path(out) / CHECKPOINT}", get_registry())
-        replay = cls(config, saved["recording"], out, progress=progress, stop_at=stop_at)
-        if saved["replay"]["finished"]:
-            raise CheckpointError(f"the run in '{out}' already finished; start a new one with another --out")
-        replay.learner.load_state_dict(saved["learner"])
-        replay.inference_model.load_state_dict(saved["inference_model"])
-        replay.scheduler.load_state_dict(saved["scheduler"])
-        replay.poses.load_state_dict(saved["poses"])
-        replay.pipeline.subsampler.load_state_dict(saved["subsampler"])
-        replay.state = ReplayState.from_state(saved["replay"])
-        replay.waiting = deque(Frame(camera=f["camera"], t=f["t"], image=f["image"].numpy(), source=f["source"])
-                               for f in saved["waiting"])
+        broken = (KeyError, TypeError, ValueError, IndexError, AttributeError, RuntimeError)
+        try:
+            config = validate(saved["config"], f"config saved in {path}", get_registry())
+            replay = cls(config, saved["recording"], out, progress=progress, stop_at=stop_at)
+        except broken as exc:
+            raise _not_a_mission(path, exc) from None
+        try:
+            if saved["replay"]["finished"]:
+                raise CheckpointError(f"the run in '{out}' already finished; start a new one with another --out")
+            replay.learner.load_state_dict(saved["learner"])
+            replay.inference_model.load_state_dict(saved["inference_model"])
+            replay.scheduler.load_state_dict(saved["scheduler"])
+            replay.poses.load_state_dict(saved["poses"])
+            replay.pipeline.subsampler.load_state_dict(saved["subsampler"])
+            replay.state = ReplayState.from_state(saved["replay"])
+            replay.waiting = deque(Frame(camera=f["camera"], t=f["t"], image=f["image"].numpy(), source=f["source"])
+                                   for f in saved["waiting"])
+        except (CheckpointError, *broken) as exc:
+            replay.pipeline.close()
+            if isinstance(exc, CheckpointError):
+                raise
+            raise _not_a_mission(path, exc) from None
         return replay
 
     def save_checkpoint(self) -> None:
@@ -164,7 +179,7 @@ class Replay:
         bar = tqdm(total=round(self.t1 - self.t0, 1), unit="s", desc="replay", disable=not self.progress,
                    bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s of recording "
                               "[{elapsed}<{remaining}{postfix}]", leave=False)
-        interrupted = False
+        interrupted, stopped = False, None
         try:
             with _terminate_as_interrupt():
                 events = self.recording.events(on_error=self._on_recording_error, start=st.events_done)
@@ -181,28 +196,53 @@ class Replay:
                         bar.refresh() if st.events_done % 50 == 0 else None
                     if time.monotonic() - self._last_checkpoint > cfg.runtime.checkpoint_period:
                         st.wall_s = wall_before + time.monotonic() - started
-                        self.save_checkpoint()
+                        self._periodic_checkpoint()
                 else:
                     self._drain()
                     self.learner.finish()
                     st.finished = True
         except KeyboardInterrupt:
             interrupted = True
+        except PluginError as exc:  # runtime.on_plugin_error: stop, or too many failures in a row
+            interrupted, stopped = True, exc
         finally:
             bar.close()
             st.wall_s = wall_before + time.monotonic() - started
             self.pipeline.close()
-        self.save_checkpoint()
+        # outputs first: killed in between, the last periodic checkpoint (not finished) resumes and rewrites them
         metrics = self.write_outputs()
+        self.save_checkpoint()
         metrics["interrupted"] = interrupted
+        if stopped is not None:
+            raise stopped
         return metrics
+
+    def _periodic_checkpoint(self) -> None:
+        """A checkpoint during the run; when it cannot be written (disk full) the run stops, the last one kept."""
+        try:
+            self.save_checkpoint()
+        except CheckpointError as exc:
+            kept = (self.out / CHECKPOINT).is_file()
+            raise CheckpointError(
+                f"{exc}. The run stopped at t = {self.state.clock} s of the recording"
+                + (f"; make room, then continue it with: wvn run --resume {self.out}" if kept
+                   else "; no checkpoint was written yet: make room and start it again")) from exc
 
     def _handle(self, event) -> None:
         st = self.state
         if isinstance(event, RobotState):
+            last = self.learner.last_state_t
+            if last is not None and event.t < last:  # e.g. a clock reset: the score needs time order
+                st.skip("state_time_backwards", f"{self.recording.path / 'states.csv'}: state at t = {event.t} s "
+                                                f"is before the previous state at t = {last} s; skipped")
+                return
             if event.T_world_base is not None and (self.poses.latest is None or event.t > self.poses.latest):
                 self.poses.add(event.t, event.T_world_base)
-            self.learner.add_state(event)
+            try:
+                self.learner.add_state(event)
+                st.consecutive_state_errors = 0
+            except Exception as exc:  # the score plugin (named by the learner) failed on this state
+                self._plugin_failed(event, exc)
             while self.waiting and self.waiting[0].t <= event.t:
                 self._offer(self.waiting.popleft())
             return
@@ -299,7 +339,10 @@ class Replay:
         evaluation_due = st.next_evaluation is None or frame.t >= st.next_evaluation
         label = None
         if self.labels and (evaluation_due or overlay_due):
-            label = self.recording.label_for(frame.camera, frame.t)
+            try:
+                label = self.recording.label_for(frame.camera, frame.t)
+            except RecordingError as exc:  # the frame was used; only its evaluation is lost
+                st.skip("corrupt_label", str(exc))
         if label is not None and evaluation_due:
             st.next_evaluation = frame.t + self.config.runtime.eval_period
             scores = score_frame(prediction.traversability, label, threshold)
@@ -316,16 +359,21 @@ class Replay:
                                 label=label)
             st.overlays_done += 1
 
-    def _plugin_failed(self, frame: Frame, exc: BaseException) -> None:
+    def _plugin_failed(self, item: Frame | RobotState, exc: BaseException) -> None:
         st = self.state
         cause = "plugin_error" if isinstance(exc, PluginError) or not isinstance(exc, WvnError) else "bad_frame"
-        message = f"{frame.source or frame.camera} at t = {frame.t} s: {type(exc).__name__}: {exc}"
+        where = (f"{item.source or item.camera}" if isinstance(item, Frame)
+                 else f"state of {self.recording.path / 'states.csv'}")
+        message = f"{where} at t = {item.t} s: {type(exc).__name__}: {exc}"
         st.skip(cause, message)
-        st.consecutive_errors += 1
-        if self.config.runtime.on_plugin_error == "stop" or st.consecutive_errors >= MAX_CONSECUTIVE_PLUGIN_ERRORS:
+        counter = "consecutive_errors" if isinstance(item, Frame) else "consecutive_state_errors"
+        setattr(st, counter, getattr(st, counter) + 1)
+        in_a_row = getattr(st, counter)
+        if self.config.runtime.on_plugin_error == "stop" or in_a_row >= MAX_CONSECUTIVE_PLUGIN_ERRORS:
             why = ("runtime.on_plugin_error is 'stop'" if self.config.runtime.on_plugin_error == "stop"
-                   else f"{st.consecutive_errors} frames in a row failed")
-            raise PluginError(f"stopping the run ({why}); what was learned is in '{self.out}'. Last failure: {message}") from exc
+                   else f"{in_a_row} {'frames' if isinstance(item, Frame) else 'states'} in a row failed")
+            raise PluginError(f"stopping the run ({why}); what was learned is in '{self.out}' (fix the cause, "
+                              f"then continue with: wvn run --resume {self.out}). Last failure: {message}") from exc
 
     def _on_recording_error(self, error: RecordingError) -> None:
         text = str(error)
@@ -349,8 +397,12 @@ class Replay:
         model = self.learner.model
         save_model(self.out / MODEL, self.config, model, self.learner.trainer.steps,
                    str(self.recording.path.resolve()))
-        (self.out / "metrics.json").write_text(json.dumps(metrics, indent=1))
-        report.save_learning_curves(self.out / "learning_curves.png", metrics)
+        checkpoint.write_text_atomic(self.out / "metrics.json", json.dumps(metrics, indent=1))
+        try:
+            report.save_learning_curves(self.out / "learning_curves.png", metrics)
+        except OSError as exc:
+            raise CheckpointError(f"cannot write '{self.out / 'learning_curves.png'}': {exc.strerror or exc}; "
+                                  f"{self.out / MODEL} and metrics.json are written") from exc
         self.pipeline.registry.notify("on_run_finished", summary=RunSummary(out_dir=str(self.out), metrics=metrics))
         return metrics
 
@@ -382,6 +434,11 @@ class Replay:
                            "recording_s": (st.clock - self.t0) if st.clock is not None else 0.0},
             "finished": st.finished,
         }
+
+
+def _not_a_mission(path: Path, exc: BaseException) -> CheckpointError:
+    return CheckpointError(f"checkpoint '{path}' does not hold a complete mission of this wvn version "
+                           f"({type(exc).__name__}: {exc}); start the run again with another --out")
 
 
 def run_replay(config: Config, recording, out, *, progress: bool = True, stop_at: float | None = None) -> dict:
