@@ -22,7 +22,11 @@ import pytest
 import yaml
 
 import scenes
+import torch
+from wvn_plugins.config import validate
 from wvn_plugins.errors import ConfigError
+from wvn_plugins.plugins import get_registry
+from wvn_plugins.replay import run_replay
 from wvn_plugins.geometry import Pose
 from wvn_plugins.study import finished_metrics, load_study, run_study, simulate_missing
 
@@ -136,10 +140,21 @@ def test_second_invocation_resumes_the_killed_cell_and_skips_the_finished(scene,
     assert "skipped: 3 done; running 3" in output
     assert f"{killed}: resumed, done in" in output
     assert all(cell_mtime(scene, name) == mtime for name, mtime in mtimes.items())
-    metrics = json.loads((scene / "out" / "cells" / killed / "metrics.json").read_text())
-    other = json.loads((scene / "out" / "cells" / next(iter(mtimes)) / "metrics.json").read_text())
-    assert metrics["finished"] and metrics["training"]["steps"] == other["training"]["steps"]
-    assert metrics["frames"]["seen"] == other["frames"]["seen"]
+    folder = scene / "out" / "cells" / killed
+    resumed = json.loads((folder / "metrics.json").read_text())
+    assert "resume" in (folder / "log.txt").read_text() and "starting afresh" not in (folder / "log.txt").read_text()
+    # the same cell uninterrupted, on one torch thread as in the worker: the resumed run is that run
+    cell = json.loads((folder / "cell.json").read_text())
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        whole = run_replay(validate(cell["config"], "cell.json", get_registry()), cell["recording"],
+                           scene / "uninterrupted", progress=False)
+    finally:
+        torch.set_num_threads(threads)
+    assert resumed["finished"] and resumed["frames"] == whole["frames"]
+    assert resumed["training"]["loss_total"] == whole["training"]["loss_total"]
+    assert resumed["evaluation"] == whole["evaluation"]
 
 
 def test_third_invocation_runs_nothing(scene, third):

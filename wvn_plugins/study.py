@@ -325,8 +325,9 @@ def run_study(path: str | Path, out: str | Path | None = None, workers: int = 1,
 
 def _run(todo: list[Cell], states: dict, out: Path, workers: int, threads: int, echo) -> dict[str, str]:
     """Cells to `workers` worker processes, one cell at a time each; a worker that dies fails its cell only
-    and the next cell gets a fresh one. Workers live in sessions of their own: Ctrl-C reaches the study,
-    which stops each running cell once with SIGTERM (the replay checkpoints: the next invocation resumes)."""
+    and the next cell gets a fresh one. Workers live in sessions of their own: Ctrl-C (or SIGTERM) reaches
+    the study, which stops each running cell once with SIGTERM (the replay checkpoints: the next invocation
+    resumes)."""
     env = {**os.environ, "PYTHONUNBUFFERED": "1",
            **{k: str(threads) for k in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")}}
     pending, done = deque(todo), queue.Queue()
@@ -372,10 +373,15 @@ def _run(todo: list[Cell], states: dict, out: Path, workers: int, threads: int, 
             with lock:
                 live.discard(proc)
 
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
     failed = {}
     servers = [threading.Thread(target=serve, daemon=True) for _ in range(min(workers, len(todo)))]
     for server in servers:
         server.start()
+    here = threading.current_thread() is threading.main_thread()  # signals can only be caught there
+    previous = signal.signal(signal.SIGTERM, interrupt) if here else None
     try:
         for k in range(1, len(todo) + 1):
             while True:
@@ -401,6 +407,9 @@ def _run(todo: list[Cell], states: dict, out: Path, workers: int, threads: int, 
         for server in servers:
             server.join()
         raise
+    finally:
+        if here:
+            signal.signal(signal.SIGTERM, previous)
     for server in servers:
         server.join()
     return failed
