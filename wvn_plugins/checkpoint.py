@@ -35,7 +35,7 @@ def save_atomic(payload: dict, path: Path, kind: str) -> None:
         os.replace(tmp, path)
     except (OSError, RuntimeError) as exc:  # torch.save reports a full disk as RuntimeError ("unexpected pos")
         reason = getattr(exc, "strerror", None) or _write_failure(path.parent, exc)
-        tmp.unlink(missing_ok=True)
+        _discard(tmp)
         raise CheckpointError(f"cannot write {kind} '{path}': {reason}; the previous file is kept") from exc
     _fsync_dir(path.parent)
     _remove_orphans(path)
@@ -53,8 +53,16 @@ def write_text_atomic(path: Path, text: str) -> None:
         os.replace(tmp, path)
     except OSError as exc:
         reason = exc.strerror or _write_failure(path.parent, exc)
-        tmp.unlink(missing_ok=True)
+        _discard(tmp)
         raise CheckpointError(f"cannot write '{path}': {reason}; the previous file is kept") from exc
+
+
+def _discard(tmp: Path) -> None:
+    """Remove a partial temporary file; on a read-only disk even that fails (EROFS), and it was never made."""
+    try:
+        tmp.unlink(missing_ok=True)
+    except OSError:
+        pass
 
 
 def _write_failure(folder: Path, exc: BaseException) -> str:
