@@ -33,7 +33,7 @@ from . import checkpoint, report
 from .config import Config, validate
 from .errors import CheckpointError, PluginError, RecordingError, WvnError
 from .evaluate import score_frame
-from .geometry import PoseTrack
+from .geometry import Pose, PoseTrack
 from .learner import Learner, save_model
 from .pipeline import Pipeline, build_pipeline
 from .recording import Recording
@@ -147,6 +147,9 @@ class Replay:
             replay.state = ReplayState.from_state(saved["replay"])
             replay.waiting = deque(Frame(camera=f["camera"], t=f["t"], image=f["image"].numpy(), source=f["source"])
                                    for f in saved["waiting"])
+            replay.scheduler.pending = {
+                f["camera"]: Frame(camera=f["camera"], t=f["t"], image=f["image"].numpy(), source=f["source"],
+                                   T_world_base=Pose(f["pose"].numpy())) for f in saved.get("pending", [])}
         except (CheckpointError, *broken) as exc:
             replay.pipeline.close()
             if isinstance(exc, CheckpointError):
@@ -166,6 +169,10 @@ class Replay:
             "replay": self.state.to_state(),
             "waiting": [{"camera": f.camera, "t": f.t, "image": torch.from_numpy(f.image), "source": f.source}
                         for f in self.waiting],
+            # frames offered to the scheduler but not yet taken (runtime.max_frame_rate), with their pose
+            "pending": [{"camera": f.camera, "t": f.t, "image": torch.from_numpy(f.image), "source": f.source,
+                         "pose": torch.from_numpy(f.T_world_base.matrix.copy())}
+                        for f in self.scheduler.pending.values()],
         }
         checkpoint.save_atomic(payload, self.out / CHECKPOINT, "wvn-mission")
         self._last_checkpoint = time.monotonic()
