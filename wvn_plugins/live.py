@@ -89,8 +89,8 @@ class LiveRun:
     if needed); `learner_pid` is then known. `on_prediction(event)` is called in this
     process for every processed frame (a `FrameEvent`); an exception it raises stops
     the run cleanly and is re-raised. `duration`: wall-clock seconds after which to stop.
-    Threads: `feature_threads` (default ``runtime.threads``, else the cores the learning
-    process leaves) and `learner_threads` torch threads per process.
+    Torch threads: `feature_threads` (default ``runtime.threads``, else every core) and
+    `learner_threads` (1); measured in docs/live.md.
     """
 
     def __init__(self, config: Config, source: Source, out: str | Path, *,
@@ -107,13 +107,11 @@ class LiveRun:
         self.config, self.source, self.out = config, source, Path(out)
         self.on_prediction, self.duration, self.send_images = on_prediction, duration, send_images
         checkpoint.check_writable(self.out)
-        cores = os.cpu_count() or 1
-        self.threads = {"feature": feature_threads or config.runtime.threads or max(1, cores - learner_threads),
+        self.threads = {"feature": feature_threads or config.runtime.threads or os.cpu_count() or 1,
                         "learner": learner_threads}
         self._threads_before = torch.get_num_threads()
-        torch.set_num_threads(self.threads["feature"])
-        self.pipeline = build_pipeline(config)
-        torch.set_num_threads(self.threads["feature"])  # also when runtime.threads names another count
+        runtime = config.runtime.model_copy(update={"threads": self.threads["feature"]})
+        self.pipeline = build_pipeline(config.model_copy(update={"runtime": runtime}))  # sets the threads
         self.cameras = dict(source.cameras)
         self.scheduler = CameraScheduler({name: cam.weight for name, cam in self.cameras.items()})
         self.poses = PoseTrack()
@@ -275,6 +273,7 @@ class LiveRun:
             with _stop_on_signals(self._on_signal):
                 self.source.start()
                 finished = self._loop(started)
+                self.wall_s = time.monotonic() - started  # the run itself, without the stop
                 self._stop_learner()
         except BaseException as exc:
             error = exc
@@ -285,7 +284,7 @@ class LiveRun:
                     pass
             finished = False
         finally:
-            self.wall_s = time.monotonic() - started
+            self.wall_s = self.wall_s or time.monotonic() - started
             self.source.close()
             self.pipeline.close()
             self._end_process()
@@ -665,6 +664,7 @@ class _LearnerLoop:
         if self.counts["steps_missed"]:
             skipped["training_steps_missed"] = self.counts["steps_missed"]
         per_camera = Counter(node.camera for node in mission.nodes)
+        times = learner.curves.get("t", [])
         return {
             "pid": os.getpid(), "threads": self.threads, "wall_s": wall,
             "states": self.counts["states"], "frames": self.counts["frames"],
@@ -673,7 +673,7 @@ class _LearnerLoop:
             "training": {**{k: list(v) for k, v in learner.curves.items()}, "steps": learner.trainer.steps,
                          "threshold_kept": learner.threshold_kept, "syncs_sent": self.counts["syncs_sent"]},
             "threshold": float(learner.model.threshold),
-            "steps_per_s": learner.trainer.steps / wall if wall > 0 else None,
+            "steps_per_s": (len(times) - 1) / (times[-1] - times[0]) if len(times) > 2 else None,  # while training
             "timings_ms": {"training_step": _stats(self.step_ms)} if self.step_ms else {},
             "skipped": dict(skipped),
         }

@@ -25,6 +25,7 @@ oldest event goes). Drops are counted in `skipped`.
 from __future__ import annotations
 
 import math
+import numbers
 import threading
 import time
 from collections import Counter, deque
@@ -200,5 +201,5 @@ class RecordingPlayback(QueueSource):
 
 
 def _check_time(t, what: str) -> None:
-    if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t):
+    if isinstance(t, bool) or not isinstance(t, numbers.Real) or not math.isfinite(t):
         raise InputError(f"{what}: t = {t!r}; expected a finite time in seconds")
