@@ -173,6 +173,24 @@ def test_sigkill_of_the_learning_process_stops_the_feature_process_with_an_error
     assert "SIGKILL" in saved["error"] and not saved["finished"] and saved["frames"]["processed"] > 0
 
 
+def test_sigterm_to_the_learning_process_stops_the_run_as_an_interrupt(walk, tmp_path):
+    out = tmp_path / "out"
+
+    def terminate_after_a_hand_over(event):
+        if live.counts["weight_syncs"] == 1 and not sent:
+            os.kill(live.learner_pid, signal.SIGTERM)
+            sent.append(live.learner_pid)
+
+    sent = []
+    live = LiveRun(load_config("offline", FAST + SYNC), RecordingPlayback(walk, speed=1.0), out,
+                   on_prediction=terminate_after_a_hand_over)
+    metrics = live.run()
+    assert sent and metrics["interrupted"] and not metrics["finished"]
+    assert metrics["stopped_by"] == "the learning process received SIGTERM" and metrics["error"] is None
+    assert metrics["processes"]["learner"]["exitcode"] == 0 and no_children_left()
+    assert load_model(out / "model.pt")[2]["steps"] == metrics["training"]["steps"] > 0
+
+
 def test_an_exception_in_the_feature_process_stops_the_learner_which_saves_its_model(walk, tmp_path):
     out = tmp_path / "out"
 

@@ -218,14 +218,17 @@ class LiveRun:
         code = self.process.exitcode
         how = (f"was killed by {signal.Signals(-code).name}" if code is not None and code < 0
                else f"exited with status {code}" if code is not None else "is gone")
-        raise LiveError(f"the learning process (pid {self.process.pid}) {how}")
+        hint = "" if self._ready else (
+            " before it was ready (its own error is printed above; a script that starts a live run must do so "
+            "under `if __name__ == '__main__':`, as multiprocessing's spawn requires)")
+        raise LiveError(f"the learning process (pid {self.process.pid}) {how}{hint}")
 
     def _send_states(self) -> None:
         if not self._states:
             return
         batch, self._states = self._states, []
         deadline = time.monotonic() + STATE_TIMEOUT
-        while True:
+        while self.learner_report is None:  # else it stopped on its own (SIGTERM) and reads no more
             try:
                 self._to_learner.put(("states", batch), timeout=POLL)
                 return
