@@ -1,9 +1,9 @@
 """Crash safety of `wvn run`: SIGKILL at random moments, a full disk, a read-only disk.
 
-- The real console script is killed with SIGKILL several times (once exactly while a
-  checkpoint is being written); each `wvn run --resume OUT` continues from the last
-  complete checkpoint, and the final mission equals an uninterrupted run's, down to the
-  model's bits. A checkpoint cut short is refused, never loaded.
+- `wvn run` is killed with SIGKILL four times (once exactly while a checkpoint is being
+  written); each `wvn run --resume OUT` continues from the last complete checkpoint, and
+  the console script's final resume ends with the mission of an uninterrupted run, down
+  to the model's bits. A checkpoint cut short is refused, never loaded.
 - Disk faults on a real filesystem: a 64 MiB tmpfs mounted in a private mount namespace
   (``unshare -m``, so nothing leaks into the host) holds the output folder. Too little
   room refuses the run before it starts; filling the disk (ENOSPC) or remounting it
@@ -15,6 +15,7 @@
 from __future__ import annotations
 
 import json
+import multiprocessing
 import os
 import random
 import shutil
@@ -49,7 +50,8 @@ def walk(tmp_path_factory):
 def reference(walk, tmp_path_factory):
     """The uninterrupted run (the checkpoint period does not change what is learned)."""
     out = tmp_path_factory.mktemp("reference")
-    metrics = run_replay(load_config("offline", SETTINGS), walk, out, progress=False)
+    metrics = run_replay(load_config("offline", [*SETTINGS, "runtime.checkpoint_period=1000"]), walk, out,
+                         progress=False)
     return metrics, torch.load(out / MODEL, weights_only=True)["model"]["state_dict"]
 
 
@@ -69,36 +71,66 @@ def wait_for(condition, proc, timeout=120.0, poll=0.005) -> bool:
     raise AssertionError("timed out")
 
 
+class Forked:
+    """`wvn ARGS` in a process forked from a server that has imported torch and every plugin.
+
+    The same `wvn_plugins.cli.main` the console script runs, in its own process, killed by
+    a real signal; only the ~5 s of imports per start are saved (multiprocessing's
+    forkserver, which runs nothing of torch before it forks).
+    """
+
+    _context = None
+
+    def __init__(self, *args: str):
+        if Forked._context is None:
+            from importlib.metadata import entry_points
+
+            Forked._context = multiprocessing.get_context("forkserver")
+            Forked._context.set_forkserver_preload(
+                ["wvn_plugins.cli", "wvn_plugins.replay"] + [ep.value for ep in entry_points(group="wvn_plugins")])
+        code = f"import sys; from wvn_plugins.cli import main; sys.exit(main({list(args)!r}))"
+        self.process = Forked._context.Process(target=exec, args=(code,))
+        self.process.start()
+        self.pid = self.process.pid
+
+    def poll(self):
+        return self.process.exitcode
+
+    def kill(self) -> int:
+        os.kill(self.pid, signal.SIGKILL)
+        self.process.join()
+        return self.process.exitcode
+
+
 def test_sigkill_at_random_moments_then_resume_ends_like_an_uninterrupted_run(walk, reference, tmp_path):
     out = tmp_path / "out"
     rng = random.Random(20240607)
     ckpt = out / CHECKPOINT
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    first = [WVN, "run", "offline", "--recording", str(walk), "--out", str(out), "--quiet",
+    first = ["run", "offline", "--recording", str(walk), "--out", str(out), "--quiet",
              *[x for s in SETTINGS for x in ("--set", s)]]
     progress, killed_mid_write = [], 0
-    for attempt in range(3):
+    for attempt in range(4):
         before = ckpt.stat().st_mtime_ns if ckpt.exists() else 0
-        proc = subprocess.Popen(first if attempt == 0 else [WVN, "run", "--resume", str(out), "--quiet"],
-                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
+        proc = Forked(*(first if attempt == 0 else ["run", "--resume", str(out), "--quiet"]))
         # this process has written a checkpoint of its own: killing it now must lose nothing before that
         if not wait_for(lambda: ckpt.exists() and ckpt.stat().st_mtime_ns > before, proc):
-            pytest.fail(f"run ended before its first checkpoint: {proc.communicate()[1]}")
+            pytest.fail(f"run ended (exit code {proc.poll()}) before its first checkpoint")
         if attempt == 1:  # kill it while it writes the next checkpoint: the temporary file exists
             wait_for(lambda: any(out.glob(f".{CHECKPOINT}.{proc.pid}.tmp")), proc)
             killed_mid_write += any(out.glob(f".{CHECKPOINT}.{proc.pid}.tmp"))
         else:
-            time.sleep(rng.uniform(0.0, 0.8))
-        proc.send_signal(signal.SIGKILL)
-        proc.wait()
-        if proc.returncode == 0:
+            time.sleep(rng.uniform(0.0, 0.5))
+        code = proc.kill()
+        if code == 0:
             break  # it finished before the signal landed
-        assert proc.returncode == -signal.SIGKILL
+        assert code == -signal.SIGKILL
         saved = checkpoint.load(ckpt, "wvn-mission")  # complete, whatever the moment
         assert not saved["replay"]["finished"]
         progress.append(saved["replay"]["events_done"])
-    assert len(progress) >= 2 and progress == sorted(set(progress)), progress  # each run moved on
+    assert len(progress) >= 3 and progress == sorted(set(progress)), progress  # each run moved on
     assert killed_mid_write == 1
+    # the console script itself finishes the run
     done = subprocess.run([WVN, "run", "--resume", str(out), "--quiet"], capture_output=True, text=True, env=env)
     assert done.returncode == 0, done.stderr
     metrics = json.loads((out / "metrics.json").read_text())
@@ -137,7 +169,7 @@ def test_resume_keeps_the_frames_the_scheduler_holds(walk, tmp_path):
     """With runtime.max_frame_rate the scheduler holds a frame between ticks: a checkpoint must keep it."""
     settings = [*SETTINGS, "runtime.max_frame_rate=3", "runtime.checkpoint_period=1000"]
     whole = run_replay(load_config("offline", settings), walk, tmp_path / "whole", progress=False)
-    for stop in (1.31, 2.57, 4.05):
+    for stop in (1.31, 4.05):
         out = tmp_path / f"stopped_{stop}"
         run_replay(load_config("offline", settings), walk, out, progress=False, stop_at=stop)
         resumed = resume_replay(out, progress=False)

@@ -332,7 +332,7 @@ def calls():
 @pytest.fixture(scope="module")
 def walk(tmp_path_factory):
     path = tmp_path_factory.mktemp("walk") / "recording"
-    scenes.write_walk(path, length=3.0)
+    scenes.write_walk(path, length=2.5)  # 26 frames: enough for 20 failures in a row after 2 good ones
     return path
 
 

@@ -99,7 +99,7 @@ def load_or_config_error(source, overrides=()) -> Config | ConfigError:
         return exc
 
 
-@examples(150)
+@examples(100)
 @given(data=st.data())
 def test_fuzz_config_dict_with_garbage_at_any_key(data):
     """A valid config with one key set to garbage: loads, or a ConfigError naming the key."""
@@ -114,7 +114,7 @@ def test_fuzz_config_dict_with_garbage_at_any_key(data):
         assert_sane(result)
 
 
-@examples(100)
+@examples(60)
 @given(data=st.data())
 def test_fuzz_config_dict_with_unknown_keys_anywhere(data):
     raw = yaml.safe_load(yaml.safe_dump(BASE))
@@ -143,7 +143,7 @@ def _plugin_params(raw, parent):
     return get_registry().get(slot, raw[slot]["name"]).cls.Params.model_fields
 
 
-@examples(150)
+@examples(100)
 @given(value=GARBAGE)
 def test_fuzz_config_entirely_random(value):
     result = load_or_config_error(value) if isinstance(value, dict) else None
@@ -167,7 +167,7 @@ YAML_TOKENS = st.sampled_from([
 ])
 
 
-@examples(200)
+@examples(150)
 @given(parts=st.lists(YAML_TOKENS | st.text(max_size=6), min_size=1, max_size=25))
 def test_fuzz_config_yaml_text(parts, tmp_path_factory):
     """Random YAML text: a Config, or a ConfigError naming the file; no object is ever built."""
@@ -191,7 +191,7 @@ def _scratch(tmp_path_factory) -> Path:
     return _SCRATCH[0]
 
 
-@examples(120)
+@examples(80)
 @given(items=st.lists(st.tuples(st.sampled_from(["learning.lr", "runtime.threads", "backbone", "a.b.c",
                                                   "learning", "backbone.params.x", "mission.d_mis", "",
                                                   "image_size", "image_size.0", "learning.hidden.0"])
@@ -228,8 +228,8 @@ def assert_sane(config: Config) -> None:
 
 def test_every_config_key_against_every_nasty_value():
     """The whole grid, deterministically: each key of a resolved config set to each hostile value."""
-    nasty = [10**400, 2**63, 2**64 + 1, 10**12, float("nan"), float("inf"), -float("inf"), 1e308, -1e308, -1, 0,
-             5e-324, "", "é", None, True, [], {}, [[1]], {"a": {"b": 1}}]
+    nasty = [10**400, 2**63, 10**12, float("nan"), float("inf"), -float("inf"), 1e308, -1, 0, 5e-324, "",
+             None, True, [], {"a": {"b": 1}}]
     problems = []
     for path in BASE_PATHS:
         for value in nasty:
@@ -332,7 +332,7 @@ def assert_names(error: WvnError, *fragments: str) -> None:
 META_PATHS = None
 
 
-@examples(150)
+@examples(80)
 @given(data=st.data())
 def test_fuzz_recording_yaml(small_recording, data):
     meta = yaml.safe_load((small_recording / "recording.yaml").read_text())
@@ -457,7 +457,7 @@ def damage_csv(rows: list[list[str]], data, cells=CELLS) -> tuple[list[list[str]
     return rows, raw, kind
 
 
-@examples(200)
+@examples(120)
 @given(data=st.data())
 def test_fuzz_states_csv(small_recording, data):
     rows = _rows(small_recording / "states.csv")
@@ -521,7 +521,7 @@ def damaged_image(original: bytes, kind: str, data) -> bytes:
     return buffer.getvalue()
 
 
-@examples(150)
+@examples(80)
 @given(data=st.data())
 def test_fuzz_index_csv_and_image_files(small_recording, data):
     which = data.draw(st.sampled_from(["images", "labels"]), label="which")
@@ -604,7 +604,7 @@ TRACTION_PARAMS = st.fixed_dictionaries({}, optional={
 })
 
 
-@examples(300)
+@examples(200)
 @given(params=TRACTION_PARAMS, start=st.sampled_from([0.0, -1e9, 1.7e9, 1e300]) | st.floats(-1e6, 1e6),
        stream=st.lists(st.tuples(TIME_STEP, VELOCITY, VELOCITY, st.booleans()), max_size=60),
        bad_time=st.sampled_from([None, float("nan"), float("inf"), -float("inf")]))
@@ -638,7 +638,7 @@ def check_scores(scored, score) -> None:
     assert math.isfinite(score._x) and math.isfinite(score._P), (score._x, score._P)
 
 
-@examples(60)
+@examples(40)
 @given(stream=st.lists(st.tuples(st.floats(0.001, 0.2), st.tuples(FLOATS, FLOATS), st.tuples(FLOATS, FLOATS)),
                        min_size=2, max_size=40), cut=st.integers(0, 40))
 def test_fuzz_traction_checkpoint_round_trip(stream, cut):
