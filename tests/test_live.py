@@ -259,7 +259,7 @@ def test_cli_sigint_stops_both_processes_and_keeps_the_model(walk, tmp_path):
     saved = json.loads((out / "metrics.json").read_text())
     assert saved["interrupted"] and not saved["finished"] and saved["processes"]["learner"]["exitcode"] == 0
     assert saved["training"]["steps"] > 0
-    _, model, payload = load_model(out / "model.pt")
+    payload = load_model(out / "model.pt")[2]
     assert payload["steps"] == saved["training"]["steps"]  # the learner's last weights, not an older hand-over
 
 

@@ -25,7 +25,7 @@ learning process to stop; it flushes the score, writes ``model.pt`` (the format 
 ``metrics.json`` and ``learning_curves.png``. When the learning process dies or raises,
 the feature process stops, writes ``model.pt`` from the last weights it received and
 raises `LiveError` naming the process, its pid and its exit code or exception. When the
-feature process dies, the learning process notices within 0.1 s, writes ``model.pt``
+feature process dies, the learning process notices within 50 ms, writes ``model.pt``
 and ``metrics.json`` itself, says so on stderr and exits with status 1.
 """
 
@@ -36,13 +36,12 @@ import multiprocessing as mp
 import os
 import queue
 import signal
-import statistics
 import sys
 import threading
 import time
 import traceback
 from collections import Counter, defaultdict, deque
-from dataclasses import asdict, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Callable
 
@@ -53,7 +52,7 @@ from . import checkpoint
 from .config import Config
 from .errors import PluginError, WvnError
 from .geometry import Pose, PoseTrack
-from .learner import Learner, save_model
+from .learner import CURVE_KEYS, Learner, save_model
 from .model import TraversabilityModel
 from .pipeline import build_pipeline, construct, resolve_device
 from .scheduler import CameraScheduler
@@ -541,7 +540,10 @@ def _learner_main(config: Config, score_info, robot, cameras, dim: int, out: str
     except BaseException as exc:
         outbox.put(("error", f"{type(exc).__name__}: {exc}", traceback.format_exc()))
         outbox.close()
-        outbox.join_thread()  # the message must reach the pipe before this process ends
+        if mp.parent_process().is_alive():
+            outbox.join_thread()  # the message must reach the pipe before this process ends
+        else:
+            outbox.cancel_join_thread()  # nobody would read it: never block on exit
         sys.exit(1)
     sys.exit(code)
 
@@ -597,8 +599,7 @@ class _LearnerLoop:
             begin = time.perf_counter()
             for result in learner.train_until(now):
                 self.step_ms.append((time.perf_counter() - begin) * 1000)
-                self.steps_out.append({k: getattr(result, k) for k in
-                                       ("step", "t", "loss_total", "loss_trav", "loss_reco", "threshold")})
+                self.steps_out.append({key: getattr(result, key) for key in CURVE_KEYS})
                 begin = time.perf_counter()
             if self.steps_out and self._offer(("steps", self.steps_out)):
                 self.steps_out = []
@@ -652,8 +653,8 @@ class _LearnerLoop:
                 "stopped_by": "error", **self.report()}, indent=1))
             kept = f"the learning process (pid {os.getpid()}) wrote {self.out / MODEL} " \
                    f"({self.learner.trainer.steps} training steps) and stops"
-        except WvnError as exc:
-            kept = f"the learning process (pid {os.getpid()}) could not save its model: {exc}"
+        except Exception as exc:  # the last thing it does: say what went wrong instead of a traceback
+            kept = f"the learning process (pid {os.getpid()}) could not save its model: {type(exc).__name__}: {exc}"
         print(f"wvn live: error: {error}; {kept}", file=sys.stderr, flush=True)
         return 1
 

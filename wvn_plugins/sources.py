@@ -1,8 +1,9 @@
 """Sensor sources for the live runtime: what a ROS node or a robot driver feeds.
 
 A source says what robot and cameras it has and hands out camera frames and robot
-states in arrival order. The protocol (`Source`) is five members; a driver either
-implements it or, simpler, feeds a `QueueSource` from its callbacks::
+states in arrival order. A driver either implements the protocol (`Source`: name,
+robot, cameras, skipped, start, get, finished, close) or, simpler, feeds a
+`QueueSource` from its callbacks::
 
     source = QueueSource(robot=RobotInfo(0.4, 0.8), cameras={"front": front_info})
     # in the image callback (any thread):
