@@ -143,10 +143,15 @@ def test_the_recording_reads_back_with_labels_that_match_its_poses(demo):
         assert np.abs(frame.image.astype(int) - image).mean() < 3  # only the sensor noise differs
     stems = sorted(p.name for p in (out / "heldout/images").iterdir())
     assert stems == sorted(p.name for p in (out / "heldout/labels").iterdir()) and len(stems) == 3
-    for name in stems:
+    assert stems == sorted(p.name for p in (out / "heldout/classes").iterdir())
+    for k, name in enumerate(stems):
         label = cv2.imread(str(out / "heldout/labels" / name), cv2.IMREAD_UNCHANGED)
         assert label.shape == (48, 64) and {0, 255} <= set(np.unique(label)) <= {0, 127, 255}
         assert cv2.imread(str(out / "heldout/images" / name)).shape == (48, 64, 3)
+        classes = cv2.imread(str(out / "heldout/classes" / name), cv2.IMREAD_UNCHANGED)
+        np.testing.assert_array_equal(label, np.array([EXPECTED_LABEL[c] for c in range(8)], np.uint8)[classes])
+        if k % 2:  # facing a mud patch
+            assert (classes == sim.MUD).mean() > 0.005
 
 
 def test_same_seed_same_bytes_other_seed_other_world(tmp_path):

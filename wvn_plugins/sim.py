@@ -42,6 +42,7 @@ ROUTE_STEP = 0.05  # metres between route samples
 HALF_WIDTH = 0.75  # of the gravel path, m
 MARGIN = 14.0  # world beyond the route, m
 LOOKAHEAD = 1.2  # pure-pursuit lookahead, m
+MUD_VIEW = 8.0  # held-out views facing mud face a patch at most this far, m
 SUN = np.array([0.45, 0.38, 0.81]) / np.linalg.norm([0.45, 0.38, 0.81])
 AMBIENT, DIFFUSE = 0.55, 0.45
 HORIZON, ZENITH, CLOUD = np.array([196.0, 208, 220]), np.array([92.0, 138, 204]), np.array([236.0, 238, 242])
@@ -585,10 +586,14 @@ def parse_size(text: str) -> tuple[int, int]:
 
 
 def _write_heldout(world: World, camera: CameraInfo, folder: Path, count: int, rng: np.random.Generator) -> None:
-    """Views from poses the demonstration never had: 2-7 m off the trail, half of them facing a mud patch."""
-    images, labels = folder / "images", folder / "labels"
+    """Views from poses the demonstration never had: 2-7 m off the trail, half of them facing a mud patch within 8 m.
+
+    Each view has its image, its label and its class ids (8-bit PNG, CLASS_NAMES order) under one stem.
+    """
+    images, labels, classes = folder / "images", folder / "labels", folder / "classes"
     images.mkdir(parents=True)
     labels.mkdir()
+    classes.mkdir()
     obstacles = np.concatenate([world.trunks[:, [0, 1, 2]], world.bushes[:, [0, 1, 3]],
                                 world.walls[:, [0, 1, 3]] * (1, 1, 0.5)])
     written = 0
@@ -597,20 +602,24 @@ def _write_heldout(world: World, camera: CameraInfo, folder: Path, count: int, r
             break
         s = rng.uniform(0.0, (len(world.route) - 1) * ROUTE_STEP)
         x, y, _ = _at(world.route, s, rng.choice([-1, 1]) * rng.uniform(2.0, 7.0))
-        if written % 2:
-            mx, my = world.mud[rng.integers(len(world.mud))]
+        if written % 2:  # facing the nearest mud patch, when it is close enough to be seen
+            gap = np.hypot(world.mud[:, 0] - x, world.mud[:, 1] - y)
+            if gap.min() > MUD_VIEW:
+                continue
+            mx, my = world.mud[np.argmin(gap)]
             yaw = math.atan2(my - y, mx - x) + rng.uniform(-0.3, 0.3)
         else:
             yaw = rng.uniform(-math.pi, math.pi)
         if len(obstacles) and np.min(np.hypot(obstacles[:, 0] - x, obstacles[:, 1] - y) - obstacles[:, 2]) < 1.0:
             continue
-        image, label, _ = render(world, camera, base_pose(x, y, yaw) @ camera.T_base_camera,
-                                 np.random.default_rng([int(rng.integers(2**31)), 4]))
+        image, label, cls = render(world, camera, base_pose(x, y, yaw) @ camera.T_base_camera,
+                                   np.random.default_rng([int(rng.integers(2**31)), 4]))
         if (label == LABEL_UNTRAVERSABLE).mean() < 0.03 or (label == LABEL_TRAVERSABLE).mean() < 0.15:
             continue  # a view for evaluation shows both kinds of ground truth
         name = f"{written:04d}.png"
         cv2.imwrite(str(images / name), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
         cv2.imwrite(str(labels / name), label)
+        cv2.imwrite(str(classes / name), cls.astype(np.uint8))  # class ids, CLASS_NAMES order
         written += 1
     if written < count:
         shutil.rmtree(folder)
