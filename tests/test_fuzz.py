@@ -164,6 +164,7 @@ YAML_TOKENS = st.sampled_from([
     "\"\\x00\"", "'é'", "日本: 1\n", "? [a]\n: b\n", "--- \n", "...\n", "%YAML 1.1\n", "\t", "#c\n",
     "backbone: os:system\n", "backbone: {name: wvn_plugins.cli:main}\n", "<<: *a\n", "runtime: {threads: ",
     "99999999999999999999999999999", "-1", "true", "2001-12-14", "mission: {image_max_age: ",
+    "!!bool maybe", "!!int abc", "!!timestamp 2001-99-99", "!!float nanx", "!!str", "!!null x",
 ])
 
 
@@ -244,6 +245,21 @@ def test_every_config_key_against_every_nasty_value():
             except AssertionError as exc:
                 problems.append(f"{'.'.join(map(str, path))} = {value!r}: {exc}")
     assert not problems, "\n".join(problems)
+
+
+@pytest.mark.parametrize("value", ["!!float nanx", "!!int abc", "!!bool maybe", "!!timestamp 2001-99-99"])
+def test_bad_tagged_yaml_values_are_a_config_error(tmp_path, value):
+    """PyYAML raises ValueError or KeyError, not YAMLError, for these."""
+    path = tmp_path / "c.yaml"
+    path.write_text(f"extends: offline\ndescription: {value}\n")
+    with pytest.raises(ConfigError, match="not valid YAML"):
+        load_config(path)
+    with pytest.raises(ConfigError, match="not valid YAML"):
+        load_config("offline", [f"description={value}"])
+    (tmp_path / "rec").mkdir(exist_ok=True)
+    (tmp_path / "rec" / "recording.yaml").write_text(f"version: {value}\n")
+    with pytest.raises(RecordingError, match="not valid YAML"):
+        Recording(tmp_path / "rec")
 
 
 def test_recursive_yaml_aliases_are_refused_not_a_recursion_error(tmp_path):

@@ -23,6 +23,8 @@ from .errors import ConfigError, PluginError
 from .interfaces import SLOTS
 
 DEVICE = re.compile(r"^(auto|cpu|cuda(:\d+)?|mps)$")
+# PyYAML raises these besides YAMLError on a bad tagged value: !!float x, !!int x, !!bool x, !!timestamp x
+YAML_ERRORS = (yaml.YAMLError, ValueError, LookupError, TypeError)
 MAX_CONFIG_BYTES = 1 << 20  # a config file larger than this is refused unread
 MAX_CONFIG_NODES = 100_000  # values a config may expand to, aliases counted each time they are used
 
@@ -71,6 +73,9 @@ class LearningConfig(Section):
     )
     k_sigma: float = Field(2.0, gt=0, description="scale of the confidence's sigma")
     target_fpr: float = Field(0.15, gt=0, lt=1, description="false-positive rate that sets the threshold")
+    threshold_window: int = Field(
+        1, ge=1, description="the threshold's ROC is over the segments of this many latest batches; 1: this batch (SPEC)"
+    )
     reduction: Literal["sum", "mean"] = Field(
         "sum", description="'sum' over segments (paper, SPEC) or 'mean' (release: L_trav over all, L_reco over traversed)"
     )
@@ -235,7 +240,7 @@ def _load_file(path: Path, origins: dict, chain: tuple) -> dict:
         _check_expansion(node, path)  # before anything is built from the nodes
         data = yaml.safe_load(text)
         lines = _key_lines(node)
-    except yaml.YAMLError as exc:
+    except YAML_ERRORS as exc:
         raise ConfigError(f"config '{path}' is not valid YAML (safe subset, no Python tags): {exc}") from None
     except RecursionError:
         raise ConfigError(f"config '{path}' nests too deeply to be a config") from None
@@ -336,7 +341,7 @@ def _set_path(raw: dict, keys: list[str], value) -> None:
 def _yaml_value(text: str, item: str):
     try:
         return yaml.safe_load(text)
-    except yaml.YAMLError:
+    except YAML_ERRORS:
         raise ConfigError(f"override '{item}': the value is not valid YAML") from None
 
 

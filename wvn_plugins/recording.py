@@ -334,7 +334,7 @@ def _load_yaml(path: Path) -> dict:
         data = yaml.safe_load(path.read_text())
     except (OSError, UnicodeDecodeError) as exc:
         raise RecordingError(f"{path} cannot be read: {exc}") from None
-    except yaml.YAMLError as exc:
+    except (yaml.YAMLError, ValueError, LookupError, TypeError) as exc:  # !!float x raises ValueError
         raise RecordingError(f"{path} is not valid YAML: {exc}") from None
     if not isinstance(data, dict):
         raise RecordingError(f"{path}: expected a mapping with version, robot and cameras, got {data!r}")
