@@ -6,7 +6,7 @@
   to the model's bits. A checkpoint cut short is refused, never loaded.
 - Disk faults on a real filesystem: a 64 MiB tmpfs mounted in a private mount namespace
   (``unshare -m``, so nothing leaks into the host) holds the output folder. Too little
-  room refuses the run before it starts; filling the disk (ENOSPC) or remounting it
+  room or a read-only disk refuses the run before it starts; filling the disk (ENOSPC) or remounting it
   read-only (EROFS) mid-run stops the run with a one-paragraph error, keeps the last
   good checkpoint, leaves no temporary file, and the run resumes once there is room.
   Needs root (or user namespaces) for the mount; skipped otherwise.
@@ -224,6 +224,10 @@ DRIVER = textwrap.dedent('''
     code, err = cli("run", "offline", "--recording", walk, "--out", str(disk / "small"), "--quiet", *SETTINGS)
     report["small"] = {"code": code, "stderr": err, "files": files(disk / "small")}
     (disk / "filler").unlink()
+    subprocess.run(["mount", "-o", "remount,ro", str(disk)], check=True)
+    code, err = cli("run", "offline", "--recording", walk, "--out", str(disk / "small" / "ro"), "--quiet", *SETTINGS)
+    report["read_only"] = {"code": code, "stderr": err}
+    subprocess.run(["mount", "-o", "remount,rw", str(disk)], check=True)
 
     # 2. the disk fills up (ENOSPC), 3. the disk turns read-only (EROFS), each once the first checkpoint exists
     for name, fault, undo in (
@@ -276,12 +280,15 @@ def disk_faults(walk, tmp_path_factory):
     return report
 
 
-def test_too_little_room_is_refused_before_the_run_starts(disk_faults):
+def test_too_little_room_or_a_read_only_disk_is_refused_before_the_run_starts(disk_faults):
     small = disk_faults["small"]
     assert small["code"] == 2
     assert small["stderr"].startswith("wvn: error: ") and "MiB free" in small["stderr"]
     assert "Traceback" not in small["stderr"]
     assert small["files"] == []  # nothing was started
+    read_only = disk_faults["read_only"]
+    assert read_only["code"] == 2 and "is not writable (Read-only file system)" in read_only["stderr"]
+    assert "Traceback" not in read_only["stderr"]
 
 
 @pytest.mark.parametrize("fault, reason", [("enospc", "No space left on device"), ("erofs", "Read-only file system")])
