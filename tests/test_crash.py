@@ -116,12 +116,13 @@ def test_sigkill_at_random_moments_then_resume_ends_like_an_uninterrupted_run(wa
         # this process has written a checkpoint of its own: killing it now must lose nothing before that
         if not wait_for(lambda: ckpt.exists() and ckpt.stat().st_mtime_ns > before, proc):
             pytest.fail(f"run ended (exit code {proc.poll()}) before its first checkpoint")
+        partial = out / f".{CHECKPOINT}.{proc.pid}.tmp"
         if attempt == 1:  # kill it while it writes the next checkpoint: the temporary file exists
-            wait_for(lambda: any(out.glob(f".{CHECKPOINT}.{proc.pid}.tmp")), proc)
-            killed_mid_write += any(out.glob(f".{CHECKPOINT}.{proc.pid}.tmp"))
+            wait_for(partial.exists, proc, poll=0.0005)
         else:
             time.sleep(rng.uniform(0.0, 0.5))
         code = proc.kill()
+        killed_mid_write += partial.exists()  # left behind: the write was cut off before its rename
         if code == 0:
             break  # it finished before the signal landed
         assert code == -signal.SIGKILL
@@ -129,7 +130,7 @@ def test_sigkill_at_random_moments_then_resume_ends_like_an_uninterrupted_run(wa
         assert not saved["replay"]["finished"]
         progress.append(saved["replay"]["events_done"])
     assert len(progress) >= 3 and progress == sorted(set(progress)), progress  # each run moved on
-    assert killed_mid_write == 1
+    assert killed_mid_write >= 1
     # the console script itself finishes the run
     done = subprocess.run([WVN, "run", "--resume", str(out), "--quiet"], capture_output=True, text=True, env=env)
     assert done.returncode == 0, done.stderr
