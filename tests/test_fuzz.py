@@ -247,7 +247,8 @@ def test_every_config_key_against_every_nasty_value():
     assert not problems, "\n".join(problems)
 
 
-@pytest.mark.parametrize("value", ["!!float nanx", "!!int abc", "!!bool maybe", "!!timestamp 2001-99-99"])
+@pytest.mark.parametrize("value", ["!!float nanx", "!!int abc", "!!bool maybe", "!!timestamp 2001-99-99",
+                                   "!!timestamp 2001-99-99x"])
 def test_bad_tagged_yaml_values_are_a_config_error(tmp_path, value):
     """PyYAML raises ValueError or KeyError, not YAMLError, for these."""
     path = tmp_path / "c.yaml"
@@ -380,7 +381,7 @@ def test_fuzz_recording_yaml(small_recording, data):
 
 
 NASTY = [10**400, -(10**400), 2**63, float("nan"), float("inf"), -1, 0, 1e-320, "", "1", None, True, [], {},
-         [1] * 9, {"a": 1}, "é" * 3]
+         [1] * 9, {"a": 1}, {"": None, 0: None, None: 1}, "é" * 3]
 
 
 def test_every_recording_yaml_key_against_every_nasty_value(small_recording, tmp_path):

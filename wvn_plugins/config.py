@@ -23,8 +23,8 @@ from .errors import ConfigError, PluginError
 from .interfaces import SLOTS
 
 DEVICE = re.compile(r"^(auto|cpu|cuda(:\d+)?|mps)$")
-# PyYAML raises these besides YAMLError on a bad tagged value: !!float x, !!int x, !!bool x, !!timestamp x
-YAML_ERRORS = (yaml.YAMLError, ValueError, LookupError, TypeError)
+# PyYAML raises these besides YAMLError on bad tagged values: !!float x, !!int x, !!bool x, !!timestamp x
+YAML_ERRORS = (yaml.YAMLError, ValueError, LookupError, TypeError, AttributeError)
 MAX_CONFIG_BYTES = 1 << 20  # a config file larger than this is refused unread
 MAX_CONFIG_NODES = 100_000  # values a config may expand to, aliases counted each time they are used
 

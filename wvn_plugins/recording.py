@@ -82,7 +82,8 @@ class Recording:
             raise RecordingError(f"{meta_path}: version = {version!r}; expected {VERSION}")
         unknown = set(meta) - {"version", "robot", "cameras"}
         if unknown:
-            raise RecordingError(f"{meta_path}: unknown key(s) {sorted(unknown)}; valid keys: version, robot, cameras")
+            raise RecordingError(
+                f"{meta_path}: unknown key(s) {sorted(unknown, key=repr)}; valid keys: version, robot, cameras")
         self.robot = _robot(meta.get("robot"), meta_path)
         cameras = meta.get("cameras")
         if not isinstance(cameras, dict) or not cameras:
@@ -334,7 +335,7 @@ def _load_yaml(path: Path) -> dict:
         data = yaml.safe_load(path.read_text())
     except (OSError, UnicodeDecodeError) as exc:
         raise RecordingError(f"{path} cannot be read: {exc}") from None
-    except (yaml.YAMLError, ValueError, LookupError, TypeError) as exc:  # !!float x raises ValueError
+    except (yaml.YAMLError, ValueError, LookupError, TypeError, AttributeError) as exc:  # e.g. !!float x
         raise RecordingError(f"{path} is not valid YAML: {exc}") from None
     if not isinstance(data, dict):
         raise RecordingError(f"{path}: expected a mapping with version, robot and cameras, got {data!r}")
@@ -346,7 +347,8 @@ def _robot(spec, path: Path) -> RobotInfo:
         raise RecordingError(f"{path}: robot = {spec!r}; expected a mapping with footprint_width and footprint_length")
     unknown = set(spec) - ROBOT_KEYS
     if unknown:
-        raise RecordingError(f"{path}: unknown key(s) robot.{sorted(unknown)}; valid keys: {', '.join(sorted(ROBOT_KEYS))}")
+        raise RecordingError(f"{path}: unknown key(s) robot.{sorted(unknown, key=repr)}; "
+                             f"valid keys: {', '.join(sorted(ROBOT_KEYS))}")
     values = {}
     for key in ("footprint_width", "footprint_length", "base_height"):
         if key not in spec and key != "base_height":
@@ -369,7 +371,7 @@ def _camera(name: str, spec, path: Path) -> CameraInfo:
     unknown = set(spec) - CAMERA_KEYS
     missing = {"width", "height", "K", "T_base_camera"} - set(spec)
     if unknown or missing:
-        what = f"unknown key(s) {sorted(unknown)}" if unknown else f"missing key(s) {sorted(missing)}"
+        what = f"unknown key(s) {sorted(unknown, key=repr)}" if unknown else f"missing key(s) {sorted(missing)}"
         raise RecordingError(f"{where}: {what}; valid keys: {', '.join(sorted(CAMERA_KEYS))}")
     if not name or "/" in name or name in (".", ".."):
         raise RecordingError(f"{where}: camera name '{name}' cannot name a folder; expected e.g. 'front'")
