@@ -16,6 +16,7 @@ frames or states going back in time, non-finite velocities, frames a plugin fail
 from __future__ import annotations
 
 import copy
+import ctypes
 import json
 import signal
 import statistics
@@ -98,6 +99,7 @@ class Replay:
                  stop_at: float | None = None):
         self.config = config
         self.out = Path(out)
+        _return_freed_memory_to_the_os()
         checkpoint.check_writable(self.out)
         self.recording = Recording(recording, lenient=True)
         self.progress = progress
@@ -441,6 +443,21 @@ class Replay:
                            "recording_s": (st.clock - self.t0) if st.clock is not None else 0.0},
             "finished": st.finished,
         }
+
+
+def _return_freed_memory_to_the_os() -> None:
+    """Keep resident memory at what the mission holds (benchmarks/long_mission.py).
+
+    glibc serves a block of 128 KiB or more with its own mapping, but after freeing one it
+    raises that threshold to the block's size, so from then on images and maps of a few
+    hundred KB come from its heaps, which fragment and never shrink: over a 30-minute
+    replay RSS grew to ~2.5x the memory in use. A fixed threshold (which also fixes the
+    trim threshold) keeps such blocks mapped and unmapped when freed. No-op without glibc.
+    """
+    try:
+        ctypes.CDLL(None).mallopt(-3, 128 * 1024)  # M_MMAP_THRESHOLD
+    except (OSError, AttributeError, TypeError):
+        pass
 
 
 def _not_a_mission(path: Path, exc: BaseException) -> CheckpointError:
