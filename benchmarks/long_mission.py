@@ -1,0 +1,150 @@
+"""A 30-minute mission replayed end to end: is memory bounded and the time per frame flat?
+
+    .venv/bin/python benchmarks/long_mission.py                 # 30 min of recording at 5 fps
+    .venv/bin/python benchmarks/long_mission.py --minutes 3     # a shorter run
+    from benchmarks.long_mission import main; rows = main(["--minutes", "3"])
+
+Simulates a demonstration with `wvn sim` (`wvn_plugins.sim.simulate`, in its own process; duration = minutes x 60 s;
+rendering costs ~20 ms a frame, so the default is 5 fps instead of the simulator's 10:
+9000 frames for 30 minutes), then replays it with the `offline` preset and the release
+values (images freed after `mission.image_max_age` = 30 s, checkpoints every
+`runtime.checkpoint_period` = 60 s of wall-clock time). An observer hook
+(`on_frame_processed`) records, per frame, the wall-clock time since the previous frame
+(everything the replay did in between: extraction, inference, training steps, weight
+hand-over, checkpoints) and the process's resident memory (psutil RSS). One row per
+minute of recording time: frames, mean and median wall ms per frame, RSS at the end of
+the minute, mission nodes, nodes still holding their image, and the bytes the mission
+graph holds (`MissionNode.nbytes`). The recording is kept in --recording (reused when it
+exists) so a second run skips the simulation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import psutil
+
+from wvn_plugins import hookimpl
+from wvn_plugins.config import load_config
+from wvn_plugins.plugins import get_registry
+from wvn_plugins.recording import Recording
+from wvn_plugins.replay import Replay
+from wvn_plugins.sim import parse_size
+
+MIB = 2**20
+
+
+class Probe:
+    """Observer plugin: per processed frame, its recording time, the wall clock and the RSS."""
+
+    def __init__(self):
+        self.replay: Replay | None = None
+        self.process = psutil.Process()
+        self.samples: list[tuple[float, float, int, int, int]] = []  # t, wall, rss, nodes, nodes with image
+
+    @hookimpl
+    def on_frame_processed(self, event):
+        mission = self.replay.learner.mission
+        self.samples.append((event.frame.t, time.perf_counter(), self.process.memory_info().rss, len(mission),
+                             sum(node.image is not None for node in mission.nodes[-400:])))
+
+    def mission_bytes(self) -> int:
+        return sum(node.nbytes for node in self.replay.learner.mission.nodes)
+
+
+def per_minute(samples, t0: float, minutes: int) -> list[dict]:
+    rows = []
+    for minute in range(minutes):
+        inside = [i for i, s in enumerate(samples) if t0 + 60 * minute <= s[0] < t0 + 60 * (minute + 1)]
+        if not inside:
+            continue
+        walls = [(samples[i][1] - samples[i - 1][1]) * 1000 for i in inside if i > 0]
+        last = samples[inside[-1]]
+        rows.append({
+            "minute": minute + 1, "frames": len(inside),
+            "ms_per_frame": statistics.fmean(walls) if walls else float("nan"),
+            "median_ms": statistics.median(walls) if walls else float("nan"),
+            "p99_ms": sorted(walls)[int(0.99 * (len(walls) - 1))] if walls else float("nan"),
+            "rss_mib": last[2] / MIB, "nodes": last[3], "images_kept": last[4],
+        })
+    return rows
+
+
+def main(argv: list[str] | None = None) -> list[dict]:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--minutes", type=int, default=30, help="minutes of recording (default 30)")
+    parser.add_argument("--fps", type=float, default=5.0, help="camera frames per second (default 5)")
+    parser.add_argument("--size", default="320x240", help="image WIDTHxHEIGHT")
+    parser.add_argument("--config", default="offline", help="preset or YAML file")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    parser.add_argument("--recording", help="where the simulated recording is kept (reused when it exists)")
+    parser.add_argument("--out", help="output folder of the run (default: a temporary folder)")
+    parser.add_argument("--json", help="also write the rows and the run's summary to this file")
+    args = parser.parse_args(argv)
+
+    scratch = tempfile.TemporaryDirectory(prefix="long_mission_")
+    recording = Path(args.recording or Path(scratch.name) / f"sim_{args.minutes}min_{args.fps:g}fps")
+    if not (recording / "recording.yaml").is_file():
+        started = time.monotonic()
+        print(f"simulating {args.minutes} min at {args.fps:g} fps into {recording} ...", file=sys.stderr)
+        parse_size(args.size)  # in its own process: the simulator's world must not count in this one's RSS
+        subprocess.run([sys.executable, "-m", "wvn_plugins.cli", "sim", str(recording), "--duration",
+                        str(60.0 * args.minutes), "--fps", str(args.fps), "--size", args.size, "--heldout", "0"],
+                       check=True, stdout=subprocess.DEVNULL)
+        print(f"  {time.monotonic() - started:.0f} s", file=sys.stderr)
+    rec = Recording(recording)
+    t0 = rec.time_span()[0]
+
+    config = load_config(args.config, ["runtime.overlays=0", *args.overrides])
+    probe = Probe()
+    registry = get_registry()
+    registry.add(probe, "long-mission-benchmark", name="long-mission-probe")
+    try:
+        gc.collect()
+        out = Path(args.out or Path(scratch.name) / "out")
+        replay = Replay(config, recording, out, progress=False)
+        probe.replay = replay
+        rss_start = probe.process.memory_info().rss / MIB
+        started = time.monotonic()
+        metrics = replay.run()
+        wall = time.monotonic() - started
+        mission_mib = probe.mission_bytes() / MIB
+    finally:
+        registry.manager.unregister(probe)
+    rows = per_minute(probe.samples, t0, args.minutes)
+
+    print(f"recording: {recording} ({rec.frame_count('front')} frames, {args.minutes} min at {args.fps:g} fps, "
+          f"{args.size}); config {args.config}, image_max_age {config.mission.image_max_age} s, "
+          f"checkpoint_period {config.runtime.checkpoint_period} s")
+    print(f"replay: {wall:.0f} s wall, {metrics['frames']['processed']} frames processed, "
+          f"{metrics['training']['steps']} training steps, RSS before the run {rss_start:.0f} MiB, "
+          f"mission graph at the end {mission_mib:.1f} MiB in {metrics['mission']['nodes']} nodes")
+    print(f"{'minute':>6} {'frames':>6} {'ms/frame':>9} {'median':>7} {'p99':>7} {'RSS MiB':>8} {'nodes':>6} "
+          f"{'images':>6}")
+    for r in rows:
+        print(f"{r['minute']:>6} {r['frames']:>6} {r['ms_per_frame']:>9.1f} {r['median_ms']:>7.1f} "
+              f"{r['p99_ms']:>7.1f} {r['rss_mib']:>8.0f} {r['nodes']:>6} {r['images_kept']:>6}")
+    marks = {m: next((r for r in rows if r["minute"] == m), None) for m in (1, 10, 30)}
+    print("RSS at " + ", ".join(f"{m} min: {r['rss_mib']:.0f} MiB" for m, r in marks.items() if r))
+    if len(rows) >= 2:
+        first, last = rows[0], rows[-1]
+        print(f"ms per frame: first minute {first['ms_per_frame']:.1f} (median {first['median_ms']:.1f}), "
+              f"last minute {last['ms_per_frame']:.1f} (median {last['median_ms']:.1f})")
+    if args.json:
+        Path(args.json).write_text(json.dumps({"rows": rows, "wall_s": wall, "rss_start_mib": rss_start,
+                                               "mission_mib": mission_mib, "skipped": metrics["skipped"],
+                                               "timings_ms": metrics["timings_ms"]}, indent=1))
+    scratch.cleanup()
+    return rows
+
+
+if __name__ == "__main__":
+    main()
