@@ -108,7 +108,7 @@ def test_stuck_stretch_gets_low_labels(tmp_path):
     assert bad and good and max(bad) < 0.3 < 0.9 < min(good)
 
 
-def test_cli_run_sigint_keeps_what_was_learned_and_resumes(walk, tmp_path):
+def test_cli_run_sigint_keeps_what_was_learned_and_resumes_exactly(walk, learned, tmp_path):
     out = tmp_path / "out"
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen([WVN, "run", "offline", "--recording", str(walk), "--out", str(out), "--quiet",
@@ -127,6 +127,10 @@ def test_cli_run_sigint_keeps_what_was_learned_and_resumes(walk, tmp_path):
     done = subprocess.run([WVN, "run", "--resume", str(out), "--quiet"], capture_output=True, text=True, env=env)
     assert done.returncode == 0, done.stderr
     assert f"finished: {Recording(walk).frame_count('front')} frames seen" in done.stdout
+    # the interrupt landed between events, so the resumed run ends bit for bit like an uninterrupted one
+    a = torch.load(learned[0] / "model.pt", weights_only=True)["model"]["state_dict"]
+    b = torch.load(out / "model.pt", weights_only=True)["model"]["state_dict"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
     again = subprocess.run([WVN, "run", "--resume", str(out)], capture_output=True, text=True, env=env)
     assert again.returncode == 2 and "already finished" in again.stderr
 

@@ -190,10 +190,10 @@ class Replay:
                               "[{elapsed}<{remaining}{postfix}]", leave=False)
         interrupted, stopped = False, None
         try:
-            with _terminate_as_interrupt():
+            with _stop_between_events() as stop:
                 events = self.recording.events(on_error=self._on_recording_error, start=st.events_done)
                 for event in events:
-                    if self.stop_at is not None and event.t > self.stop_at:
+                    if stop.requested or (self.stop_at is not None and event.t > self.stop_at):
                         interrupted = True
                         break
                     self._handle(event)
@@ -512,17 +512,28 @@ def _stats(values: list[float]) -> dict:
             "count": len(a)}
 
 
+class _StopRequest:
+    requested = False
+
+
 @contextmanager
-def _terminate_as_interrupt():
-    """SIGTERM stops the run the way Ctrl-C does: checkpoint and outputs are written."""
+def _stop_between_events():
+    """SIGINT and SIGTERM ask the loop to stop after the event in hand, so the checkpoint
+    holds whole events and a resumed run continues exactly; a second signal interrupts at once."""
+    stop = _StopRequest()
+
     def handler(signum, frame):
-        raise KeyboardInterrupt
+        if stop.requested:
+            raise KeyboardInterrupt
+        stop.requested = True
+
     try:
-        previous = signal.signal(signal.SIGTERM, handler)
+        previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
     except ValueError:  # not the main thread: leave signals alone
-        yield
+        yield stop
         return
     try:
-        yield
+        yield stop
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for sig, old in previous.items():
+            signal.signal(sig, old)
