@@ -13,7 +13,6 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
-import timm
 import torch
 import torch.nn.functional as F
 from pydantic import Field
@@ -34,9 +33,16 @@ VIT_BY_SHAPE = {(384, 8): "vit_small_patch8_224.dino", (384, 16): "vit_small_pat
 WEIGHTS_HELP = "'hub' (download once from the Hugging Face hub), a local weights file, or 'none' (random, for tests)"
 
 
+def _timm():
+    """timm, imported on first use: it pulls in torchvision (~1.5 s), which listing plugins does not need."""
+    import timm
+
+    return timm
+
+
 def download_hint(model: str) -> str:
     """Where the official DINO weights of `model` are and which config key takes them."""
-    url = timm.models.get_pretrained_cfg(model).url
+    url = _timm().models.get_pretrained_cfg(model).url
     name = url.rsplit("/", 1)[-1]
     return f"Download {name} from {url} and point the config at it: backbone.params.weights: /path/to/{name}"
 
@@ -82,7 +88,7 @@ def load_vit_state(vit: nn.Module, state: dict[str, torch.Tensor], model: str, p
 
 def new_vit(model: str, pretrained: bool = False) -> nn.Module:
     """A timm ViT without classifier that accepts any input size (position embeddings resampled)."""
-    return timm.create_model(model, pretrained=pretrained, num_classes=0, dynamic_img_size=True)
+    return _timm().create_model(model, pretrained=pretrained, num_classes=0, dynamic_img_size=True)
 
 
 def vit_from_file(model: str, state: dict[str, torch.Tensor], path: Path) -> nn.Module:
@@ -101,7 +107,7 @@ def build_vit(model: str, weights: str, plugin: str) -> nn.Module:
         except (OSError, RuntimeError, ValueError) as exc:  # no network, no cache, broken download
             raise PluginError(
                 f"{plugin}: the pretrained weights of '{model}' could not be fetched from the Hugging Face hub "
-                f"({timm.models.get_pretrained_cfg(model).hf_hub_id}): {str(exc).splitlines()[0]} "
+                f"({_timm().models.get_pretrained_cfg(model).hf_hub_id}): {str(exc).splitlines()[0]} "
                 f"{download_hint(model)}"
             ) from None
     elif weights == "none":
