@@ -159,7 +159,7 @@ def test_a_checkpoint_cut_short_is_refused_not_loaded(walk, tmp_path):
         Replay.resume(out, progress=False)
     (out / CHECKPOINT).write_bytes(data)
     saved = torch.load(out / CHECKPOINT, weights_only=True)
-    for broken in ("learner", "replay", "waiting"):
+    for broken in ("learner", "replay", "frames"):
         partial = {k: v for k, v in saved.items() if k != broken}
         torch.save(partial, out / CHECKPOINT)
         with pytest.raises(CheckpointError, match=f"does not hold a complete mission.*'{broken}'"):

@@ -56,3 +56,40 @@ def test_state_round_trip_continues_the_same_sequence():
 def test_bad_weights():
     with pytest.raises(ValueError):
         CameraScheduler({"front": 0})
+
+
+def _state(t, x):
+    from wvn_plugins.geometry import Pose
+    from wvn_plugins.types import RobotState
+
+    return RobotState(t=t, T_world_base=Pose.from_xyz_quat((x, 0, 0), (0, 0, 0, 1)))
+
+
+def test_frames_wait_for_odometry_and_get_the_interpolated_pose():
+    from wvn_plugins.scheduler import FramePoser
+
+    skips = []
+    poser = FramePoser(lambda cause, message: skips.append((cause, message)), max_gap=0.5)
+    assert poser.add_state(_state(0.0, 0.0)) == []
+    assert poser.add_frame(frame("front", 0.25)) == []  # odometry has not reached 0.25 s yet
+    (posed,) = poser.add_state(_state(0.5, 1.0))
+    assert posed.t == 0.25 and np.allclose(posed.T_world_base.translation, (0.5, 0, 0))
+    assert poser.add_frame(frame("front", 0.25)) == [] and skips[-1][0] == "frame_time_backwards"
+    poser.add_frame(frame("front", 1.0))
+    assert poser.add_state(_state(2.0, 2.0)) == []  # 0.5 -> 2.0 s is a gap longer than max_gap
+    assert skips[-1][0] == "no_pose" and "t = 1.0 s" in skips[-1][1]
+
+
+def test_frame_poser_bounds_the_waiting_frames_and_round_trips():
+    from wvn_plugins.scheduler import FramePoser
+
+    skips = []
+    poser = FramePoser(lambda cause, message: skips.append(cause), max_waiting=2)
+    for t in (1.0, 1.1, 1.2):
+        poser.add_frame(frame("front", t))
+    assert skips == ["no_pose"] and [f.t for f in poser.waiting] == [1.1, 1.2]
+    other = FramePoser(lambda cause, message: None)
+    poser.add_state(_state(0.0, 0.0))
+    other.load_state_dict(poser.state_dict())
+    assert [f.t for f in other.waiting] == [1.1, 1.2] and other.last_frame_t == {"front": 1.2}
+    assert [f.t for f in other.add_state(_state(1.15, 1.0))] == [1.1]

@@ -40,8 +40,7 @@ import sys
 import threading
 import time
 import traceback
-from collections import Counter, defaultdict, deque
-from dataclasses import replace
+from collections import Counter, defaultdict
 from pathlib import Path
 from typing import Callable
 
@@ -51,11 +50,11 @@ import torch
 from . import checkpoint
 from .config import Config
 from .errors import PluginError, WvnError
-from .geometry import Pose, PoseTrack
+from .geometry import Pose
 from .learner import CURVE_KEYS, Learner, save_model
 from .model import TraversabilityModel
 from .pipeline import build_pipeline, construct, resolve_device
-from .scheduler import CameraScheduler
+from .scheduler import CameraScheduler, FramePoser
 from .sources import Source
 from .types import Frame, FrameEvent, RobotState, RunSummary, Segments, TrainingStepEvent
 
@@ -113,9 +112,7 @@ class LiveRun:
         self.pipeline = build_pipeline(config.model_copy(update={"runtime": runtime}))  # sets the threads
         self.cameras = dict(source.cameras)
         self.scheduler = CameraScheduler({name: cam.weight for name, cam in self.cameras.items()})
-        self.poses = PoseTrack()
-        self.waiting: deque[Frame] = deque()  # frames waiting for odometry at or after their time
-        self.last_frame_t: dict[str, float] = {}
+        self.framer = FramePoser(self._skip, max_waiting=WAITING_FRAMES)
         learning = config.learning
         self.model = TraversabilityModel(self.pipeline.backbone.dim, learning.hidden, learning.confidence,
                                          learning.k_sigma).to(self.pipeline.device).eval()
@@ -328,7 +325,7 @@ class LiveRun:
                     next_slot = max(next_slot, now) + (1.0 / rate if rate else 0.0)
                     continue
             if self.source.finished:
-                self._release_waiting(all_of_them=True)
+                self._offer(self.framer.flush())
                 if not self.scheduler.pending:
                     self._send_states()
                     return True
@@ -345,39 +342,18 @@ class LiveRun:
                 self._add_frame(event)
                 continue
             self.counts["states"] += 1
-            if event.T_world_base is not None and (self.poses.latest is None or event.t > self.poses.latest):
-                self.poses.add(event.t, event.T_world_base)
             self._states.append(event)
-            self._release_waiting()
+            self._offer(self.framer.add_state(event))
         self._send_states()
 
     def _add_frame(self, frame: Frame) -> None:
         self.counts["frames_received"] += 1
         self.per_camera[frame.camera]["received"] += 1
-        last = self.last_frame_t.get(frame.camera)
-        if last is not None and frame.t <= last:
-            self._skip("frame_time_backwards", f"{frame.source or frame.camera}: t = {frame.t} s is not after "
-                                               f"the previous frame of camera '{frame.camera}' at {last} s")
-            return
-        self.last_frame_t[frame.camera] = frame.t
-        if len(self.waiting) >= WAITING_FRAMES:
-            old = self.waiting.popleft()
-            self._skip("no_pose", f"{old.source or old.camera} at t = {old.t} s: no odometry reached its time "
-                                  f"while {WAITING_FRAMES} newer frames arrived")
-        self.waiting.append(frame)
-        self._release_waiting()
+        self._offer(self.framer.add_frame(frame))
 
-    def _release_waiting(self, all_of_them: bool = False) -> None:
-        """Frames whose time odometry has reached get their pose and go to the scheduler."""
-        while self.waiting and (all_of_them or (self.poses.latest is not None
-                                                and self.waiting[0].t <= self.poses.latest)):
-            frame = self.waiting.popleft()
-            pose = self.poses.at(frame.t)
-            if pose is None:
-                self._skip("no_pose", f"{frame.source or frame.camera}: no odometry within {self.poses.max_gap} s "
-                                      f"around t = {frame.t} s")
-                continue
-            self.scheduler.offer(replace(frame, T_world_base=pose))
+    def _offer(self, frames: list[Frame]) -> None:
+        for frame in frames:
+            self.scheduler.offer(frame)
 
     def _process(self, frame: Frame) -> None:
         begin = time.perf_counter()

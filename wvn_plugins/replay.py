@@ -21,24 +21,22 @@ import json
 import signal
 import statistics
 import time
-from collections import Counter, defaultdict, deque
+from collections import Counter, defaultdict
 from contextlib import contextmanager
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import torch
 from tqdm import tqdm
 
 from . import checkpoint, report
 from .config import Config, validate
 from .errors import CheckpointError, PluginError, RecordingError, WvnError
 from .evaluate import score_frame
-from .geometry import Pose, PoseTrack
 from .learner import Learner, save_model
 from .pipeline import Pipeline, build_pipeline
 from .recording import Recording
-from .scheduler import CameraScheduler
+from .scheduler import CameraScheduler, FramePoser
 from .types import Frame, FrameEvent, RobotState, RunSummary, TrainingStepEvent
 
 CHECKPOINT = "checkpoint.pt"
@@ -65,7 +63,6 @@ class ReplayState:
     consecutive_state_errors: int = 0  # states in a row the score failed on
     skipped: Counter = field(default_factory=Counter)
     details: dict = field(default_factory=lambda: defaultdict(list))
-    last_frame_t: dict = field(default_factory=dict)
     timings: dict = field(default_factory=lambda: defaultdict(list))
     evaluation: dict = field(default_factory=lambda: defaultdict(list))
     mission_curve: dict = field(default_factory=lambda: defaultdict(list))
@@ -80,7 +77,7 @@ class ReplayState:
 
     def to_state(self) -> dict:
         state = {k: getattr(self, k) for k in self.__dataclass_fields__}
-        for key in ("skipped", "details", "last_frame_t", "timings", "evaluation", "mission_curve"):
+        for key in ("skipped", "details", "timings", "evaluation", "mission_curve"):
             state[key] = {k: (list(v) if isinstance(v, list) else v) for k, v in state[key].items()}
         return state
 
@@ -110,9 +107,8 @@ class Replay:
                                self.pipeline.new_score(), self.pipeline.device)
         self.inference_model = copy.deepcopy(self.learner.model).eval()
         self.scheduler = CameraScheduler({name: cam.weight for name, cam in rec.cameras.items()})
-        self.poses = PoseTrack()
-        self.waiting: deque[Frame] = deque()  # frames waiting for odometry at or after their time
         self.state = ReplayState()
+        self.framer = FramePoser(lambda cause, message: self.state.skip(cause, message))
         for problem in self.recording.problems:  # rows the lenient reader skipped on open
             text = str(problem)
             cause = ("bad_state_row" if text.startswith(str(self.recording.path / "states.csv"))
@@ -144,14 +140,9 @@ class Replay:
             replay.learner.load_state_dict(saved["learner"])
             replay.inference_model.load_state_dict(saved["inference_model"])
             replay.scheduler.load_state_dict(saved["scheduler"])
-            replay.poses.load_state_dict(saved["poses"])
+            replay.framer.load_state_dict(saved["frames"])
             replay.pipeline.subsampler.load_state_dict(saved["subsampler"])
             replay.state = ReplayState.from_state(saved["replay"])
-            replay.waiting = deque(Frame(camera=f["camera"], t=f["t"], image=f["image"].numpy(), source=f["source"])
-                                   for f in saved["waiting"])
-            replay.scheduler.pending = {
-                f["camera"]: Frame(camera=f["camera"], t=f["t"], image=f["image"].numpy(), source=f["source"],
-                                   T_world_base=Pose(f["pose"].numpy())) for f in saved.get("pending", [])}
         except (CheckpointError, *broken) as exc:
             replay.pipeline.close()
             if isinstance(exc, CheckpointError):
@@ -165,16 +156,10 @@ class Replay:
             "recording": str(self.recording.path.resolve()),
             "learner": self.learner.state_dict(),
             "inference_model": self.inference_model.state_dict(),
-            "scheduler": self.scheduler.state_dict(),
-            "poses": self.poses.state_dict(),
+            "scheduler": self.scheduler.state_dict(),  # with the frames waiting their turn
+            "frames": self.framer.state_dict(),  # the frames waiting for odometry
             "subsampler": self.pipeline.subsampler.state_dict(),
             "replay": self.state.to_state(),
-            "waiting": [{"camera": f.camera, "t": f.t, "image": torch.from_numpy(f.image), "source": f.source}
-                        for f in self.waiting],
-            # frames offered to the scheduler but not yet taken (runtime.max_frame_rate), with their pose
-            "pending": [{"camera": f.camera, "t": f.t, "image": torch.from_numpy(f.image), "source": f.source,
-                         "pose": torch.from_numpy(f.T_world_base.matrix.copy())}
-                        for f in self.scheduler.pending.values()],
         }
         checkpoint.save_atomic(payload, self.out / CHECKPOINT, "wvn-mission")
         self._last_checkpoint = time.monotonic()
@@ -245,32 +230,17 @@ class Replay:
                 st.skip("state_time_backwards", f"{self.recording.path / 'states.csv'}: state at t = {event.t} s "
                                                 f"is before the previous state at t = {last} s; skipped")
                 return
-            if event.T_world_base is not None and (self.poses.latest is None or event.t > self.poses.latest):
-                self.poses.add(event.t, event.T_world_base)
             try:
                 self.learner.add_state(event)
                 st.consecutive_state_errors = 0
             except Exception as exc:  # the score plugin (named by the learner) failed on this state
                 self._plugin_failed(event, exc)
-            while self.waiting and self.waiting[0].t <= event.t:
-                self._offer(self.waiting.popleft())
-            return
-        st.frames_seen += 1
-        last = st.last_frame_t.get(event.camera)
-        if last is not None and event.t <= last:
-            st.skip("frame_time_backwards", f"{event.source}: t = {event.t} s is not after the previous "
-                                            f"frame of camera '{event.camera}' at {last} s")
-            return
-        st.last_frame_t[event.camera] = event.t
-        self.waiting.append(event)
-
-    def _offer(self, frame: Frame) -> None:
-        pose = self.poses.at(frame.t)
-        if pose is None:
-            self.state.skip("no_pose", f"{frame.source}: no odometry within {self.poses.max_gap} s around "
-                                       f"t = {frame.t} s (gap in states.csv)")
-            return
-        self.scheduler.offer(replace(frame, T_world_base=pose))
+            posed = self.framer.add_state(event)
+        else:
+            st.frames_seen += 1
+            posed = self.framer.add_frame(event)
+        for frame in posed:
+            self.scheduler.offer(frame)
 
     def _tick(self, t: float) -> None:
         """Advance the simulated clock: frames due, training steps due, weight hand-over, curves."""
@@ -307,8 +277,8 @@ class Replay:
 
     def _drain(self) -> None:
         """End of the recording: frames still waiting for odometry get what there is."""
-        while self.waiting:
-            self._offer(self.waiting.popleft())
+        for frame in self.framer.flush():
+            self.scheduler.offer(frame)
         while (frame := self.scheduler.next()) is not None:
             self._process(frame)
 
