@@ -89,7 +89,7 @@ def test_frame_poser_bounds_the_waiting_frames_and_round_trips():
         poser.add_frame(frame("front", t))
     assert skips == ["no_pose"] and [f.t for f in poser.waiting] == [1.1, 1.2]
     other = FramePoser(lambda cause, message: None)
-    poser.add_state(_state(0.0, 0.0))
+    poser.add_state(_state(1.0, 0.0))
     other.load_state_dict(poser.state_dict())
     assert [f.t for f in other.waiting] == [1.1, 1.2] and other.last_frame_t == {"front": 1.2}
     assert [f.t for f in other.add_state(_state(1.15, 1.0))] == [1.1]
