@@ -47,6 +47,7 @@ SUN = np.array([0.45, 0.38, 0.81]) / np.linalg.norm([0.45, 0.38, 0.81])
 AMBIENT, DIFFUSE = 0.55, 0.45
 HORIZON, ZENITH, CLOUD = np.array([196.0, 208, 220]), np.array([92.0, 138, 204]), np.array([236.0, 238, 242])
 HAZE = 120.0  # metres at which 63 % of a colour is haze
+VIEW_DISTANCE = 250.0  # metres: obstacles farther away are lost in haze (87 %) and under a pixel wide
 ROBOT = RobotInfo(footprint_width=0.4, footprint_length=0.8, base_height=0.0)
 
 
@@ -339,7 +340,7 @@ def render(world: World, camera: CameraInfo, T_world_camera: Pose, rng: np.rando
     T_camera_world = T_world_camera.inverse()
     for kind, rows, hit_fn in ((TRUNK, world.trunks, _hit_trunk), (BUSH, world.bushes, _hit_bush),
                                (WALL, world.walls, _hit_wall)):
-        for obj in rows:
+        for obj in rows[_in_view(kind, rows, T_camera_world, camera)]:
             idx = _screen_box(_corners(kind, obj), T_camera_world, camera)
             if idx is None:
                 continue
@@ -407,6 +408,29 @@ def _corners(kind: int, obj: np.ndarray) -> np.ndarray:
         ends = [(x + a * c - b * s, y + a * s + b * c) for a in (-length / 2, length / 2) for b in (-thick / 2, thick / 2)]
         return np.array([(ex, ey, z) for ex, ey in ends for z in (0.0, height)])
     return np.array([(a, b, c) for a in (lo[0], hi[0]) for b in (lo[1], hi[1]) for c in (lo[2], hi[2])])
+
+
+def _in_view(kind: int, rows: np.ndarray, T_camera_world: Pose, camera: CameraInfo) -> np.ndarray:
+    """Which obstacles' bounding spheres reach into the view frustum (with a 2-pixel margin)
+    within VIEW_DISTANCE. Rays cannot hit the others (or, beyond VIEW_DISTANCE, barely show
+    them through the haze), so a frame costs the same however long the route is.
+    """
+    if kind == TRUNK:
+        centre = np.c_[rows[:, :2], rows[:, 3] / 2]
+        radius = np.hypot(rows[:, 2], rows[:, 3] / 2)
+    elif kind == BUSH:
+        centre, radius = rows[:, :3], np.maximum(rows[:, 3], rows[:, 4])
+    else:
+        centre = np.c_[rows[:, :2], rows[:, 5] / 2]
+        radius = np.sqrt((rows[:, 3] / 2) ** 2 + (rows[:, 4] / 2) ** 2 + (rows[:, 5] / 2) ** 2)
+    x, y, z = T_camera_world.apply(centre).T
+    (fx, _, cx), (_, fy, cy) = camera.K[0], camera.K[1]
+    inside = (z + radius >= NEAR) & (z - radius <= VIEW_DISTANCE)
+    for f, c, lateral, edges in ((fx, cx, x, (-2.0, camera.width + 2.0)), (fy, cy, y, (-2.0, camera.height + 2.0))):
+        for edge, sign in zip(edges, (1.0, -1.0)):  # plane through the optical centre and an image edge
+            distance = sign * (f * lateral + (c - edge) * z) / math.hypot(f, c - edge)
+            inside &= distance >= -radius
+    return inside
 
 
 def _screen_box(corners: np.ndarray, T_camera_world: Pose, camera: CameraInfo) -> np.ndarray | None:
