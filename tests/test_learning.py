@@ -7,11 +7,12 @@ import math
 import warnings
 from dataclasses import dataclass
 
+import numpy as np
 import pytest
 import torch
 
 from wvn_plugins.config import LearningConfig
-from wvn_plugins.learning import Trainer, reconstruction_loss, select_threshold, traversability_loss
+from wvn_plugins.learning import Trainer, reconstruction_loss, roc_threshold, select_threshold, traversability_loss
 from wvn_plugins.model import TraversabilityModel
 
 
@@ -299,3 +300,46 @@ def test_learns_a_traversed_cluster_and_flags_the_other_as_unknown(kind, reducti
     assert (trav_b < threshold).float().mean().item() > 0.7
     assert conf_a.median().item() > 0.9
     assert conf_b.max().item() < 0.01
+
+
+# --- threshold over the latest batches (learning.threshold_window) -------------------
+
+
+def test_roc_threshold_over_pooled_batches_differs_from_each_batch_alone():
+    # batch A: positives 0.9, 0.8; negatives 0.6, 0.5, 0.1, 0.1 -> FPR 1/4 at 0.6
+    # batch B: positive 0.9; negatives 0.4, 0.2, 0.05, 0.05 -> FPR 1/4 at 0.4
+    # pooled: 8 negatives, FPR 1/8 < 0.15 at 0.6, 2/8 at 0.5
+    a = (np.array([0.9, 0.8, 0.6, 0.5, 0.1, 0.1]), np.array([True, True, False, False, False, False]))
+    b = (np.array([0.9, 0.4, 0.2, 0.05, 0.05]), np.array([True, False, False, False, False]))
+    assert roc_threshold(*a, 0.15) == (pytest.approx(0.6), None)
+    assert roc_threshold(*b, 0.15) == (pytest.approx(0.4), None)
+    assert roc_threshold(*map(np.concatenate, zip(a, b)), 0.15) == (pytest.approx(0.5), None)
+
+
+def test_threshold_window_keeps_the_negatives_of_the_latest_batches_only():
+    everything_traversed = [Node(n.embeddings, torch.full_like(n.labels, 0.7)) for n in random_nodes(8, seed=1)]
+    spec = Trainer(16, LearningConfig(min_valid_nodes=0))
+    pooled = Trainer(16, LearningConfig(min_valid_nodes=0, threshold_window=2))
+    first = [t.step(random_nodes(8)) for t in (spec, pooled)]
+    assert first[0].threshold == first[1].threshold  # one batch: the same ROC
+    second = [t.step(everything_traversed) for t in (spec, pooled)]
+    assert second[0].threshold_kept  # SPEC: this batch has no negatives
+    assert not second[1].threshold_kept and second[1].threshold == first[1].threshold  # the first batch's count
+    third = pooled.step(everything_traversed)
+    assert third.threshold_kept and len(pooled.roc_window) == 2  # the first batch has left the window
+
+
+def test_resume_with_a_threshold_window_equals_training_straight_through():
+    nodes = random_nodes(12)
+    config = LearningConfig(seed=1, threshold_window=5)
+    straight = Trainer(16, config)
+    expected = train(straight, nodes, 14)
+    first = Trainer(16, config)
+    train(first, nodes, 7)
+    buffer = io.BytesIO()
+    torch.save(first.state_dict(), buffer)
+    buffer.seek(0)
+    resumed = Trainer(16, config)
+    resumed.load_state_dict(torch.load(buffer, weights_only=True))
+    assert [r.threshold for r in train(resumed, nodes, 7)] == [r.threshold for r in expected[7:]]
+    assert_same_state(resumed, straight)

@@ -8,6 +8,7 @@ mu/sigma, threshold) everything inference needs.
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 from typing import Protocol, Sequence
 
@@ -56,32 +57,45 @@ def _reduce(values: torch.Tensor, reduction: str) -> torch.Tensor:
     raise ValueError(f"reduction = {reduction!r}: expected 'sum', 'mean' or 'none'")
 
 
-def select_threshold(
-    scores: torch.Tensor, traversed: torch.Tensor, confidence: torch.Tensor, target_fpr: float
-) -> tuple[float | None, str | None]:
-    """Self-supervised threshold from the ROC of one batch: (threshold, None) or (None, reason).
+def roc_segments(
+    scores: torch.Tensor, traversed: torch.Tensor, confidence: torch.Tensor
+) -> tuple[np.ndarray, np.ndarray]:
+    """The segments of a batch that enter the ROC: (scores, is_positive), both 1-D numpy.
 
     Positives are traversed segments, negatives untraversed ones with confidence < 0.5;
-    a segment counts as traversable when its score >= threshold (scikit-learn's
-    convention). The threshold is where the FPR reaches the target: the largest one
-    whose FPR >= target_fpr. Without both classes there is no ROC and the caller keeps
-    its last threshold; checking first keeps scikit-learn from warning.
+    the rest are left out.
     """
     positive = traversed.cpu().numpy()
-    negative = (~traversed & (confidence < NEGATIVE_CONFIDENCE)).cpu().numpy()
+    keep = positive | (~traversed & (confidence < NEGATIVE_CONFIDENCE)).cpu().numpy()
+    return scores.detach().cpu().numpy()[keep], positive[keep]
+
+
+def roc_threshold(scores: np.ndarray, positive: np.ndarray, target_fpr: float) -> tuple[float | None, str | None]:
+    """The threshold where the FPR of these ROC segments reaches the target: (threshold, None) or (None, reason).
+
+    A segment counts as traversable when its score >= threshold (scikit-learn's
+    convention); the threshold is the largest one whose FPR >= target_fpr. Without both
+    classes there is no ROC and the caller keeps its last threshold; checking first
+    keeps scikit-learn from warning.
+    """
     if not positive.any():
         return None, "no traversed segment in the batch"
-    if not negative.any():
+    if positive.all():
         return None, f"no untraversed segment with confidence < {NEGATIVE_CONFIDENCE} in the batch"
-    keep = positive | negative
-    s = scores.detach().cpu().numpy()[keep]
-    if not np.isfinite(s).all():
+    if not np.isfinite(scores).all():
         return None, "non-finite traversability scores"
     # drop_intermediate would drop the very point where the FPR first reaches the target
-    fpr, _, thresholds = roc_curve(positive[keep], s, drop_intermediate=False)
+    fpr, _, thresholds = roc_curve(positive, scores, drop_intermediate=False)
     # fpr rises from 0 to 1 as the threshold falls; k / n rounds like a literal target k/n
     first = int(np.argmax(fpr >= target_fpr))
     return float(thresholds[first]), None
+
+
+def select_threshold(
+    scores: torch.Tensor, traversed: torch.Tensor, confidence: torch.Tensor, target_fpr: float
+) -> tuple[float | None, str | None]:
+    """Self-supervised threshold from the ROC of one batch (SPEC section 4): (threshold, None) or (None, reason)."""
+    return roc_threshold(*roc_segments(scores, traversed, confidence), target_fpr)
 
 
 @dataclass(frozen=True)
@@ -120,6 +134,8 @@ class Trainer:
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.lr, fused=fused or None)
         self.generator = torch.Generator().manual_seed(config.seed)  # node sampling, CPU on any device
         self.steps = 0
+        # ROC segments (scores, is_positive) of the latest threshold_window batches
+        self.roc_window: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=config.threshold_window)
 
     def step(self, valid_nodes: Sequence[NodeLike], t: float = 0.0) -> StepResult | None:
         """One update on a random batch of valid nodes; None until more than min_valid_nodes exist."""
@@ -145,7 +161,8 @@ class Trainer:
         loss_reco = reconstruction_loss(per_segment, traversed, cfg.reduction)
         loss = cfg.w_trav * loss_trav + cfg.w_reco * loss_reco
 
-        threshold, reason = select_threshold(pred, traversed, confidence, cfg.target_fpr)
+        self.roc_window.append(roc_segments(pred, traversed, confidence))
+        threshold, reason = roc_threshold(*map(np.concatenate, zip(*self.roc_window)), cfg.target_fpr)
         if threshold is not None:
             model.threshold.fill_(threshold)
 
@@ -178,6 +195,7 @@ class Trainer:
             "optimizer": self.optimizer.state_dict(),
             "generator": self.generator.get_state(),
             "steps": self.steps,
+            "roc_window": [{"scores": torch.from_numpy(s), "positive": torch.from_numpy(p)} for s, p in self.roc_window],
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -187,3 +205,5 @@ class Trainer:
         self.optimizer.load_state_dict(state["optimizer"])
         self.generator.set_state(state["generator"])
         self.steps = int(state["steps"])
+        self.roc_window.clear()
+        self.roc_window.extend((b["scores"].numpy(), b["positive"].numpy()) for b in state.get("roc_window", []))
