@@ -1,7 +1,6 @@
 """Backbones: output contracts, weight files in the official layouts, safe loading, error messages."""
 
 import os
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -82,8 +81,9 @@ def official_file(reference_vit, tmp_path_factory):
 @pytest.mark.parametrize("make, dim, grid, stride", [
     (lambda request: request.getfixturevalue("dino16"), 384, (14, 14), 16.0),
     (lambda request: request.getfixturevalue("stego16"), 90, (14, 14), 16.0),
-    (lambda request: MultiscaleBackbone(), 18, (56, 56), 4.0),
-    (lambda request: MultiscaleBackbone(MultiscaleBackbone.Params(stride=8, scales=[1, 3])), 14, (28, 28), 8.0),
+    (lambda request: MultiscaleBackbone(), 14, (56, 56), 4.0),
+    (lambda request: MultiscaleBackbone(MultiscaleBackbone.Params(stride=8, scales=[1, 3], energy_scales=[1, 3])),
+     14, (28, 28), 8.0),
 ], ids=["dino", "stego", "multiscale", "multiscale-stride8"])
 def test_features_have_the_declared_shape_dtype_and_stride(make, dim, grid, stride, image, request):
     backbone = make(request)
@@ -97,7 +97,7 @@ def test_features_have_the_declared_shape_dtype_and_stride(make, dim, grid, stri
 def test_a_non_square_image_gives_a_non_square_grid(dino16):
     image = load_rgb("mpi_outdoor_raw.png", size=(160, 240))
     assert dino16.extract(image).dense.shape == (384, 10, 15)
-    assert MultiscaleBackbone().extract(image).dense.shape == (18, 40, 60)
+    assert MultiscaleBackbone().extract(image).dense.shape == (14, 40, 60)
 
 
 def test_stego_exposes_its_codes_for_stego_knn(stego16, image):
@@ -340,3 +340,28 @@ def test_multiscale_features_are_normalised_on_real_images():
 
 def test_dino_features_are_deterministic(dino16, image):
     assert torch.equal(dino16.extract(image).dense, dino16.extract(image).dense)
+
+
+def test_multiscale_default_energies_barely_move_with_viewing_distance():
+    """Why `energy_scales` defaults to the finest scale: coarse energies of one terrain change with its distance."""
+    import dataclasses
+    import math
+
+    from wvn_plugins import sim
+
+    world = sim.make_world(1, 30.0)
+    world = dataclasses.replace(world, trunks=np.zeros((0, 5)), bushes=np.zeros((0, 6)), walls=np.zeros((0, 7)))
+    camera = sim.front_camera(320, 240)
+    image, _, classes = sim.render(world, camera, sim.base_pose(*sim._at(world.route, 4.0, 6.0)) @ camera.T_base_camera)
+    grass = cv2.resize(classes.astype(np.uint8), (56, 56), interpolation=cv2.INTER_NEAREST) == sim.GRASS
+    rows = (np.arange(56) + 0.5) * 240 / 56 - 0.5  # flat ground: distance from the ray's depression
+    depression = math.radians(20) - np.arctan((camera.K[1, 2] - rows) / camera.K[1, 1])
+    distance = np.where(depression > 0, 0.6 / np.tan(np.maximum(depression, 1e-3)), np.inf)[:, None]
+    near, far = grass & (distance < 2.5), grass & (distance > 5) & (distance < 10)
+    assert near.sum() > 1000 and far.sum() > 100
+    small = cv2.resize(image, (224, 224), interpolation=cv2.INTER_AREA)
+    shift = {}  # of the gradient and blob energies, far from near, in within-class standard deviations
+    for scale in (1.0, 4.0):
+        f = MultiscaleBackbone(MultiscaleBackbone.Params(energy_scales=[scale])).extract(small).dense.numpy()[-2:]
+        shift[scale] = np.abs(f[:, far].mean(1) - f[:, near].mean(1)) / f[:, near].std(1)
+    assert (shift[1.0] < 2).all() and (shift[4.0] > 3).all(), shift

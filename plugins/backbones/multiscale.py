@@ -3,15 +3,23 @@
 Per feature cell (a `stride` x `stride` block of the input):
 
 - colour: CIE Lab, smoothed over the cell and over a 4x wider context (6 channels);
-- texture, per scale s in `scales` (input pixels), from the grey level (L):
-  gradient energy of the structure tensor (log), its orientation weighted by its
-  coherence (2 channels: grass blades are vertical, bricks have horizontal and vertical
-  edges, gravel none), and blob energy from a difference of Gaussians (log).
+- orientation, per scale s in `scales` (input pixels), from the grey level (L): the
+  structure tensor's orientation weighted by its coherence (2 channels: grass blades are
+  vertical, bricks have horizontal and vertical edges, gravel none);
+- energy, per scale in `energy_scales` (the finest by default): the structure tensor's
+  gradient energy and the blob energy of a difference of Gaussians (log; 2 channels: mud
+  is the path's gravel, smoothed by water).
+
+Energies at coarser scales are left out by default: on the ground they grow with the
+viewing distance (perspective squeezes the terrain's shading and far clutter into them),
+so a network trained on footprints a few metres ahead learns that near-looking ground is
+traversable and marks the same ground farther away as not; the fine scale's energies
+barely move with distance (docs/features.md, "multiscale and viewing distance").
 
 Textures are measured at full resolution and pooled to the cell grid, so fine grain
-(gravel, mud smoothed by water) still counts. Every channel is mapped to roughly
-[-1, 1] by fixed constants, the same for every image, so that features of one terrain
-stay put from frame to frame (a per-image normalisation would move them).
+still counts. Every channel is mapped to roughly [-1, 1] by fixed constants, the same for
+every image, so that features of one terrain stay put from frame to frame (a per-image
+normalisation would move them).
 """
 
 from __future__ import annotations
@@ -29,19 +37,22 @@ LOG_CENTRE, LOG_SPAN = -2.5, 1.5  # log10 energies of textures lie in about -4..
 
 
 class MultiscaleBackbone(Backbone):
-    """Lab colour + multiscale texture energies and orientation; no weights, E = 6 + 4 per scale."""
+    """Lab colour, texture orientation per scale, texture energies at the finest; no weights."""
 
     name = "multiscale"
 
     class Params(Params):
         stride: int = Field(4, ge=1, le=32, description="input pixels per feature cell")
         scales: list[PositiveFloat] = Field(
-            [1.0, 2.0, 4.0], min_length=1, description="texture scales (Gaussian sigma in input pixels)"
+            [1.0, 2.0, 4.0], min_length=1, description="texture orientation scales (Gaussian sigma in input pixels)"
+        )
+        energy_scales: list[PositiveFloat] = Field(
+            [1.0], description="gradient and blob energy scales (sigma in input pixels); coarse ones vary with distance"
         )
 
     def __init__(self, params=None, context=None):
         super().__init__(params, context)
-        self.dim = 6 + 4 * len(self.params.scales)
+        self.dim = 6 + 2 * len(self.params.scales) + 2 * len(self.params.energy_scales)
 
     def extract(self, image: np.ndarray) -> Features:
         H, W = image.shape[:2]
@@ -57,17 +68,28 @@ class MultiscaleBackbone(Backbone):
         lab = (lab - LAB_CENTRE) / LAB_SPAN
         channels = [c for sigma in (s / 2, 2 * s) for c in cv2.split(pool(lab, sigma))]
         grey = np.ascontiguousarray(lab[..., 0] * 0.5 + 0.5)
+        texture = {}
+
+        def at(scale: float):
+            """Blurred grey level, pooled structure tensor (jxx, jxy, jyy) and pooling window at one scale."""
+            if scale not in texture:
+                smooth = cv2.GaussianBlur(grey, (0, 0), scale)
+                # Sobel / 8 is the per-pixel derivative; times sigma makes energies comparable across scales.
+                gx = cv2.Sobel(smooth, cv2.CV_32F, 1, 0, ksize=3) * (scale / 8)
+                gy = cv2.Sobel(smooth, cv2.CV_32F, 0, 1, ksize=3) * (scale / 8)
+                # Texture statistics need support: pool over at least 1.5 cells, whatever the scale.
+                window = max(2 * scale, 1.5 * s)
+                texture[scale] = smooth, *(pool(g, window) for g in (gx * gx, gx * gy, gy * gy)), window
+            return texture[scale]
+
         for scale in self.params.scales:
-            smooth = cv2.GaussianBlur(grey, (0, 0), scale)
-            # Sobel / 8 is the per-pixel derivative; times sigma makes energies comparable across scales.
-            gx = cv2.Sobel(smooth, cv2.CV_32F, 1, 0, ksize=3) * (scale / 8)
-            gy = cv2.Sobel(smooth, cv2.CV_32F, 0, 1, ksize=3) * (scale / 8)
-            # Texture statistics need support: pool over at least 1.5 cells, whatever the scale.
-            window = max(2 * scale, 1.5 * s)
-            jxx, jxy, jyy = (pool(g, window) for g in (gx * gx, gx * gy, gy * gy))
+            _, jxx, jxy, jyy, _ = at(scale)
             energy = jxx + jyy + EPS
+            channels += [(jxx - jyy) / energy, 2 * jxy / energy]
+        for scale in self.params.energy_scales:
+            smooth, jxx, _, jyy, window = at(scale)
             blob = pool((smooth - cv2.GaussianBlur(grey, (0, 0), 2 * scale)) ** 2, window) + EPS
-            channels += [_log(energy), (jxx - jyy) / energy, 2 * jxy / energy, _log(blob)]
+            channels += [_log(jxx + jyy + EPS), _log(blob)]
         dense = torch.from_numpy(np.stack(channels).astype(np.float32)).to(self.context.device)
         return Features(dense=dense, stride=H / dense.shape[1])
 
