@@ -117,6 +117,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="add a rear camera: inference only (the default) or also for training")
     p.add_argument("--heldout", type=int, default=24, help="labelled unseen views written to OUT/heldout/")
     p.set_defaults(func=cmd_sim)
+    p = sub.add_parser("demo", help="simulate a drive, learn on it with the offline preset, score unseen views",
+                       description="The whole method in a minute or two, no download: wvn sim, wvn run offline "
+                       "and wvn predict on held-out views; prints the numbers and where the pictures are.")
+    p.add_argument("--out", default="demo-output", help="output folder; an earlier demo's is replaced")
+    p.add_argument("--seed", type=int, default=0, help="the simulated world and drive")
+    p.add_argument("--duration", type=float, default=60.0, help="seconds of demonstration")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=cmd_demo)
     p = sub.add_parser("convert", help="convert a ROS 1 .bag or ROS 2 bag (sqlite3, MCAP) into a recording")
     p.add_argument("bag", help="a .bag file or a ROS 2 bag folder")
     p.add_argument("out", help="new output folder")
@@ -289,6 +297,14 @@ def cmd_sim(args) -> int:
     rec = Recording(out)
     frames = ", ".join(f"{rec.frame_count(c)} frames of '{c}'" for c in rec.cameras)
     print(f"{out}: {rec.state_count} states, {frames}; {args.heldout} held-out views in {out / 'heldout'}")
+    return 0
+
+
+def cmd_demo(args) -> int:
+    from .demo import run_demo, table
+
+    result = run_demo(args.out, seed=args.seed, duration=args.duration, progress=not args.quiet)
+    print(f"\ndemo finished in {result['wall_s']:.0f} s\n{table(result, args.out)}")
     return 0
 
 
