@@ -24,14 +24,13 @@ import pytest
 import torch
 
 import scenes
-from wvn_plugins import Backbone, Features, InferenceMode, Params, Prediction, Score, Subsampler, hookimpl
+from wvn_plugins import Backbone, Features, InferenceMode, Prediction, Score, Subsampler, hookimpl
 from wvn_plugins.cli import main as wvn
 from wvn_plugins.config import load_config
 from wvn_plugins.errors import PluginError
 from wvn_plugins.pipeline import build_pipeline
 from wvn_plugins.plugins import get_registry
 from wvn_plugins.predict import load_model
-from wvn_plugins.recording import Recording
 from wvn_plugins.replay import MAX_CONSECUTIVE_PLUGIN_ERRORS, CHECKPOINT, MODEL, Replay, run_replay
 
 FAST = ["runtime.overlays=0", "runtime.checkpoint_period=1000"]
@@ -173,7 +172,7 @@ def test_each_skip_says_which_file_line_or_time(damaged, damaged_run):
 def test_the_printed_summary_lists_every_skip(damaged, damaged_run):
     _, expected = damaged
     printed = damaged_run[2]
-    line = next(l for l in printed.splitlines() if l.startswith("finished:"))
+    line = next(text for text in printed.splitlines() if text.startswith("finished:"))
     for cause in ("corrupt_image", "bad_frame_row", "bad_label_row", "bad_state_row", "no_pose",
                   "state_time_backwards", "corrupt_label"):
         assert f"{expected[cause]} {cause}" in line, (cause, line)

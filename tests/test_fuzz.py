@@ -23,14 +23,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from wvn_builtins.scores.traction import TractionScore
-from wvn_plugins.config import Config, load_config, presets
+from wvn_plugins.config import Config, load_config
 from wvn_plugins.errors import ConfigError, InputError, RecordingError, WvnError
 from wvn_plugins.geometry import Pose
-from wvn_plugins.recording import STATE_COLUMNS, Recording, RecordingWriter, RobotInfo
+from wvn_plugins.recording import Recording, RecordingWriter, RobotInfo
 from wvn_plugins.types import CameraInfo, RobotState
 
 PROFILES = {

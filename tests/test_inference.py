@@ -1,6 +1,5 @@
 """Inference modes: the fast pixel path equals the naive one; segment painting; output contract."""
 
-from pathlib import Path
 
 import cv2
 import numpy as np

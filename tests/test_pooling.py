@@ -1,6 +1,5 @@
 """Per-segment means without upsampled features equal the SPEC's upsample-then-average."""
 
-from pathlib import Path
 
 import cv2
 import pytest

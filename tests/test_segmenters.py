@@ -1,6 +1,5 @@
 """Subsamplers on real images: segment counts, id contracts, determinism under a seed."""
 
-from pathlib import Path
 
 import cv2
 import numpy as np

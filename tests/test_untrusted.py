@@ -1,7 +1,8 @@
 """Files from elsewhere never run code: model.pt, checkpoint.pt, DINO/STEGO weights, configs, recordings.
 
 Each crafted file tries to create a marker file when unpickled (os.system, posix.system,
-exec, eval, open, subprocess.Popen, a function of wvn itself, a nested pickle, ...), in the zip format torch writes, torch's legacy format and a bare pickle. Loading
+exec, eval, open, subprocess.Popen, a function of wvn itself, a nested pickle, ...), in
+the zip format torch writes, torch's legacy format and a bare pickle. Loading
 must raise the project's own error, or (weights files only) bind the unknown names to
 inert stand-ins and then refuse the content; the marker must never appear. Configs
 choose plugins by registered name only: an import path is just an unknown name.
@@ -11,7 +12,6 @@ from __future__ import annotations
 
 import builtins
 import functools
-import io
 import operator
 import os
 import pickle
@@ -49,7 +49,7 @@ def attacks(marker: Path) -> dict[str, object]:
     touch = f"open({m!r}, 'w').close()"
     return {
         "os.system": Call(os.system, f"touch {m}"),
-        "posix.system": Call(getattr(__import__("posix"), "system"), f"touch {m}"),
+        "posix.system": Call(__import__("posix").system, f"touch {m}"),
         "builtins.exec": Call(builtins.exec, touch),
         "builtins.eval": Call(builtins.eval, touch),
         "builtins.open": Call(builtins.open, m, "w"),

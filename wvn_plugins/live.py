@@ -232,7 +232,7 @@ class LiveRun:
                 self._get(0)  # also: raises if it died
                 if time.monotonic() > deadline:
                     raise LiveError(f"the learning process (pid {self.process.pid}) took no message for "
-                                    f"{STATE_TIMEOUT:.0f} s although it is alive; it was stopped")
+                                    f"{STATE_TIMEOUT:.0f} s although it is alive; it was stopped") from None
 
     def _stop_learner(self) -> None:
         """Ask the learning process to finish, write model.pt and report; wait for the report."""
