@@ -10,11 +10,11 @@ release: &release
     mode: distance
     d_sup: 0.1
     max_distance: 3.0
-  mission:
+  mission: &release_mission
     d_mis: 0.2
     image_max_age: 30.0
     reprojection_range: 3.0
-  learning:                          # SPEC section 4
+  learning: &release_learning        # SPEC section 4
     hidden: [256, 32]
     lr: 0.001
     w_trav: 0.03
@@ -35,6 +35,13 @@ presets:
     backbone: {name: multiscale}
     subsampler: {name: slic, params: {n_segments: 100, compactness: 10.0}}
     inference: {name: segment}
+    # Two departures from the release values, measured on simulated demonstrations
+    # (benchmarks/quality.py, README "Quality"): footprints label ground up to 12 m ahead
+    # instead of 3 m, so far ground is learned rather than flagged as unknown; and the
+    # threshold's ROC pools the latest 20 batches (2 s of training), since one batch of 8
+    # nodes moves it by ~0.15 from step to step.
+    mission: {<<: *release_mission, reprojection_range: 12.0}
+    learning: {<<: *release_learning, threshold_window: 20}
 
   paper-stego:
     <<: *release

@@ -4,8 +4,9 @@
     from benchmarks.training import main; rows = main()
 
 Median and 90th percentile over `steps` steps after `warmup`, whole `Trainer.step`
-(sampling, forward, losses, confidence, ROC threshold, backward, Adam), and the ROC
-threshold alone. The budget is 10 ms a step: 10 % of one core at 10 Hz.
+(sampling, forward, losses, confidence, ROC threshold, backward, Adam) with the ROC over
+this batch and over the latest 20 (`learning.threshold_window`), and the ROC threshold of
+one batch alone. The budget is 10 ms a step: 10 % of one core at 10 Hz.
 """
 
 from __future__ import annotations
@@ -50,22 +51,26 @@ def _timed(fn, steps: int, warmup: int) -> np.ndarray:
     return times * 1e3
 
 
-def main(steps: int = 300, warmup: int = 50, threads=(None, 1), dim: int = 384) -> list[dict]:
+def main(steps: int = 300, warmup: int = 50, threads=(None, 1), dim: int = 384, windows=(1, 20)) -> list[dict]:
+    """`windows`: learning.threshold_window values (1: SPEC's per-batch ROC; 20: the offline preset's)."""
     nodes = make_nodes(dim=dim)
     default_threads = torch.get_num_threads()
     rows = []
     try:
         for n in threads:
             torch.set_num_threads(n or default_threads)
-            trainer = Trainer(dim, LearningConfig())
-            step_ms = _timed(lambda: trainer.step(nodes), steps, warmup)
+            parts = []
+            for window in windows:
+                trainer = Trainer(dim, LearningConfig(threshold_window=window))
+                parts.append(("step", window, _timed(lambda: trainer.step(nodes), steps, warmup)))
             x = torch.cat([node.embeddings for node in nodes[:8]])
             traversed = torch.cat([node.labels for node in nodes[:8]]) > 0
             trav, conf = trainer.model.score(x)
-            roc_ms = _timed(lambda: select_threshold(trav, traversed, conf, 0.15), steps, warmup)
-            for part, ms in (("step", step_ms), ("threshold", roc_ms)):
+            parts.append(("threshold", 1, _timed(lambda: select_threshold(trav, traversed, conf, 0.15), steps, warmup)))
+            for part, window, ms in parts:
                 rows.append({
                     "part": part,
+                    "threshold_window": window,
                     "threads": torch.get_num_threads(),
                     "median_ms": round(float(np.median(ms)), 3),
                     "p90_ms": round(float(np.percentile(ms, 90)), 3),
@@ -79,7 +84,8 @@ def main(steps: int = 300, warmup: int = 50, threads=(None, 1), dim: int = 384) 
 
 
 if __name__ == "__main__":
-    print(f"{'part':<10} {'threads':>7} {'median ms':>10} {'p90 ms':>8} {'segments':>9} {'load':>5}")
+    print(f"{'part':<10} {'window':>6} {'threads':>7} {'median ms':>10} {'p90 ms':>8} {'segments':>9} {'load':>5}")
     for row in main():
-        print(f"{row['part']:<10} {row['threads']:>7} {row['median_ms']:>10.3f} {row['p90_ms']:>8.3f} "
+        print(f"{row['part']:<10} {row['threshold_window']:>6} {row['threads']:>7} {row['median_ms']:>10.3f} "
+              f"{row['p90_ms']:>8.3f} "
               f"{row['segments']:>9} {row['load_avg']:>5}")
