@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/long_mission.py                 # 30 min of recording at 5 fps
     .venv/bin/python benchmarks/long_mission.py --minutes 3     # a shorter run
-    from benchmarks.long_mission import main; rows = main(["--minutes", "3"])
+    from benchmarks.long_mission import main; rows = main(minutes=3)
 
 Simulates a demonstration with `wvn sim` (`wvn_plugins.sim.simulate`, in its own process; duration = minutes x 60 s;
 rendering costs ~20 ms a frame, so the default is 5 fps instead of the simulator's 10:
@@ -78,38 +78,30 @@ def per_minute(samples, t0: float, minutes: int) -> list[dict]:
     return rows
 
 
-def main(argv: list[str] | None = None) -> list[dict]:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--minutes", type=int, default=30, help="minutes of recording (default 30)")
-    parser.add_argument("--fps", type=float, default=5.0, help="camera frames per second (default 5)")
-    parser.add_argument("--size", default="320x240", help="image WIDTHxHEIGHT")
-    parser.add_argument("--config", default="offline", help="preset or YAML file")
-    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
-    parser.add_argument("--recording", help="where the simulated recording is kept (reused when it exists)")
-    parser.add_argument("--out", help="output folder of the run (default: a temporary folder)")
-    parser.add_argument("--json", help="also write the rows and the run's summary to this file")
-    args = parser.parse_args(argv)
-
+def main(minutes: int = 30, fps: float = 5.0, size: str = "320x240", config: str = "offline", overrides=(),
+         recording: str | None = None, out: str | None = None, json_path: str | None = None) -> list[dict]:
+    """Per-minute rows, then one summary row (minute "all") with the two verdicts."""
+    preset = config
     scratch = tempfile.TemporaryDirectory(prefix="long_mission_")
-    recording = Path(args.recording or Path(scratch.name) / f"sim_{args.minutes}min_{args.fps:g}fps")
+    recording = Path(recording or Path(scratch.name) / f"sim_{minutes}min_{fps:g}fps")
     if not (recording / "recording.yaml").is_file():
         started = time.monotonic()
-        print(f"simulating {args.minutes} min at {args.fps:g} fps into {recording} ...", file=sys.stderr)
-        parse_size(args.size)  # in its own process: the simulator's world must not count in this one's RSS
+        print(f"simulating {minutes} min at {fps:g} fps into {recording} ...", file=sys.stderr)
+        parse_size(size)  # in its own process: the simulator's world must not count in this one's RSS
         subprocess.run([sys.executable, "-m", "wvn_plugins.cli", "sim", str(recording), "--duration",
-                        str(60.0 * args.minutes), "--fps", str(args.fps), "--size", args.size, "--heldout", "0"],
+                        str(60.0 * minutes), "--fps", str(fps), "--size", size, "--heldout", "0"],
                        check=True, stdout=subprocess.DEVNULL)
         print(f"  {time.monotonic() - started:.0f} s", file=sys.stderr)
     rec = Recording(recording)
     t0 = rec.time_span()[0]
 
-    config = load_config(args.config, ["runtime.overlays=0", *args.overrides])
+    config = load_config(preset, ["runtime.overlays=0", *overrides])
     probe = Probe()
     registry = get_registry()
     registry.add(probe, "long-mission-benchmark", name="long-mission-probe")
     try:
         gc.collect()
-        out = Path(args.out or Path(scratch.name) / "out")
+        out = Path(out or Path(scratch.name) / "out")
         replay = Replay(config, recording, out, progress=False)
         probe.replay = replay
         rss_start = probe.process.memory_info().rss / MIB
@@ -119,10 +111,10 @@ def main(argv: list[str] | None = None) -> list[dict]:
         mission_mib = probe.mission_bytes() / MIB
     finally:
         registry.manager.unregister(probe)
-    rows = per_minute(probe.samples, t0, args.minutes)
+    rows = per_minute(probe.samples, t0, minutes)
 
-    print(f"recording: {recording} ({rec.frame_count('front')} frames, {args.minutes} min at {args.fps:g} fps, "
-          f"{args.size}); config {args.config}, image_max_age {config.mission.image_max_age} s, "
+    print(f"recording: {recording} ({rec.frame_count('front')} frames, {minutes} min at {fps:g} fps, "
+          f"{size}); config {preset}, image_max_age {config.mission.image_max_age} s, "
           f"checkpoint_period {config.runtime.checkpoint_period} s")
     print(f"replay: {wall:.0f} s wall, {metrics['frames']['processed']} frames processed, "
           f"{metrics['training']['steps']} training steps, RSS before the run {rss_start:.0f} MiB, "
@@ -138,13 +130,40 @@ def main(argv: list[str] | None = None) -> list[dict]:
         first, last = rows[0], rows[-1]
         print(f"ms per frame: first minute {first['ms_per_frame']:.1f} (median {first['median_ms']:.1f}), "
               f"last minute {last['ms_per_frame']:.1f} (median {last['median_ms']:.1f})")
-    if args.json:
-        Path(args.json).write_text(json.dumps({"rows": rows, "wall_s": wall, "rss_start_mib": rss_start,
+    if json_path:
+        Path(json_path).write_text(json.dumps({"rows": rows, "wall_s": wall, "rss_start_mib": rss_start,
                                                "mission_mib": mission_mib, "skipped": metrics["skipped"],
                                                "timings_ms": metrics["timings_ms"]}, indent=1))
     scratch.cleanup()
-    return rows
+    return rows + [verdict(rows, mission_mib)]
+
+
+def verdict(rows: list[dict], mission_mib: float) -> dict:
+    """Memory is bounded when its growth is the mission graph's own bytes (no leak, images released);
+    time is flat when the last minute's median ms per frame is within 25 % of the first's."""
+    first, last = rows[0], rows[-1]
+    growth = last["rss_mib"] - first["rss_mib"]
+    slower = last["median_ms"] / first["median_ms"]
+    return {
+        "minute": "all",
+        "rss_flat": growth <= 1.2 * mission_mib + 100,
+        "rss_note": f"RSS {first['rss_mib']:.0f} -> {last['rss_mib']:.0f} MiB (minute {first['minute']} -> "
+                    f"{last['minute']}), mission graph {mission_mib:.0f} MiB",
+        "time_flat": slower <= 1.25,
+        "time_note": f"median {first['median_ms']:.1f} -> {last['median_ms']:.1f} ms/frame ({slower:.2f}x)",
+    }
 
 
 if __name__ == "__main__":
-    main()
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--minutes", type=int, default=30, help="minutes of recording (default 30)")
+    parser.add_argument("--fps", type=float, default=5.0, help="camera frames per second (default 5)")
+    parser.add_argument("--size", default="320x240", help="image WIDTHxHEIGHT")
+    parser.add_argument("--config", default="offline", help="preset or YAML file")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    parser.add_argument("--recording", help="where the simulated recording is kept (reused when it exists)")
+    parser.add_argument("--out", help="output folder of the run (default: a temporary folder)")
+    parser.add_argument("--json", help="also write the rows and the run's summary to this file")
+    cli = parser.parse_args()
+    main(cli.minutes, cli.fps, cli.size, cli.config, cli.overrides, cli.recording, cli.out,
+         cli.json)

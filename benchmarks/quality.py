@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/quality.py [--seeds 0 1 2 3 4] [--durations 30 60 120]
         [--config offline] [--set KEY=VALUE ...] [--keep DIR]
-    from benchmarks.quality import main; rows = main(["--seeds", "0"])
+    from benchmarks.quality import main; rows = main(seeds=[0], durations=[60])
 
 Per seed and duration: `wvn sim` writes a demonstration of that many seconds (its world
 is laid out for a drive of that length, so every demonstration crosses the mud once)
@@ -37,9 +37,9 @@ from wvn_plugins.replay import run_replay
 from wvn_plugins.sim import CLASS_NAMES, MUD, SKY, simulate
 
 
-def evaluate(seed: int, duration: float, work: Path, config: str = "offline", overrides=()) -> dict:
+def evaluate(seed: int, duration: int, work: Path, config: str = "offline", overrides=()) -> dict:
     """Simulate, learn on the replay, predict the held-out views; one row."""
-    name = f"seed{seed}_{duration:g}s"
+    name = f"seed{seed}_{duration}s"
     recording = simulate(work / name / "recording", seed=seed, duration=duration)
     began = time.monotonic()
     metrics = run_replay(load_config(config, list(overrides)), recording, work / name / "run", progress=False)
@@ -74,20 +74,15 @@ def table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def main(argv: list[str] | None = None) -> list[dict]:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
-    parser.add_argument("--durations", type=float, nargs="+", default=[30.0, 60.0, 120.0])
-    parser.add_argument("--config", default="offline", help="preset name or YAML file")
-    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
-    parser.add_argument("--keep", type=Path, help="write everything here (a new folder) instead of a temporary one")
-    args = parser.parse_args(argv)
+def main(seeds=(0, 1, 2, 3, 4), durations=(30, 60, 120), config: str = "offline", overrides=(),
+         keep: str | None = None) -> list[dict]:
+    """One row per seed and duration; `keep`: write everything into this (new) folder."""
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        work = args.keep or Path(tmp)
-        for seed in args.seeds:
-            for duration in args.durations:
-                rows.append(evaluate(seed, duration, work, args.config, args.overrides))
+        work = Path(keep or tmp)
+        for seed in seeds:
+            for duration in durations:
+                rows.append(evaluate(seed, int(duration), work, config, overrides))
                 print(f"seed {seed}, {duration:g} s: AUROC {rows[-1]['auroc']:.3f}, mud below "
                       f"{rows[-1]['mud_below']:.2f} ({rows[-1]['replay_s']:.0f} s replay)", file=sys.stderr)
     print(table(rows))
@@ -95,4 +90,11 @@ def main(argv: list[str] | None = None) -> list[dict]:
 
 
 if __name__ == "__main__":
-    main()
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    parser.add_argument("--durations", type=int, nargs="+", default=[30, 60, 120], help="seconds of demonstration")
+    parser.add_argument("--config", default="offline", help="preset name or YAML file")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    parser.add_argument("--keep", help="write everything here (a new folder) instead of a temporary one")
+    args = parser.parse_args()
+    main(args.seeds, args.durations, args.config, args.overrides, args.keep)

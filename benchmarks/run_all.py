@@ -108,7 +108,8 @@ def targets(results: dict[str, list[dict]]) -> list[tuple[str, bool, str]]:
         if row["part"] == "step" and row["segments"] >= 700:
             ms = median(row["median_ms"])
             out.append((f"training step (8 nodes, {row['segments']} segments, E=384) <= 10 ms, "
-                        f"{row['threads']} threads", ms <= 10, f"{ms:.2f} ms"))
+                        f"{row['threads']} threads, threshold over {row['threshold_window']} batch(es)",
+                        ms <= 10, f"{ms:.2f} ms"))
     sup = {row["nodes"]: median(row["update_ms_median"]) for row in results.get("supervision", [])}
     if len(sup) >= 2:
         small, large = sup[min(sup)], sup[max(sup)]
@@ -127,12 +128,16 @@ def targets(results: dict[str, list[dict]]) -> list[tuple[str, bool, str]]:
             if key in row:
                 out.append((text, bool(row[key]), row.get(key.replace("flat", "note"), "")))
     for row in results.get("quality", []):
-        if "auroc_60" in row:
-            a = median(row["auroc_60"])
-            out.append((f"AUROC on unseen frames >= 0.95 after 60 s, seed {row['seed']}", a >= 0.95, f"{a:.3f}"))
-        if "mud_below_threshold" in row:
-            out.append((f"mud patch below threshold, seed {row['seed']}", bool(row["mud_below_threshold"]),
-                        str(row.get("mud_note", ""))))
+        a = median(row["auroc"])
+        if row["duration"] == 60:
+            out.append((f"AUROC on unseen views >= 0.95 after 60 s, seed {row['seed']}", a >= 0.95, f"{a:.3f}"))
+        if row["mud_below"] is None:
+            out.append((f"mud below the threshold after {row['duration']} s, seed {row['seed']}", False,
+                        "no mud in the held-out views"))
+            continue
+        mud = median(row["mud_below"])
+        out.append((f"mud below the threshold after {row['duration']} s, seed {row['seed']}", mud >= 0.5,
+                    f"{mud:.0%} of mud pixels below {median(row['threshold']):.3f}"))
     return out
 
 

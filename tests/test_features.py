@@ -35,7 +35,7 @@ def extractor():
 def test_a_real_frame_gives_resized_image_features_segments_and_timings(extractor, photo):
     resized, features, segments, timings = extractor(photo, SOURCE)
     assert resized.shape == (224, 224, 3) and resized.dtype == np.uint8
-    assert features.dense.shape == (18, 56, 56)
+    assert features.dense.shape == (14, 56, 56)
     assert segments.map.shape == (224, 224) and 50 <= segments.count <= 150
     torch.testing.assert_close(segments.embeddings, segment_means(features.dense, segments.map))
     assert set(timings) == {"resize", "backbone", "subsampler", "pooling", "total"}
@@ -45,7 +45,7 @@ def test_a_real_frame_gives_resized_image_features_segments_and_timings(extracto
 def test_a_non_square_image_size_is_height_by_width(photo):
     with FeatureExtractor(MultiscaleBackbone(), SlicSubsampler(), image_size=(160, 240)) as fx:
         resized, features, segments, _ = fx(photo)
-    assert resized.shape == (160, 240, 3) and features.dense.shape == (18, 40, 60)
+    assert resized.shape == (160, 240, 3) and features.dense.shape == (14, 40, 60)
     assert segments.map.shape == (160, 240)
 
 
