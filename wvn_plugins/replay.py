@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import torch
 from tqdm import tqdm
 
 from . import checkpoint, report
@@ -43,6 +44,20 @@ CHECKPOINT = "checkpoint.pt"
 MODEL = "model.pt"
 MAX_CONSECUTIVE_PLUGIN_ERRORS = 20  # then the pipeline is broken, not the frame: stop
 MAX_DETAILS = 20  # skip messages kept per cause
+
+
+@contextmanager
+def torch_threads(n: int):
+    """Run the block with n torch threads, then restore the count."""
+    before = torch.get_num_threads()
+    if before == n:
+        yield
+        return
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
 
 
 @dataclass
@@ -258,13 +273,16 @@ class Replay:
             if rate is not None:
                 st.next_frame_slot = max(st.next_frame_slot or t, t) + 1.0 / rate
         begin = time.perf_counter()
-        for result in self.learner.train_until(t):
-            problems = self.pipeline.registry.notify("on_training_step", event=TrainingStepEvent(
-                step=result.step, t=result.t, threshold=result.threshold,
-                losses={"total": result.loss_total, "trav": result.loss_trav, "reco": result.loss_reco}))
-            self._observer_problems(problems)
-            st.timings["training_step"].append((time.perf_counter() - begin) * 1000)
-            begin = time.perf_counter()
+        # A step's small matrix products run faster on one thread than on two whose
+        # OpenMP workers sleep between regions (OMP_WAIT_POLICY=PASSIVE): 6.9 vs 10.3 ms.
+        with torch_threads(1):
+            for result in self.learner.train_until(t):
+                problems = self.pipeline.registry.notify("on_training_step", event=TrainingStepEvent(
+                    step=result.step, t=result.t, threshold=result.threshold,
+                    losses={"total": result.loss_total, "trav": result.loss_trav, "reco": result.loss_reco}))
+                self._observer_problems(problems)
+                st.timings["training_step"].append((time.perf_counter() - begin) * 1000)
+                begin = time.perf_counter()
         if st.next_sync is None or t >= st.next_sync:
             self.inference_model.load_state_dict(self.learner.model.state_dict())
             st.next_sync = t + cfg.runtime.weight_sync_period
