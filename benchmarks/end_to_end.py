@@ -69,7 +69,6 @@ def run(preset: str, recording: Path, device: str = "cpu") -> dict:
         "ratio": replay / alone,
         "training_step_ms": step.get("median", float("nan")),
         "training_steps": metrics["training"]["steps"],
-        "target_met": replay / alone >= 0.85,
     }
 
 
@@ -86,7 +85,7 @@ def table(rows: list[dict]) -> str:
              "| --- | --- | --- | --- | --- | --- |"]
     for r in rows:
         lines.append(f"| {r['preset']} | {r['device']} | {r['backbone_fps']:.2f} | {r['replay_fps']:.2f} | "
-                     f"{r['ratio']:.2f} {'met' if r['target_met'] else 'not met'} | {r['training_step_ms']:.2f} |")
+                     f"{r['ratio']:.2f} {'met' if r['ratio'] >= 0.85 else 'not met'} | {r['training_step_ms']:.2f} |")
     return "\n".join(lines)
 
 

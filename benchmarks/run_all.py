@@ -60,12 +60,15 @@ def run_once(bench: Bench, kwargs: dict) -> list[dict]:
 
 
 def aggregate(runs: list[list[dict]]) -> list[dict]:
-    """Match rows across runs by their non-float fields; floats become (median, min, max)."""
+    """Match rows across runs by their other fields; floats become (median, min, max), verdicts hold when all do."""
     matched: dict[tuple, list[dict]] = {}
     for rows in runs:
         for row in rows:
-            matched.setdefault(tuple((k, v) for k, v in row.items() if not isinstance(v, float)), []).append(row)
-    return [{k: _spread([r[k] for r in rows]) if isinstance(v, float) else v for k, v in rows[0].items()}
+            # rows are told apart by their names and sizes, not by results (floats, verdicts)
+            key = tuple((k, v) for k, v in row.items() if not isinstance(v, (float, bool)))
+            matched.setdefault(key, []).append(row)
+    return [{k: _spread([r[k] for r in rows]) if isinstance(v, float) else
+             all(r[k] for r in rows) if isinstance(v, bool) else v for k, v in rows[0].items()}
             for rows in matched.values()]
 
 
