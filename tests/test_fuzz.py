@@ -32,6 +32,7 @@ from wvn_plugins.errors import ConfigError, InputError, RecordingError, WvnError
 from wvn_plugins.geometry import Pose
 from wvn_plugins.recording import Recording, RecordingWriter, RobotInfo
 from wvn_plugins.types import CameraInfo, RobotState
+from yaml_checks import assert_not_valid_yaml_anywhere
 
 PROFILES = {
     "ci": settings(derandomize=True, database=None, deadline=None, max_examples=60,
@@ -251,16 +252,7 @@ def test_every_config_key_against_every_nasty_value():
                                    "!!timestamp 2001-99-99x"])
 def test_bad_tagged_yaml_values_are_a_config_error(tmp_path, value):
     """PyYAML raises ValueError or KeyError, not YAMLError, for these."""
-    path = tmp_path / "c.yaml"
-    path.write_text(f"extends: offline\ndescription: {value}\n")
-    with pytest.raises(ConfigError, match="not valid YAML"):
-        load_config(path)
-    with pytest.raises(ConfigError, match="not valid YAML"):
-        load_config("offline", [f"description={value}"])
-    (tmp_path / "rec").mkdir(exist_ok=True)
-    (tmp_path / "rec" / "recording.yaml").write_text(f"version: {value}\n")
-    with pytest.raises(RecordingError, match="not valid YAML"):
-        Recording(tmp_path / "rec")
+    assert_not_valid_yaml_anywhere(tmp_path, value, f"version: {value}\n")
 
 
 def test_recursive_yaml_aliases_are_refused_not_a_recursion_error(tmp_path):

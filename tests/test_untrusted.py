@@ -25,13 +25,13 @@ import yaml
 import scenes
 from wvn_plugins import checkpoint
 from wvn_plugins.config import load_config
-from wvn_plugins.errors import CheckpointError, ConfigError, PluginError, RecordingError, WvnError
+from wvn_plugins.errors import CheckpointError, ConfigError, PluginError, WvnError
 from wvn_plugins.pipeline import build_plugin
 from wvn_plugins.plugins import get_registry
 from wvn_plugins.predict import load_model
-from wvn_plugins.recording import Recording
 from wvn_plugins.replay import CHECKPOINT, MODEL, Replay, run_replay
 from wvn_plugins.weights import load_weights
+from yaml_checks import assert_not_valid_yaml_anywhere
 
 
 class Call:
@@ -188,14 +188,4 @@ def test_config_cannot_name_a_plugin_by_import_path(tmp_path, slot, target):
 ])
 def test_yaml_tags_never_build_objects(marker, tmp_path, tag):
     text = tag.format(m=marker)
-    config = tmp_path / "c.yaml"
-    config.write_text(f"extends: offline\ndescription: {text}\n")
-    with pytest.raises(ConfigError, match="not valid YAML"):
-        load_config(config)
-    with pytest.raises(ConfigError, match="not valid YAML"):
-        load_config("offline", [f"description={text}"])
-    recording = tmp_path / "rec"
-    recording.mkdir(exist_ok=True)
-    (recording / "recording.yaml").write_text(f"version: 1\nrobot: {text}\n")
-    with pytest.raises(RecordingError, match="not valid YAML"):
-        Recording(recording)
+    assert_not_valid_yaml_anywhere(tmp_path, text, f"version: 1\nrobot: {text}\n")
