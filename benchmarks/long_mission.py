@@ -78,10 +78,9 @@ def per_minute(samples, t0: float, minutes: int) -> list[dict]:
     return rows
 
 
-def main(minutes: int = 30, fps: float = 5.0, size: str = "320x240", config: str = "offline", overrides=(),
+def main(minutes: int = 30, fps: float = 5.0, size: str = "320x240", preset: str = "offline", overrides=(),
          recording: str | None = None, out: str | None = None, json_path: str | None = None) -> list[dict]:
-    """Per-minute rows, then one summary row (minute "all") with the two verdicts."""
-    preset = config
+    """Per-minute rows, then one summary row (minute "all") with the two verdicts; `preset`: name or YAML file."""
     scratch = tempfile.TemporaryDirectory(prefix="long_mission_")
     recording = Path(recording or Path(scratch.name) / f"sim_{minutes}min_{fps:g}fps")
     if not (recording / "recording.yaml").is_file():

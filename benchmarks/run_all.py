@@ -134,12 +134,9 @@ def targets(results: dict[str, list[dict]]) -> list[tuple[str, bool, str]]:
         a = median(row["auroc"])
         if row["duration"] == 60:
             out.append((f"AUROC on unseen views >= 0.95 after 60 s, seed {row['seed']}", a >= 0.95, f"{a:.3f}"))
-        if row["mud_below"] is None:
-            out.append((f"mud below the threshold after {row['duration']} s, seed {row['seed']}", False,
-                        "no mud in the held-out views"))
-            continue
-        mud = median(row["mud_below"])
-        out.append((f"mud below the threshold after {row['duration']} s, seed {row['seed']}", mud >= 0.5,
+        mud = None if row["mud_below"] is None else median(row["mud_below"])
+        out.append((f"mud below the threshold after {row['duration']} s, seed {row['seed']}",
+                    mud is not None and mud >= 0.5, "no mud in the held-out views" if mud is None else
                     f"{mud:.0%} of mud pixels below {median(row['threshold']):.3f}"))
     return out
 
