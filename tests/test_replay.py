@@ -79,6 +79,17 @@ def test_same_recording_and_config_give_the_same_model_bit_for_bit(walk, learned
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
 
 
+def test_every_training_step_due_runs_at_its_own_time(learned):
+    # steps run beside the next frame's segmentation, yet each keeps its slot on the
+    # recording's clock, and the ones due after the last frame still run at the end
+    _, metrics = learned
+    t = np.asarray(metrics["training"]["t"])
+    period = 1.0 / metrics["config"]["learning"]["train_rate"]
+    assert np.allclose(np.diff(t), period)  # none skipped or run twice once training began
+    end = metrics["throughput"]["recording_s"] + Recording(metrics["recording"]).time_span()[0]
+    assert end - period < t[-1] <= end + 1e-9
+
+
 def test_stopped_and_resumed_run_ends_like_an_uninterrupted_one(walk, learned, tmp_path):
     half = run_replay(load_config("offline", FAST), walk, tmp_path, progress=False, stop_at=4.0)
     assert half["interrupted"] and not half["finished"]

@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 import os
 import time
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from typing import NamedTuple
 
 import cv2
@@ -36,6 +36,16 @@ from .pooling import segment_means
 from .types import Features, Segments
 
 EXPECTED_IMAGE = "an RGB image as a uint8 array H x W x 3 (grey H x W or H x W x 1 and RGBA H x W x 4 are converted)"
+
+
+class Begun(NamedTuple):
+    """A frame between `FeatureExtractor.begin` and `finish`: resized, through the backbone."""
+
+    image: np.ndarray
+    features: Features
+    timings: dict[str, float]
+    beside: Future | None  # the subsampler running beside the backbone, if it does
+    start: float  # perf_counter at begin
 
 
 class Extraction(NamedTuple):
@@ -113,24 +123,36 @@ class FeatureExtractor:
         self._segment = guarded(plugin_label("subsampler", subsampler), subsampler.segment)
 
     def __call__(self, image: np.ndarray, source: str = "") -> Extraction:
+        return self.finish(self.begin(image, source))
+
+    def begin(self, image: np.ndarray, source: str = "") -> Begun:
+        """The first half of a frame: resize and backbone (the subsampler starts beside it where it may)."""
         start = time.perf_counter()
         resized = resize(as_rgb(image, source), self.image_size)
         timings = {"resize": _ms(start)}
-        if self._worker is not None:  # the subsampler ignores the features: run it beside the backbone
-            pending = self._worker.submit(_timed, self._segment, resized, None)
-            features, timings["backbone"] = _timed(self._extract, resized)
-            labels, timings["subsampler"] = pending.result()
+        beside = self._worker.submit(_timed, self._segment, resized, None) if self._worker is not None else None
+        features, timings["backbone"] = _timed(self._extract, resized)
+        return Begun(resized, features, timings, beside, start)
+
+    def finish(self, begun: Begun) -> Extraction:
+        """The second half: subsampler (unless it ran beside the backbone), checks, pooling.
+
+        Needs no more than one core and may run in another thread than `begin` (the replay
+        takes its training steps meanwhile).
+        """
+        resized, features, timings = begun.image, begun.features, begun.timings
+        if begun.beside is not None:
+            labels, timings["subsampler"] = begun.beside.result()
             self._check_features(features)
         else:
-            features, timings["backbone"] = _timed(self._extract, resized)
             self._check_features(features)
             labels, timings["subsampler"] = _timed(
                 self._segment, resized, features if self.subsampler.needs_features else None)
         self._check_segments(labels)
-        begin = time.perf_counter()
+        start = time.perf_counter()
         segments = Segments(map=labels, embeddings=segment_means(features.dense, labels))
-        timings["pooling"] = _ms(begin)
-        timings["total"] = _ms(start)
+        timings["pooling"] = _ms(start)
+        timings["total"] = _ms(begun.start)
         return Extraction(resized, features, segments, timings)
 
     def close(self) -> None:

@@ -4,8 +4,11 @@ States and frames are taken in time order. Each frame gets the base pose interpo
 at its own time, waits its turn in the camera scheduler, goes through feature
 extraction, may become a mission node, and is scored by an inference copy of the model
 that receives the trained weights every `weight_sync_period` seconds of recording
-time, as in the live runtime. Training steps run at `train_rate` per second of
-recording time. The whole mission is checkpointed every `checkpoint_period` wall-clock
+time, as in the live runtime. Training steps are due at `train_rate` per second of
+recording time; they run while the next frame is segmented and pooled (on the core the
+backbone no longer needs), so a step may see the states of up to one frame period
+after its time (at most TRAINING_LAG), much as the live learning process gets states in
+batches. Weights are handed over only after every step due has run. The whole mission is checkpointed every `checkpoint_period` wall-clock
 seconds and at exit; ``resume=True`` continues from the checkpoint.
 
 What cannot be used is skipped, counted by cause in ``metrics.json["skipped"]`` and
@@ -22,6 +25,7 @@ import signal
 import statistics
 import time
 from collections import Counter, defaultdict
+from concurrent.futures import ThreadPoolExecutor, wait
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -44,6 +48,7 @@ CHECKPOINT = "checkpoint.pt"
 MODEL = "model.pt"
 MAX_CONSECUTIVE_PLUGIN_ERRORS = 20  # then the pipeline is broken, not the frame: stop
 MAX_DETAILS = 20  # skip messages kept per cause
+TRAINING_LAG = 0.5  # s of recording: training steps wait at most this long for a frame to run beside
 
 
 @contextmanager
@@ -67,6 +72,7 @@ class ReplayState:
     events_done: int = 0
     clock: float | None = None
     next_sync: float | None = None
+    train_due: float | None = None  # training is due up to here; the learner's next_step says how far it got
     next_frame_slot: float | None = None  # with runtime.max_frame_rate
     next_mission_sample: float | None = None
     next_evaluation: float | None = None
@@ -121,6 +127,7 @@ class Replay:
         self.learner = Learner(config, rec.robot, rec.cameras, self.pipeline.backbone.dim,
                                self.pipeline.new_score(), self.pipeline.device)
         self.inference_model = copy.deepcopy(self.learner.model).eval()
+        self._lane = ThreadPoolExecutor(1, thread_name_prefix="frame", initializer=_one_torch_thread)
         self.scheduler = CameraScheduler({name: cam.weight for name, cam in rec.cameras.items()})
         self.state = ReplayState()
         self.framer = FramePoser(lambda cause, message: self.state.skip(cause, message))
@@ -217,6 +224,7 @@ class Replay:
         finally:
             bar.close()
             st.wall_s = wall_before + time.monotonic() - started
+            self._lane.shutdown()
             self.pipeline.close()
         # outputs first: killed in between, the last periodic checkpoint (not finished) resumes and rewrites them
         metrics = self.write_outputs()
@@ -272,18 +280,12 @@ class Replay:
             self._process(frame)
             if rate is not None:
                 st.next_frame_slot = max(st.next_frame_slot or t, t) + 1.0 / rate
-        begin = time.perf_counter()
-        # A step's small matrix products run faster on one thread than on two whose
-        # OpenMP workers sleep between regions (OMP_WAIT_POLICY=PASSIVE): 6.9 vs 10.3 ms.
-        with torch_threads(1):
-            for result in self.learner.train_until(t):
-                problems = self.pipeline.registry.notify("on_training_step", event=TrainingStepEvent(
-                    step=result.step, t=result.t, threshold=result.threshold,
-                    losses={"total": result.loss_total, "trav": result.loss_trav, "reco": result.loss_reco}))
-                self._observer_problems(problems)
-                st.timings["training_step"].append((time.perf_counter() - begin) * 1000)
-                begin = time.perf_counter()
+        st.train_due = t
+        next_step = self.learner.next_step
+        if next_step is None or t - next_step >= TRAINING_LAG:  # no frame came to train beside
+            self._train()
         if st.next_sync is None or t >= st.next_sync:
+            self._train()  # the weights handed over hold every step due by now
             self.inference_model.load_state_dict(self.learner.model.state_dict())
             st.next_sync = t + cfg.runtime.weight_sync_period
         if st.next_mission_sample is None or t >= st.next_mission_sample:
@@ -293,17 +295,49 @@ class Replay:
             st.mission_curve["valid_nodes"].append(len(mission.valid_ids))
             st.next_mission_sample = t + 1.0
 
+    def _train(self) -> None:
+        """The training steps due so far (`ReplayState.train_due`)."""
+        st = self.state
+        if st.train_due is None:
+            return
+        begin = time.perf_counter()
+        # A step's small matrix products run faster on one thread than on two whose
+        # OpenMP workers sleep between regions (OMP_WAIT_POLICY=PASSIVE): 6.9 vs 10.3 ms.
+        with torch_threads(1):
+            for result in self.learner.train_until(st.train_due):
+                problems = self.pipeline.registry.notify("on_training_step", event=TrainingStepEvent(
+                    step=result.step, t=result.t, threshold=result.threshold,
+                    losses={"total": result.loss_total, "trav": result.loss_trav, "reco": result.loss_reco}))
+                self._observer_problems(problems)
+                st.timings["training_step"].append((time.perf_counter() - begin) * 1000)
+                begin = time.perf_counter()
+
     def _drain(self) -> None:
         """End of the recording: frames still waiting for odometry get what there is."""
         for frame in self.framer.flush():
             self.scheduler.offer(frame)
         while (frame := self.scheduler.next()) is not None:
             self._process(frame)
+        self._train()
 
     def _process(self, frame: Frame) -> None:
         st, cfg = self.state, self.config
+        extractor = self.pipeline.extractor
         try:
-            extraction = self.pipeline.extractor(frame.image, frame.source)
+            begun = extractor.begin(frame.image, frame.source)
+        except Exception as exc:  # WvnError: a bad frame; anything else: a plugin's own bug on it
+            self._plugin_failed(frame, exc)
+            return
+        # The backbone had every core; the rest of the frame needs one, so the training
+        # steps due so far run on the other meanwhile (they come before this frame's node
+        # in the mission either way).
+        rest = self._lane.submit(extractor.finish, begun)
+        try:
+            self._train()
+        finally:
+            wait([rest])
+        try:
+            extraction = rest.result()
             added = self.learner.add_frame(frame.t, frame.camera, frame.T_world_base, extraction.image,
                                            extraction.segments)
             prediction = None
@@ -311,10 +345,7 @@ class Replay:
                 begin = time.perf_counter()
                 prediction = self.pipeline.predict(self.inference_model, extraction, frame.image.shape[:2])
                 st.timings["inference"].append((time.perf_counter() - begin) * 1000)
-        except WvnError as exc:
-            self._plugin_failed(frame, exc)
-            return
-        except Exception as exc:  # a plugin's own bug on this frame
+        except Exception as exc:  # WvnError: a bad frame; anything else: a plugin's own bug on it
             self._plugin_failed(frame, exc)
             return
         st.consecutive_errors = 0
@@ -431,6 +462,14 @@ class Replay:
                            "recording_s": (st.clock - self.t0) if st.clock is not None else 0.0},
             "finished": st.finished,
         }
+
+
+def _one_torch_thread() -> None:
+    """For the thread that finishes frames. A new thread takes torch's thread count at its
+    first op from what the process last set (the training toggles it), so without this its
+    count, and with it the pooled embeddings' last bits, would vary from run to run."""
+    torch.get_num_threads()  # that first-op initialisation, now
+    torch.set_num_threads(1)
 
 
 def _return_freed_memory_to_the_os() -> None:
