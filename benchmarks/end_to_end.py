@@ -2,9 +2,13 @@
 
 For each preset that runs here (DINO/STEGO with random weights, which cost what real
 ones do), on the same frames of one simulated recording: frames/s of the backbone
-alone (resized frames in a loop, warm), frames/s of the whole replay (`wvn run`:
-features, segments, mission graph, supervision, training at 10 Hz of recording time,
-inference on every frame), their ratio (target >= 0.85), and ms per training step.
+alone (resized frames in a loop, warm; measured before and after the replay, since
+this machine's speed drifts), frames/s of the whole replay (`wvn run`: features,
+segments, mission graph, supervision, training at 10 Hz of recording time, inference
+on every frame), their ratio (target >= 0.85), the same ratio from inside the replay
+(its mean backbone ms over its wall ms per frame: immune to the drift, blind to what
+the replay does to the backbone's speed), the ms per frame spent outside the backbone,
+and ms per training step.
 
     .venv/bin/python benchmarks/end_to_end.py [--presets offline paper-slic] [--seconds 8] [--devices cpu cuda]
 """
@@ -54,11 +58,14 @@ def backbone_fps(config, frames) -> float:
 def run(preset: str, recording: Path, device: str = "cpu") -> dict:
     config = load_config(preset, PRESETS[preset] + COMMON + [f"runtime.device={device}"])
     frames = list(Recording(recording).frames("front"))
-    alone = backbone_fps(config, frames)
+    before = backbone_fps(config, frames)
     with tempfile.TemporaryDirectory() as out:
         metrics = run_replay(config, recording, out, progress=False)
+    after = backbone_fps(config, frames)  # before and after: the machine's speed drifts by minutes
+    alone = 2 / (1 / before + 1 / after)  # frames/s of the mean ms per frame
     replay = metrics["throughput"]["frames_per_s"]
-    step = metrics["timings_ms"].get("training_step", {})
+    timings = metrics["timings_ms"]
+    backbone_ms = timings["backbone"]["mean"]
     return {
         "preset": preset,
         "device": torch.cuda.get_device_name() if device.startswith("cuda") else "cpu",
@@ -67,7 +74,10 @@ def run(preset: str, recording: Path, device: str = "cpu") -> dict:
         "backbone_fps": alone,
         "replay_fps": replay,
         "ratio": replay / alone,
-        "training_step_ms": step.get("median", float("nan")),
+        # the same ratio from inside the run: the replay's own backbone time over its wall time per frame
+        "ratio_in_run": backbone_ms * replay / 1000,
+        "outside_backbone_ms": 1000 / replay - backbone_ms,
+        "training_step_ms": timings.get("training_step", {}).get("median", float("nan")),
         "training_steps": metrics["training"]["steps"],
     }
 
@@ -81,11 +91,13 @@ def main(presets=tuple(PRESETS), seconds: float = 8.0, fps: float = 10.0, device
 
 
 def table(rows: list[dict]) -> str:
-    lines = ["| preset | device | backbone frames/s | replay frames/s | ratio (>= 0.85) | training step ms |",
-             "| --- | --- | --- | --- | --- | --- |"]
+    lines = ["| preset | device | backbone frames/s | replay frames/s | ratio (>= 0.85) | ratio in the run | "
+             "ms per frame outside the backbone | training step ms |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in rows:
         lines.append(f"| {r['preset']} | {r['device']} | {r['backbone_fps']:.2f} | {r['replay_fps']:.2f} | "
-                     f"{r['ratio']:.2f} {'met' if r['ratio'] >= 0.85 else 'not met'} | {r['training_step_ms']:.2f} |")
+                     f"{r['ratio']:.2f} {'met' if r['ratio'] >= 0.85 else 'not met'} | {r['ratio_in_run']:.2f} | "
+                     f"{r['outside_backbone_ms']:.1f} | {r['training_step_ms']:.2f} |")
     return "\n".join(lines)
 
 

@@ -106,7 +106,8 @@ def targets(results: dict[str, list[dict]]) -> list[tuple[str, bool, str]]:
     for row in results.get("end_to_end", []):
         ratio = median(row["ratio"])
         out.append((f"replay >= 0.85 x backbone-only throughput, {row['preset']} ({row['device']})", ratio >= 0.85,
-                    f"{ratio:.2f} ({median(row['replay_fps']):.1f} vs {median(row['backbone_fps']):.1f} frames/s)"))
+                    f"{ratio:.2f} ({median(row['replay_fps']):.1f} vs {median(row['backbone_fps']):.1f} frames/s; "
+                    f"{median(row['ratio_in_run']):.2f} from the replay's own backbone time)"))
     for row in results.get("training", []):
         if row["part"] == "step" and row["segments"] >= 700:
             ms = median(row["median_ms"])

@@ -117,7 +117,7 @@ class Replay:
                  stop_at: float | None = None):
         self.config = config
         self.out = Path(out)
-        _return_freed_memory_to_the_os()
+        self._trim_heap = _heap_trimmer()
         checkpoint.check_writable(self.out)
         self.recording = Recording(recording, lenient=True)
         self.progress = progress
@@ -289,6 +289,13 @@ class Replay:
             self.inference_model.load_state_dict(self.learner.model.state_dict())
             st.next_sync = t + cfg.runtime.weight_sync_period
         if st.next_mission_sample is None or t >= st.next_mission_sample:
+            # Once a second of recording, hand the heap's free pages back to the OS. glibc
+            # serves the frames' images and maps from heaps that fragment and never shrink:
+            # without this, RSS grew by ~135 MiB a minute of a 5 fps mission (6-minute
+            # benchmarks/long_mission.py run: 923 -> 1599 MiB; with it 884 -> 909 MiB). A trim
+            # takes ~2 ms. (Forcing such blocks into their own mappings instead, M_MMAP_THRESHOLD,
+            # also bounded RSS but page-faulted every large tensor: ViT-S/16 76 vs 48 ms a frame.)
+            self._trim_heap()
             mission = self.learner.mission
             st.mission_curve["t"].append(t)
             st.mission_curve["nodes"].append(len(mission))
@@ -472,19 +479,14 @@ def _one_torch_thread() -> None:
     torch.set_num_threads(1)
 
 
-def _return_freed_memory_to_the_os() -> None:
-    """Keep resident memory at what the mission holds (benchmarks/long_mission.py).
-
-    glibc serves a block of 128 KiB or more with its own mapping, but after freeing one it
-    raises that threshold to the block's size, so from then on images and maps of a few
-    hundred KB come from its heaps, which fragment and never shrink: over a 30-minute
-    replay RSS grew to ~2.5x the memory in use. A fixed threshold (which also fixes the
-    trim threshold) keeps such blocks mapped and unmapped when freed. No-op without glibc.
-    """
+def _heap_trimmer():
+    """glibc's malloc_trim, or a no-op without glibc: see `Replay._tick`."""
     try:
-        ctypes.CDLL(None).mallopt(-3, 128 * 1024)  # M_MMAP_THRESHOLD
-    except (OSError, AttributeError, TypeError):
-        pass
+        trim = ctypes.CDLL(None).malloc_trim
+    except (OSError, AttributeError):
+        return lambda: None
+    trim.argtypes, trim.restype = [ctypes.c_size_t], ctypes.c_int
+    return lambda: trim(0)
 
 
 def _not_a_mission(path: Path, exc: BaseException) -> CheckpointError:
