@@ -365,3 +365,20 @@ def test_multiscale_default_energies_barely_move_with_viewing_distance():
         f = MultiscaleBackbone(MultiscaleBackbone.Params(energy_scales=[scale])).extract(small).dense.numpy()[-2:]
         shift[scale] = np.abs(f[:, far].mean(1) - f[:, near].mean(1)) / f[:, near].std(1)
     assert (shift[1.0] < 2).all() and (shift[4.0] > 3).all(), shift
+
+
+def test_multiscale_ratio_chroma_keeps_a_terrains_colour_when_the_light_dims():
+    """'ratio' a*, b* stay put on a darker copy of a view; 'lab' a*, b* and L* (both) move with the light."""
+    image = load_rgb("forest_grass.png")
+    dark = (image.astype(np.float32) * 0.8 + 0.5).astype(np.uint8)  # the light at 80 %: intensities scale
+
+    def shift(chroma):  # per channel, mean |change| in within-image standard deviations
+        backbone = MultiscaleBackbone(MultiscaleBackbone.Params(chroma=chroma))
+        f, g = backbone.extract(image).dense, backbone.extract(dark).dense
+        return ((f - g).abs().mean(dim=(1, 2)) / f.std(dim=(1, 2))).numpy()
+
+    ratio, lab = shift("ratio"), shift("lab")
+    chroma, lightness = [1, 2, 4, 5], [0, 3]  # (L*, a*, b*) of the cell, then of its context
+    assert (ratio[chroma] < 0.1).all(), ratio
+    assert (lab[chroma] > 2 * ratio[chroma]).all(), (lab, ratio)
+    assert (ratio[lightness] > 0.3).all() and np.allclose(ratio[lightness], lab[lightness])  # brightness still counts

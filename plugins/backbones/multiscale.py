@@ -20,9 +20,22 @@ Textures are measured at full resolution and pooled to the cell grid, so fine gr
 still counts. Every channel is mapped to roughly [-1, 1] by fixed constants, the same for
 every image, so that features of one terrain stay put from frame to frame (a per-image
 normalisation would move them).
+
+`chroma: ratio` divides a* and b* by L* + 16 (= 116 Y^(1/3), Y the luminance): what is
+left are ratios of cube roots of X, Y, Z, unchanged when the light scales them, so
+grass in a brighter spot keeps its colour; L* still carries brightness, which tells mud
+(the path's hue, darker) from the path. The `offline` preset uses it. On the simulated
+demonstrations (benchmarks/quality.py, 60 s, seeds 0-4; seed 4's walked grass lies in a
+dark part of the ground's brightness field) AUROC / mud below the threshold: 'lab'
+0.966 0.966 0.964 0.956 0.941 / 0.78 0.95 0.84 0.52 0.46; 'ratio' 0.968 0.968 0.956
+0.952 0.949 / 0.90 0.95 0.77 0.51 0.55. Fully invariant variants (log or retinex-like
+relative lightness, log-luminance texture, no lightness) lifted seed 4 to 0.952 at most
+but lost the mud (mud below 0.14-0.40): mud patches are as large as the light's variation.
 """
 
 from __future__ import annotations
+
+from typing import Literal
 
 import cv2
 import numpy as np
@@ -34,6 +47,7 @@ from wvn_plugins import Backbone, Features, Params, hookimpl
 EPS = 1e-4  # energy floor (grey levels in [0, 1]): below it a region counts as flat
 LAB_CENTRE, LAB_SPAN = np.float32([50, 0, 0]), np.float32(50)  # Lab to about [-1, 1]
 LOG_CENTRE, LOG_SPAN = -2.5, 1.5  # log10 energies of textures lie in about -4..-1
+MID = 66.0  # L* + 16 at L* = 50: 'ratio' chroma there equals 'lab' chroma
 
 
 class MultiscaleBackbone(Backbone):
@@ -48,6 +62,9 @@ class MultiscaleBackbone(Backbone):
         )
         energy_scales: list[PositiveFloat] = Field(
             [1.0], description="gradient and blob energy scales (sigma in input pixels); coarse ones vary with distance"
+        )
+        chroma: Literal["lab", "ratio"] = Field(
+            "lab", description="colour channels: 'lab' a*, b*; 'ratio' a*, b* / (L* + 16), unchanged by the light's intensity"
         )
 
     def __init__(self, params=None, context=None):
@@ -65,9 +82,11 @@ class MultiscaleBackbone(Backbone):
             return cv2.GaussianBlur(cells, (0, 0), sigma / s) if sigma > s else cells
 
         lab = cv2.cvtColor(image.astype(np.float32) / 255, cv2.COLOR_RGB2LAB)  # L 0..100, a and b about -100..100
-        lab = (lab - LAB_CENTRE) / LAB_SPAN
-        channels = [c for sigma in (s / 2, 2 * s) for c in cv2.split(pool(lab, sigma))]
-        grey = np.ascontiguousarray(lab[..., 0] * 0.5 + 0.5)
+        colour = (lab - LAB_CENTRE) / LAB_SPAN
+        if self.params.chroma == "ratio":
+            colour[..., 1:] = lab[..., 1:] / ((lab[..., :1] + 16) / (MID / LAB_SPAN))
+        channels = [c for sigma in (s / 2, 2 * s) for c in cv2.split(pool(colour, sigma))]
+        grey = np.ascontiguousarray(colour[..., 0] * 0.5 + 0.5)
         texture = {}
 
         def at(scale: float):
