@@ -72,7 +72,6 @@ class ReplayState:
     events_done: int = 0
     clock: float | None = None
     next_sync: float | None = None
-    train_due: float | None = None  # training is due up to here; the learner's next_step says how far it got
     next_frame_slot: float | None = None  # with runtime.max_frame_rate
     next_mission_sample: float | None = None
     next_evaluation: float | None = None
@@ -268,7 +267,6 @@ class Replay:
     def _tick(self, t: float) -> None:
         """Advance the simulated clock: frames due, training steps due, weight hand-over, curves."""
         st, cfg = self.state, self.config
-        st.clock = t
         rate = cfg.runtime.max_frame_rate
         while True:
             if rate is not None:
@@ -280,7 +278,7 @@ class Replay:
             self._process(frame)
             if rate is not None:
                 st.next_frame_slot = max(st.next_frame_slot or t, t) + 1.0 / rate
-        st.train_due = t
+        st.clock = t  # after the frames: they train up to the previous tick, before their nodes
         next_step = self.learner.next_step
         if next_step is None or t - next_step >= TRAINING_LAG:  # no frame came to train beside
             self._train()
@@ -303,15 +301,15 @@ class Replay:
             st.next_mission_sample = t + 1.0
 
     def _train(self) -> None:
-        """The training steps due so far (`ReplayState.train_due`)."""
+        """The training steps due by the clock (the last tick whose frames are done)."""
         st = self.state
-        if st.train_due is None:
+        if st.clock is None:
             return
         begin = time.perf_counter()
         # A step's small matrix products run faster on one thread than on two whose
         # OpenMP workers sleep between regions (OMP_WAIT_POLICY=PASSIVE): 6.9 vs 10.3 ms.
         with torch_threads(1):
-            for result in self.learner.train_until(st.train_due):
+            for result in self.learner.train_until(st.clock):
                 problems = self.pipeline.registry.notify("on_training_step", event=TrainingStepEvent(
                     step=result.step, t=result.t, threshold=result.threshold,
                     losses={"total": result.loss_total, "trav": result.loss_trav, "reco": result.loss_reco}))
