@@ -316,6 +316,22 @@ def test_roc_threshold_over_pooled_batches_differs_from_each_batch_alone():
     assert roc_threshold(*map(np.concatenate, zip(a, b)), 0.15) == (pytest.approx(0.5), None)
 
 
+@pytest.mark.parametrize("seed", range(6))
+def test_roc_threshold_is_the_first_point_of_scikit_learns_roc_at_the_target_fpr(seed):
+    from sklearn.metrics import roc_curve
+
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(2, 3000))
+    # scores on a grid, so some tie (positives among them); float32 as the trainer's
+    scores = (rng.integers(0, [10, 400, 2**20][seed % 3], n) / 400).astype(np.float32)
+    positive = rng.random(n) < rng.uniform(0.2, 0.9)
+    positive[:2] = [True, False]
+    for target in (0.01, 0.15, 0.25, 1 / 3, 0.5, 0.99):
+        fpr, _, thresholds = roc_curve(positive, scores, drop_intermediate=False)
+        expected = float(thresholds[int(np.argmax(fpr >= target))])
+        assert roc_threshold(scores, positive, target) == (expected, None)
+
+
 def test_threshold_window_keeps_the_negatives_of_the_latest_batches_only():
     everything_traversed = [Node(n.embeddings, torch.full_like(n.labels, 0.7)) for n in random_nodes(8, seed=1)]
     spec = Trainer(16, LearningConfig(min_valid_nodes=0))
