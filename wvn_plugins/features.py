@@ -118,7 +118,8 @@ class FeatureExtractor:
             on_cpu = backbone.context.device.type == "cpu"
             parallel = not on_cpu or torch.get_num_threads() < (os.cpu_count() or 1)
         beside = parallel and not subsampler.needs_features
-        self._worker = ThreadPoolExecutor(1, thread_name_prefix="subsampler") if beside else None
+        self._worker = ThreadPoolExecutor(1, thread_name_prefix="subsampler", initializer=one_torch_thread) \
+            if beside else None
         self._extract = guarded(plugin_label("backbone", backbone), backbone.extract)
         self._segment = guarded(plugin_label("subsampler", subsampler), subsampler.segment)
 
@@ -203,6 +204,15 @@ class FeatureExtractor:
             gaps = torch.nonzero(used == 0).flatten()[:5].tolist()
             raise PluginError(
                 f"{plugin} returned ids up to {len(used) - 1} but no pixel has ids {gaps}; expected {expected}")
+
+
+def one_torch_thread() -> None:
+    """Initializer of a worker thread that runs torch ops. A new thread takes torch's thread
+    count at its first op from what the process last set (the replay's training toggles
+    it), so without this its count, and with it the last bits of what it computes, would
+    vary from run to run."""
+    torch.get_num_threads()  # that first-op initialisation, now
+    torch.set_num_threads(1)
 
 
 def _timed(fn, *args):

@@ -58,7 +58,8 @@ class Pipeline:
         self.extractor.close()
 
 
-def build_pipeline(config: Config, registry: PluginRegistry | None = None) -> Pipeline:
+def build_pipeline(config: Config, registry: PluginRegistry | None = None, *, parallel: bool | None = None) -> Pipeline:
+    """`parallel`: run a subsampler that needs no features beside the backbone (see `FeatureExtractor`)."""
     registry = registry or get_registry()
     device = resolve_device(config.runtime.device)
     if config.runtime.threads:
@@ -66,7 +67,7 @@ def build_pipeline(config: Config, registry: PluginRegistry | None = None) -> Pi
     backbone = build_plugin(registry, "backbone", config, device)
     subsampler = build_plugin(registry, "subsampler", config, device)
     inference = build_plugin(registry, "inference", config, device)
-    extractor = FeatureExtractor(backbone, subsampler, tuple(config.image_size))
+    extractor = FeatureExtractor(backbone, subsampler, tuple(config.image_size), parallel)
     return Pipeline(config, device, backbone, subsampler, inference, extractor, registry)
 
 

@@ -5,8 +5,8 @@ at its own time, waits its turn in the camera scheduler, goes through feature
 extraction, may become a mission node, and is scored by an inference copy of the model
 that receives the trained weights every `weight_sync_period` seconds of recording
 time, as in the live runtime. Training steps are due at `train_rate` per second of
-recording time; they run while the next frame is segmented and pooled (on the core the
-backbone no longer needs), so a step may see the states of up to one frame period
+recording time; they run while the next frame's segmentation (started beside its
+backbone) finishes and its segments are pooled, on the core those leave free, so a step may see the states of up to one frame period
 after its time (at most TRAINING_LAG), much as the live learning process gets states in
 batches. Weights are handed over only after every step due has run. The whole mission is checkpointed every `checkpoint_period` wall-clock
 seconds and at exit; ``resume=True`` continues from the checkpoint.
@@ -38,6 +38,7 @@ from . import checkpoint, report
 from .config import Config, validate
 from .errors import CheckpointError, PluginError, RecordingError, WvnError
 from .evaluate import score_frame
+from .features import one_torch_thread
 from .learner import Learner, save_model
 from .pipeline import Pipeline, build_pipeline
 from .recording import Recording
@@ -121,12 +122,16 @@ class Replay:
         self.recording = Recording(recording, lenient=True)
         self.progress = progress
         self.stop_at = stop_at  # recording time at which to stop early (checkpoint kept, resumable)
-        self.pipeline: Pipeline = build_pipeline(config)
+        # The subsampler (if it needs no features) runs beside the backbone even when torch
+        # has every core: it fills the cores the backbone leaves idle between its parallel
+        # regions. Measured on 2 cores, 6 alternating runs each: paper-slic 0.95x and
+        # offline 0.81x the ms per frame of running it after the backbone.
+        self.pipeline: Pipeline = build_pipeline(config, parallel=True)
         rec = self.recording
         self.learner = Learner(config, rec.robot, rec.cameras, self.pipeline.backbone.dim,
                                self.pipeline.new_score(), self.pipeline.device)
         self.inference_model = copy.deepcopy(self.learner.model).eval()
-        self._lane = ThreadPoolExecutor(1, thread_name_prefix="frame", initializer=_one_torch_thread)
+        self._lane = ThreadPoolExecutor(1, thread_name_prefix="frame", initializer=one_torch_thread)
         self.scheduler = CameraScheduler({name: cam.weight for name, cam in rec.cameras.items()})
         self.state = ReplayState()
         self.framer = FramePoser(lambda cause, message: self.state.skip(cause, message))
@@ -333,9 +338,9 @@ class Replay:
         except Exception as exc:  # WvnError: a bad frame; anything else: a plugin's own bug on it
             self._plugin_failed(frame, exc)
             return
-        # The backbone had every core; the rest of the frame needs one, so the training
-        # steps due so far run on the other meanwhile (they come before this frame's node
-        # in the mission either way).
+        # The backbone had every core; the rest of the frame (the subsampler still running,
+        # pooling) needs one, so the training steps due so far run on the other meanwhile
+        # (they come before this frame's node in the mission either way).
         rest = self._lane.submit(extractor.finish, begun)
         try:
             self._train()
@@ -467,14 +472,6 @@ class Replay:
                            "recording_s": (st.clock - self.t0) if st.clock is not None else 0.0},
             "finished": st.finished,
         }
-
-
-def _one_torch_thread() -> None:
-    """For the thread that finishes frames. A new thread takes torch's thread count at its
-    first op from what the process last set (the training toggles it), so without this its
-    count, and with it the pooled embeddings' last bits, would vary from run to run."""
-    torch.get_num_threads()  # that first-op initialisation, now
-    torch.set_num_threads(1)
 
 
 def _heap_trimmer():
