@@ -8,6 +8,7 @@ touches images beyond what a frame hands it and never runs the backbone.
 
 from __future__ import annotations
 
+import ctypes
 from collections import Counter, defaultdict
 import torch
 
@@ -41,6 +42,7 @@ class Learner:
         self.skipped: Counter[str] = Counter()
         self.curves: dict[str, list] = defaultdict(list)  # per training step
         self.threshold_kept = 0  # steps that kept the previous threshold (one-class batch)
+        self._trim_heap = _heap_trimmer()
 
     @property
     def model(self):
@@ -58,6 +60,17 @@ class Learner:
                 self.mission.reproject(footprint)
                 footprints += 1
         return footprints
+
+    def release_memory(self) -> None:
+        """Hand the heap's free pages back to the OS; the runtimes call it once a second.
+
+        glibc serves the frames' images and maps from heaps that fragment and never
+        shrink: without this, RSS grew by ~135 MiB a minute of a 5 fps replay (6-minute
+        benchmarks/long_mission.py run: 923 -> 1599 MiB; with it 884 -> 909 MiB). A trim
+        takes ~2 ms. (Forcing such blocks into their own mappings instead, M_MMAP_THRESHOLD,
+        also bounded RSS but page-faulted every large tensor: ViT-S/16 76 vs 48 ms a frame.)
+        """
+        self._trim_heap()
 
     def add_frame(self, t: float, camera: str, T_world_base: Pose, image, segments: Segments) -> bool:
         """Offer an extracted frame to the mission graph; True when it became a node."""
@@ -129,3 +142,13 @@ def save_model(path, config: Config, model, steps: int, source: str) -> None:
         "steps": steps,
         "recording": source,
     }, path, "wvn-model")
+
+
+def _heap_trimmer():
+    """glibc's malloc_trim, or a no-op without glibc: see `Learner.release_memory`."""
+    try:
+        trim = ctypes.CDLL(None).malloc_trim
+    except (OSError, AttributeError):
+        return lambda: None
+    trim.argtypes, trim.restype = [ctypes.c_size_t], ctypes.c_int
+    return lambda: trim(0)

@@ -586,6 +586,7 @@ class _LearnerLoop:
                     self.counts["syncs_sent"] += 1
                 next_sync = now + period
             if now >= next_sample:
+                learner.release_memory()
                 mission = learner.mission
                 for key, value in (("t", now), ("nodes", len(mission)), ("valid_nodes", len(mission.valid_ids))):
                     self.mission_curve[key].append(value)

@@ -19,7 +19,6 @@ frames or states going back in time, non-finite velocities, frames a plugin fail
 from __future__ import annotations
 
 import copy
-import ctypes
 import json
 import signal
 import statistics
@@ -117,7 +116,6 @@ class Replay:
                  stop_at: float | None = None):
         self.config = config
         self.out = Path(out)
-        self._trim_heap = _heap_trimmer()
         checkpoint.check_writable(self.out)
         self.recording = Recording(recording, lenient=True)
         self.progress = progress
@@ -292,13 +290,7 @@ class Replay:
             self.inference_model.load_state_dict(self.learner.model.state_dict())
             st.next_sync = t + cfg.runtime.weight_sync_period
         if st.next_mission_sample is None or t >= st.next_mission_sample:
-            # Once a second of recording, hand the heap's free pages back to the OS. glibc
-            # serves the frames' images and maps from heaps that fragment and never shrink:
-            # without this, RSS grew by ~135 MiB a minute of a 5 fps mission (6-minute
-            # benchmarks/long_mission.py run: 923 -> 1599 MiB; with it 884 -> 909 MiB). A trim
-            # takes ~2 ms. (Forcing such blocks into their own mappings instead, M_MMAP_THRESHOLD,
-            # also bounded RSS but page-faulted every large tensor: ViT-S/16 76 vs 48 ms a frame.)
-            self._trim_heap()
+            self.learner.release_memory()  # once a second of recording
             mission = self.learner.mission
             st.mission_curve["t"].append(t)
             st.mission_curve["nodes"].append(len(mission))
@@ -472,16 +464,6 @@ class Replay:
                            "recording_s": (st.clock - self.t0) if st.clock is not None else 0.0},
             "finished": st.finished,
         }
-
-
-def _heap_trimmer():
-    """glibc's malloc_trim, or a no-op without glibc: see `Replay._tick`."""
-    try:
-        trim = ctypes.CDLL(None).malloc_trim
-    except (OSError, AttributeError):
-        return lambda: None
-    trim.argtypes, trim.restype = [ctypes.c_size_t], ctypes.c_int
-    return lambda: trim(0)
 
 
 def _not_a_mission(path: Path, exc: BaseException) -> CheckpointError:
