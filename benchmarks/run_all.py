@@ -33,13 +33,15 @@ class Bench:
     repeats: int
     kwargs: dict = field(default_factory=dict)
     quick: dict = field(default_factory=dict)  # kwargs for --quick
+    key: tuple[str, ...] | None = None  # the fields that tell its rows apart (default: all but floats, bools)
 
 
 BENCHES = [
     Bench("features", 3, {"frames_per_run": 20}, {"frames_per_run": 8}),
     Bench("training", 3, {}, {"steps": 100}),
     Bench("supervision", 1, {}, {"sizes": (100, 1000)}),
-    Bench("end_to_end", 3, {}, {"presets": ("offline", "paper-slic"), "seconds": 4.0}),
+    # counts (frames, steps) may differ between runs, e.g. a frame skipped: not a different row
+    Bench("end_to_end", 3, {}, {"presets": ("offline", "paper-slic"), "seconds": 4.0}, key=("preset", "device")),
     Bench("long_mission", 1, {}, {"minutes": 3}),
     Bench("quality", 1, {}, {"seeds": (0,), "durations": (30, 60)}),
 ]
@@ -59,17 +61,24 @@ def run_once(bench: Bench, kwargs: dict) -> list[dict]:
     return json.loads(result.stdout.rsplit("@@ROWS@@", 1)[1])
 
 
-def aggregate(runs: list[list[dict]]) -> list[dict]:
-    """Match rows across runs by their other fields; floats become (median, min, max), verdicts hold when all do."""
+def aggregate(runs: list[list[dict]], key: tuple[str, ...] | None = None) -> list[dict]:
+    """Match rows across runs by `key` (default: their fields that are not floats or bools);
+    floats, and numbers outside the key that differ, become (median, min, max); verdicts hold when all do."""
     matched: dict[tuple, list[dict]] = {}
     for rows in runs:
         for row in rows:
             # rows are told apart by their names and sizes, not by results (floats, verdicts)
-            key = tuple((k, v) for k, v in row.items() if not isinstance(v, (float, bool)))
-            matched.setdefault(key, []).append(row)
-    return [{k: _spread([r[k] for r in rows]) if isinstance(v, float) else
-             all(r[k] for r in rows) if isinstance(v, bool) else v for k, v in rows[0].items()}
-            for rows in matched.values()]
+            fields = key or [k for k, v in row.items() if not isinstance(v, (float, bool))]
+            matched.setdefault(tuple((k, row[k]) for k in fields), []).append(row)
+
+    def merge(values):
+        if isinstance(values[0], bool):
+            return all(values)
+        if isinstance(values[0], float) or (isinstance(values[0], int) and len(set(values)) > 1):
+            return _spread([float(v) for v in values])
+        return values[0]
+
+    return [{k: merge([r[k] for r in rows]) for k in rows[0]} for rows in matched.values()]
 
 
 def _spread(values: list[float]) -> dict:
@@ -175,7 +184,7 @@ def main() -> int:
         repeats = 1 if args.quick else bench.repeats
         print(f"{bench.name}: {repeats} run(s) {kwargs or ''}", flush=True)
         start = time.monotonic()
-        results[bench.name] = aggregate([run_once(bench, kwargs) for _ in range(repeats)])
+        results[bench.name] = aggregate([run_once(bench, kwargs) for _ in range(repeats)], bench.key)
         durations[bench.name] = time.monotonic() - start
     text = ["# Benchmarks", "", "Written by `make bench` (benchmarks/run_all.py); do not edit by hand.", "",
             *machine(), "", "## Targets", "", "| target | met | measured |", "| --- | --- | --- |"]
