@@ -43,18 +43,20 @@ MIB = 2**20
 
 
 class Probe:
-    """Observer plugin: per processed frame, its recording time, the wall clock and the RSS."""
+    """Observer plugin: per processed frame, its recording time, the wall clock, the RSS and its backbone ms."""
 
     def __init__(self):
         self.replay: Replay | None = None
         self.process = psutil.Process()
-        self.samples: list[tuple[float, float, int, int, int]] = []  # t, wall, rss, nodes, nodes with image
+        # t, wall, rss, nodes, nodes with image, backbone ms
+        self.samples: list[tuple[float, float, int, int, int, float]] = []
 
     @hookimpl
     def on_frame_processed(self, event):
         mission = self.replay.learner.mission
         self.samples.append((event.frame.t, time.perf_counter(), self.process.memory_info().rss, len(mission),
-                             sum(node.image is not None for node in mission.nodes[-400:])))
+                             sum(node.image is not None for node in mission.nodes[-400:]),
+                             event.timings_ms.get("backbone", float("nan"))))
 
     def mission_bytes(self) -> int:
         return sum(node.nbytes for node in self.replay.learner.mission.nodes)
@@ -73,6 +75,8 @@ def per_minute(samples, t0: float, minutes: int) -> list[dict]:
             "ms_per_frame": statistics.fmean(walls) if walls else float("nan"),
             "median_ms": statistics.median(walls) if walls else float("nan"),
             "p99_ms": sorted(walls)[int(0.99 * (len(walls) - 1))] if walls else float("nan"),
+            # the backbone's cost does not depend on the mission: where it rises too, the machine slowed
+            "backbone_median_ms": statistics.median(samples[i][5] for i in inside),
             "rss_mib": last[2] / MIB, "nodes": last[3], "images_kept": last[4],
         })
     return rows
@@ -118,11 +122,12 @@ def main(minutes: int = 30, fps: float = 5.0, size: str = "320x240", preset: str
     print(f"replay: {wall:.0f} s wall, {metrics['frames']['processed']} frames processed, "
           f"{metrics['training']['steps']} training steps, RSS before the run {rss_start:.0f} MiB, "
           f"mission graph at the end {mission_mib:.1f} MiB in {metrics['mission']['nodes']} nodes")
-    print(f"{'minute':>6} {'frames':>6} {'ms/frame':>9} {'median':>7} {'p99':>7} {'RSS MiB':>8} {'nodes':>6} "
-          f"{'images':>6}")
+    print(f"{'minute':>6} {'frames':>6} {'ms/frame':>9} {'median':>7} {'p99':>7} {'backbone':>8} {'RSS MiB':>8} "
+          f"{'nodes':>6} {'images':>6}")
     for r in rows:
         print(f"{r['minute']:>6} {r['frames']:>6} {r['ms_per_frame']:>9.1f} {r['median_ms']:>7.1f} "
-              f"{r['p99_ms']:>7.1f} {r['rss_mib']:>8.0f} {r['nodes']:>6} {r['images_kept']:>6}")
+              f"{r['p99_ms']:>7.1f} {r['backbone_median_ms']:>8.2f} {r['rss_mib']:>8.0f} {r['nodes']:>6} "
+              f"{r['images_kept']:>6}")
     marks = {m: next((r for r in rows if r["minute"] == m), None) for m in (1, 10, 30)}
     print("RSS at " + ", ".join(f"{m} min: {r['rss_mib']:.0f} MiB" for m, r in marks.items() if r))
     if len(rows) >= 2:
@@ -149,7 +154,9 @@ def verdict(rows: list[dict], mission_mib: float) -> dict:
         "rss_note": f"RSS {first['rss_mib']:.0f} -> {last['rss_mib']:.0f} MiB (minute {first['minute']} -> "
                     f"{last['minute']}), mission graph {mission_mib:.0f} MiB",
         "time_flat": slower <= 1.25,
-        "time_note": f"median {first['median_ms']:.1f} -> {last['median_ms']:.1f} ms/frame ({slower:.2f}x)",
+        "time_note": f"median {first['median_ms']:.1f} -> {last['median_ms']:.1f} ms/frame ({slower:.2f}x; "
+                     f"the backbone alone {first['backbone_median_ms']:.2f} -> {last['backbone_median_ms']:.2f} ms, "
+                     f"{last['backbone_median_ms'] / first['backbone_median_ms']:.2f}x)",
     }
 
 
