@@ -24,6 +24,7 @@ import math
 import os
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
+from contextlib import contextmanager
 from typing import NamedTuple
 
 import cv2
@@ -204,6 +205,20 @@ class FeatureExtractor:
             gaps = torch.nonzero(used == 0).flatten()[:5].tolist()
             raise PluginError(
                 f"{plugin} returned ids up to {len(used) - 1} but no pixel has ids {gaps}; expected {expected}")
+
+
+@contextmanager
+def torch_threads(n: int):
+    """Run the block with n torch threads, then restore the count."""
+    before = torch.get_num_threads()
+    if before == n:
+        yield
+        return
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
 
 
 def one_torch_thread() -> None:

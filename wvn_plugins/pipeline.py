@@ -13,7 +13,7 @@ import torch
 
 from .config import Config
 from .errors import ConfigError, PluginError, WvnError
-from .features import Extraction, FeatureExtractor, guarded, plugin_label
+from .features import Extraction, FeatureExtractor, guarded, plugin_label, torch_threads
 from .interfaces import Backbone, Context, InferenceMode, Score, Subsampler
 from .model import TraversabilityModel
 from .plugins import PluginInfo, PluginRegistry, get_registry
@@ -49,7 +49,11 @@ class Pipeline:
     def predict(self, model: TraversabilityModel, extraction: Extraction, size: tuple[int, int]) -> Prediction:
         """Inference on an extracted frame; the result is checked at the plugin's boundary."""
         label = plugin_label("inference", self.inference)
-        with torch.inference_mode():
+        # Inference is many small ops (pixel mode: a few per band of rows), and with
+        # OMP_WAIT_POLICY=PASSIVE every op on two threads wakes the second: ViT-S/8 pixel
+        # inference took 69 ms a frame on two threads and 33 on one (replay, two cores).
+        threads = 1 if self.device.type == "cpu" else torch.get_num_threads()
+        with torch.inference_mode(), torch_threads(threads):
             prediction = guarded(label, self.inference.predict)(model, extraction.features, extraction.segments, size)
         _check_prediction(label, prediction, size)
         return prediction

@@ -37,7 +37,7 @@ from . import checkpoint, report
 from .config import Config, validate
 from .errors import CheckpointError, PluginError, RecordingError, WvnError
 from .evaluate import score_frame
-from .features import one_torch_thread
+from .features import one_torch_thread, torch_threads
 from .learner import Learner, save_model
 from .pipeline import Pipeline, build_pipeline
 from .recording import Recording
@@ -49,20 +49,6 @@ MODEL = "model.pt"
 MAX_CONSECUTIVE_PLUGIN_ERRORS = 20  # then the pipeline is broken, not the frame: stop
 MAX_DETAILS = 20  # skip messages kept per cause
 TRAINING_LAG = 0.5  # s of recording: training steps wait at most this long for a frame to run beside
-
-
-@contextmanager
-def torch_threads(n: int):
-    """Run the block with n torch threads, then restore the count."""
-    before = torch.get_num_threads()
-    if before == n:
-        yield
-        return
-    torch.set_num_threads(n)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
 
 
 @dataclass
