@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import ctypes
 from collections import Counter, defaultdict
+
 import torch
 
 from . import checkpoint

@@ -6,10 +6,11 @@ extraction, may become a mission node, and is scored by an inference copy of the
 that receives the trained weights every `weight_sync_period` seconds of recording
 time, as in the live runtime. Training steps are due at `train_rate` per second of
 recording time; they run while the next frame's segmentation (started beside its
-backbone) finishes and its segments are pooled, on the core those leave free, so a step may see the states of up to one frame period
-after its time (at most TRAINING_LAG), much as the live learning process gets states in
-batches. Weights are handed over only after every step due has run. The whole mission is checkpointed every `checkpoint_period` wall-clock
-seconds and at exit; ``resume=True`` continues from the checkpoint.
+backbone) finishes and its segments are pooled, on the core those leave free, so a step
+may see the states of up to one frame period after its time (at most TRAINING_LAG), much
+as the live learning process gets states in batches. Weights are handed over only after
+every step due has run. The whole mission is checkpointed every `checkpoint_period`
+wall-clock seconds and at exit; ``resume=True`` continues from the checkpoint.
 
 What cannot be used is skipped, counted by cause in ``metrics.json["skipped"]`` and
 shown in the summary: frames that do not decode, frames without a pose (odometry gap),
@@ -108,8 +109,8 @@ class Replay:
         self.stop_at = stop_at  # recording time at which to stop early (checkpoint kept, resumable)
         # The subsampler (if it needs no features) runs beside the backbone even when torch
         # has every core: it fills the cores the backbone leaves idle between its parallel
-        # regions. Measured on 2 cores, 6 alternating runs each: paper-slic 0.95x and
-        # offline 0.81x the ms per frame of running it after the backbone.
+        # regions. Measured on 2 cores, 6 alternating runs each: paper-slic 0.93x and
+        # offline 0.88x the ms per frame of running it after the backbone (docs/features.md).
         self.pipeline: Pipeline = build_pipeline(config, parallel=True)
         rec = self.recording
         self.learner = Learner(config, rec.robot, rec.cameras, self.pipeline.backbone.dim,
