@@ -304,6 +304,7 @@ def terrain_image(kind, half, rng):
 
 
 def test_multiscale_tells_terrain_apart_and_texture_separates_mud_from_path():
+    """On 16 x 16-pixel patches (4 x 4 cells, half a SLIC segment of 224 x 224 / 100): the segments average cells."""
     from sklearn.linear_model import LogisticRegression
 
     rng = np.random.default_rng(0)
@@ -312,8 +313,9 @@ def test_multiscale_tells_terrain_apart_and_texture_separates_mud_from_path():
     for label, kind in enumerate(TERRAIN):
         for half in (0, 1):
             for _ in range(2):
-                f = backbone.extract(terrain_image(kind, half, rng)).dense.numpy()
-                x = f.reshape(f.shape[0], -1).T[::3]
+                f = backbone.extract(terrain_image(kind, half, rng)).dense.numpy()  # E x 56 x 56
+                f = f.reshape(f.shape[0], 14, 4, 14, 4).mean(axis=(2, 4))
+                x = f.reshape(f.shape[0], -1).T
                 cells[half][0].append(x)
                 cells[half][1].append(np.full(len(x), label))
     (x_train, y_train), (x_test, y_test) = [(np.concatenate(a), np.concatenate(b)) for a, b in cells.values()]
@@ -328,6 +330,26 @@ def test_multiscale_tells_terrain_apart_and_texture_separates_mud_from_path():
     assert overall > 0.97 and path_mud > 0.95, (overall, path_mud)
     _, path_mud_by_colour = accuracy(slice(0, 6))  # the six Lab channels alone
     assert path_mud_by_colour < 0.85, path_mud_by_colour
+
+
+def test_multiscale_texture_beside_an_obstacle_stays_that_of_the_ground():
+    """Texture is pooled over the cell, so a trunk's edges do not spill onto the grass beside it.
+
+    The grass cells next to the trunk (0-8 pixels from it) against the same grass without the
+    trunk, in within-grass standard deviations: with the earlier 1.5-2-cell texture windows the
+    orientation and energies there moved by up to 4.7 (mean 1.7); each shifted grass cell
+    looks unfamiliar to the auto-encoder and was scored down, a ring around every obstacle.
+    """
+    rng = np.random.default_rng(0)
+    shifts = []
+    for _ in range(4):
+        grass, trunk = terrain_image("grass", 0, rng), terrain_image("trunk", 0, rng)
+        beside = grass.copy()
+        beside[:, 112:] = trunk[:, 112:]  # the trunk begins at cell column 28 of 56
+        f, g = (MultiscaleBackbone().extract(x).dense.numpy()[6:] for x in (beside, grass))  # texture channels
+        shifts.append(np.abs(f[:, :, 26:28] - g[:, :, 26:28]).mean(axis=(1, 2)) / g[:, :, 4:16].std(axis=(1, 2)))
+    shift = np.mean(shifts, axis=0)
+    assert shift.max() < 2 and shift.mean() < 1, shift
 
 
 def test_multiscale_features_are_normalised_on_real_images():

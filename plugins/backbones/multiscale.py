@@ -2,7 +2,8 @@
 
 Per feature cell (a `stride` x `stride` block of the input):
 
-- colour: CIE Lab, smoothed over the cell and over a 4x wider context (6 channels);
+- colour: CIE Lab averaged over the cell, and over its context (a Gaussian of
+  `context_sigma` cells; 6 channels); L* weighs `lightness_weight` times a* and b*;
 - orientation, per scale s in `scales` (input pixels), from the grey level (L): the
   structure tensor's orientation weighted by its coherence (2 channels: grass blades are
   vertical, bricks have horizontal and vertical edges, gravel none);
@@ -16,21 +17,19 @@ so a network trained on footprints a few metres ahead learns that near-looking g
 traversable and marks the same ground farther away as not; the fine scale's energies
 barely move with distance (docs/features.md, "multiscale and viewing distance").
 
-Textures are measured at full resolution and pooled to the cell grid, so fine grain
-still counts. Every channel is mapped to roughly [-1, 1] by fixed constants, the same for
-every image, so that features of one terrain stay put from frame to frame (a per-image
-normalisation would move them).
+Textures are measured at full resolution and pooled over the cell only (over a Gaussian of
+the scale where that is coarser than the cell): the segments average cells anyway, and
+wider windows (1.5-2 cells, before) spread an obstacle's edges onto the ground beside it,
+which then looked unfamiliar and was scored down in a ring around every trunk and bush.
+Every channel is mapped to roughly [-1, 1] by fixed constants, the same for every image,
+so that features of one terrain stay put from frame to frame (a per-image normalisation
+would move them).
 
 `chroma: ratio` divides a* and b* by L* + 16 (= 116 Y^(1/3), Y the luminance): what is
 left are ratios of cube roots of X, Y, Z, unchanged when the light scales them, so
 grass in a brighter spot keeps its colour; L* still carries brightness, which tells mud
-(the path's hue, darker) from the path. The `offline` preset uses it. On the simulated
-demonstrations (benchmarks/quality.py, 60 s, seeds 0-4; seed 4's walked grass lies in a
-dark part of the ground's brightness field) AUROC / mud below the threshold: 'lab'
-0.966 0.966 0.964 0.956 0.941 / 0.78 0.95 0.84 0.52 0.46; 'ratio' 0.968 0.968 0.956
-0.952 0.949 / 0.90 0.95 0.77 0.51 0.55. Fully invariant variants (log or retinex-like
-relative lightness, log-luminance texture, no lightness) lifted seed 4 to 0.952 at most
-but lost the mud (mud below 0.14-0.40): mud patches are as large as the light's variation.
+(the path's hue, darker) from the path. The `offline` preset uses it. What each choice
+did on the simulated demonstrations (benchmarks/quality.py) is in docs/features.md.
 """
 
 from __future__ import annotations
@@ -66,6 +65,10 @@ class MultiscaleBackbone(Backbone):
         chroma: Literal["lab", "ratio"] = Field(
             "lab", description="colour channels: 'lab' a*, b*; 'ratio' a*, b* / (L* + 16), unchanged by the light's intensity"
         )
+        context_sigma: PositiveFloat = Field(3.0, description="the colour's context: a Gaussian of this sigma in feature cells")
+        lightness_weight: PositiveFloat = Field(
+            1.5, description="scale of the L* channels against chroma and texture (mud is the path's hue, darker)"
+        )
 
     def __init__(self, params=None, context=None):
         super().__init__(params, context)
@@ -77,16 +80,19 @@ class MultiscaleBackbone(Backbone):
         grid = (max(1, round(W / s)), max(1, round(H / s)))  # cv2: (w, h)
 
         def pool(x: np.ndarray, sigma: float) -> np.ndarray:
-            """Average over the cell, then a Gaussian of `sigma` input pixels on the (small) cell grid."""
+            """Average over the cell, then, for a `sigma` (input pixels) wider than the cell, a Gaussian on the cell grid."""
             cells = cv2.resize(x, grid, interpolation=cv2.INTER_AREA)
             return cv2.GaussianBlur(cells, (0, 0), sigma / s) if sigma > s else cells
 
         lab = cv2.cvtColor(image.astype(np.float32) / 255, cv2.COLOR_RGB2LAB)  # L 0..100, a and b about -100..100
+        grey = lab[..., 0] / 100  # textures are measured on the lightness
         colour = (lab - LAB_CENTRE) / LAB_SPAN
         if self.params.chroma == "ratio":
             colour[..., 1:] = lab[..., 1:] / ((lab[..., :1] + 16) / (MID / LAB_SPAN))
-        channels = [c for sigma in (s / 2, 2 * s) for c in cv2.split(pool(colour, sigma))]
-        grey = np.ascontiguousarray(colour[..., 0] * 0.5 + 0.5)
+        colour[..., 0] *= self.params.lightness_weight
+        cells = cv2.resize(colour, grid, interpolation=cv2.INTER_AREA)
+        around = cv2.GaussianBlur(cells, (0, 0), self.params.context_sigma)
+        channels = [*cv2.split(cells), *cv2.split(around)]
         texture = {}
 
         def at(scale: float):
@@ -96,18 +102,18 @@ class MultiscaleBackbone(Backbone):
                 # Sobel / 8 is the per-pixel derivative; times sigma makes energies comparable across scales.
                 gx = cv2.Sobel(smooth, cv2.CV_32F, 1, 0, ksize=3) * (scale / 8)
                 gy = cv2.Sobel(smooth, cv2.CV_32F, 0, 1, ksize=3) * (scale / 8)
-                # Texture statistics need support: pool over at least 1.5 cells, whatever the scale.
-                window = max(2 * scale, 1.5 * s)
-                texture[scale] = smooth, *(pool(g, window) for g in (gx * gx, gx * gy, gy * gy)), window
+                # Pooled over the cell (wider only for a scale coarser than it): segments average
+                # cells anyway, and a wider window spread an obstacle's edges onto the ground beside it.
+                texture[scale] = smooth, *(pool(g, scale) for g in (gx * gx, gx * gy, gy * gy))
             return texture[scale]
 
         for scale in self.params.scales:
-            _, jxx, jxy, jyy, _ = at(scale)
+            _, jxx, jxy, jyy = at(scale)
             energy = jxx + jyy + EPS
             channels += [(jxx - jyy) / energy, 2 * jxy / energy]
         for scale in self.params.energy_scales:
-            smooth, jxx, _, jyy, window = at(scale)
-            blob = pool((smooth - cv2.GaussianBlur(grey, (0, 0), 2 * scale)) ** 2, window) + EPS
+            smooth, jxx, _, jyy = at(scale)
+            blob = pool((smooth - cv2.GaussianBlur(grey, (0, 0), 2 * scale)) ** 2, scale) + EPS
             channels += [_log(jxx + jyy + EPS), _log(blob)]
         dense = torch.from_numpy(np.stack(channels).astype(np.float32)).to(self.context.device)
         return Features(dense=dense, stride=H / dense.shape[1])
