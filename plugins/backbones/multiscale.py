@@ -21,9 +21,9 @@ Textures are measured at full resolution and pooled over the cell only (over a G
 the scale where that is coarser than the cell): the segments average cells anyway, and
 wider windows (1.5-2 cells, before) spread an obstacle's edges onto the ground beside it,
 which then looked unfamiliar and was scored down in a ring around every trunk and bush.
-Every channel is mapped to roughly [-1, 1] by fixed constants, the same for every image,
-so that features of one terrain stay put from frame to frame (a per-image normalisation
-would move them).
+Every channel is mapped to roughly [-1, 1] (L*: times its weight) by fixed constants, the
+same for every image, so that features of one terrain stay put from frame to frame (a
+per-image normalisation would move them).
 
 `chroma: ratio` divides a* and b* by L* + 16 (= 116 Y^(1/3), Y the luminance): what is
 left are ratios of cube roots of X, Y, Z, unchanged when the light scales them, so
