@@ -341,12 +341,13 @@ def test_multiscale_texture_beside_an_obstacle_stays_that_of_the_ground():
     looks unfamiliar to the auto-encoder and was scored down, a ring around every obstacle.
     """
     rng = np.random.default_rng(0)
+    backbone = MultiscaleBackbone()
     shifts = []
     for _ in range(4):
         grass, trunk = terrain_image("grass", 0, rng), terrain_image("trunk", 0, rng)
         beside = grass.copy()
         beside[:, 112:] = trunk[:, 112:]  # the trunk begins at cell column 28 of 56
-        f, g = (MultiscaleBackbone().extract(x).dense.numpy()[6:] for x in (beside, grass))  # texture channels
+        f, g = (backbone.extract(x).dense.numpy()[6:] for x in (beside, grass))  # texture channels
         shifts.append(np.abs(f[:, :, 26:28] - g[:, :, 26:28]).mean(axis=(1, 2)) / g[:, :, 4:16].std(axis=(1, 2)))
     shift = np.mean(shifts, axis=0)
     assert shift.max() < 2 and shift.mean() < 1, shift
