@@ -373,7 +373,7 @@ def test_multiscale_default_energies_barely_move_with_viewing_distance():
     from wvn_plugins import sim
 
     world = sim.make_world(1, 30.0)
-    world = dataclasses.replace(world, trunks=np.zeros((0, 5)), bushes=np.zeros((0, 6)), walls=np.zeros((0, 7)))
+    world = dataclasses.replace(world, obstacles=())
     camera = sim.front_camera(320, 240)
     image, _, classes = sim.render(world, camera, sim.base_pose(*sim._at(world.route, 4.0, 6.0)) @ camera.T_base_camera)
     grass = cv2.resize(classes.astype(np.uint8), (56, 56), interpolation=cv2.INTER_NEAREST) == sim.GRASS

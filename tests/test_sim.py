@@ -1,9 +1,11 @@
-"""The simulator: ground truth, the drive, determinism, the recording it writes, the CLI."""
+"""The simulator: ground truth, the drive, determinism, the recording it writes, the world families, the CLI."""
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import math
+from pathlib import Path
 import subprocess
 import sys
 
@@ -15,17 +17,19 @@ import yaml
 from wvn_plugins import sim
 from wvn_plugins.errors import InputError
 from wvn_plugins.recording import Recording
+from wvn_plugins.worlds import FAMILIES
 
 # SPEC section 5 label values per class, written out here rather than taken from sim.LABELS
 EXPECTED_LABEL = {sim.GRASS: 255, sim.TALL_GRASS: 255, sim.PATH: 255, sim.MUD: 0, sim.TRUNK: 0, sim.BUSH: 0,
                   sim.WALL: 0, sim.SKY: 127}
+LABEL_OF = np.array([EXPECTED_LABEL[c] for c in range(len(sim.CLASS_NAMES))], np.uint8)
 
 
 @pytest.fixture(scope="module")
 def bare_world():
     """A world of 20 m without obstacles: every ray ends on the ground or in the sky."""
     world = sim.make_world(4, 20.0)
-    return dataclasses.replace(world, trunks=np.zeros((0, 5)), bushes=np.zeros((0, 6)), walls=np.zeros((0, 7)))
+    return dataclasses.replace(world, obstacles=())
 
 
 def ground_points(camera, T_world_camera):
@@ -68,7 +72,7 @@ def test_every_ground_pixel_shows_the_terrain_under_it_and_sky_is_above_the_hori
 def test_a_trunk_ahead_occludes_the_ground_and_the_sky(bare_world):
     camera = sim.front_camera(160, 120)
     T = sim.base_pose(0.0, 0.0, 0.0) @ camera.T_base_camera
-    with_trunk = dataclasses.replace(bare_world, trunks=np.array([[3.0, 0.0, 0.25, 6.0, 1.0]]))
+    with_trunk = dataclasses.replace(bare_world, obstacles=(sim.Obstacles(sim.TRUNK, "pillar", np.array([[3.0, 0.0, 0.25, 6.0, 1.0]])),))
     _, label0, cls0 = sim.render(bare_world, camera, T)
     _, label1, cls1 = sim.render(with_trunk, camera, T)
     row, col = project(camera, T, (2.75, 0.0, 0.3))  # the trunk's near side, 0.3 m up
@@ -149,7 +153,7 @@ def test_the_recording_reads_back_with_labels_that_match_its_poses(demo):
         assert label.shape == (48, 64) and {0, 255} <= set(np.unique(label)) <= {0, 127, 255}
         assert cv2.imread(str(out / "heldout/images" / name)).shape == (48, 64, 3)
         classes = cv2.imread(str(out / "heldout/classes" / name), cv2.IMREAD_UNCHANGED)
-        np.testing.assert_array_equal(label, np.array([EXPECTED_LABEL[c] for c in range(8)], np.uint8)[classes])
+        np.testing.assert_array_equal(label, LABEL_OF[classes])
         if k % 2:  # facing a mud patch
             assert (classes == sim.MUD).mean() > 0.005
 
@@ -165,25 +169,76 @@ def test_same_seed_same_bytes_other_seed_other_world(tmp_path):
     c = files(sim.simulate(tmp_path / "c", seed=6, **kw))
     assert c[next(k for k in c if k.name == "states.csv")] != a[next(k for k in a if k.name == "states.csv")]
     w5, w6 = sim.make_world(5, 30.0), sim.make_world(6, 30.0)
-    assert np.abs(w5.route[-1, :2] - w6.route[-1, :2]).max() > 0.5 and len(w5.trunks) and len(w6.trunks)
-    assert not np.allclose(w5.trunks[:3, :2], w6.trunks[:3, :2])
-    for world in (w5, w6):  # obstacles line the whole trail, clear of it
-        gap = np.hypot(*(world.trunks[:, None, :2] - world.route[None, :, :2]).transpose(2, 0, 1))
+    t5, t6 = w5.rows(sim.TRUNK), w6.rows(sim.TRUNK)
+    assert np.abs(w5.route[-1, :2] - w6.route[-1, :2]).max() > 0.5 and len(t5) and len(t6)
+    assert not np.allclose(t5[:3, :2], t6[:3, :2])
+    for world, trunks in ((w5, t5), (w6, t6)):  # obstacles line the whole trail, clear of it
+        gap = np.hypot(*(trunks[:, None, :2] - world.route[None, :, :2]).transpose(2, 0, 1))
         along = gap.argmin(1) * sim.ROUTE_STEP
-        assert along.min() < 8 and along.max() > 32 and np.all(gap.min(1) - world.trunks[:, 2] > 1.5)
+        assert along.min() < 8 and along.max() > 32 and np.all(gap.min(1) - trunks[:, 2] > 1.5)
 
 
 def test_cli_writes_a_recording_and_refuses_bad_options(tmp_path):
     cli = [sys.executable, "-m", "wvn_plugins.cli", "sim"]
     done = subprocess.run([*cli, str(tmp_path / "rec"), "--seed", "3", "--duration", "2", "--size", "48x36",
-                           "--rear-camera", "--heldout", "2"], capture_output=True, text=True, timeout=120)
+                           "--rear-camera", "--heldout", "2", "--world", "park"], capture_output=True, text=True,
+                          timeout=120)
     assert done.returncode == 0, done.stderr
     assert "100 states, 20 frames of 'front', 20 frames of 'rear'; 2 held-out views" in done.stdout
     meta = yaml.safe_load((tmp_path / "rec/recording.yaml").read_text())
     assert meta["cameras"]["rear"]["use_for_training"] is False and meta["cameras"]["front"]["width"] == 48
+    assert yaml.safe_load((tmp_path / "rec/heldout/classes.yaml").read_text())["world"] == "park"
     done = subprocess.run([*cli, str(tmp_path / "rec2"), "--size", "48by36"], capture_output=True, text=True, timeout=60)
     assert done.returncode == 2 and "size '48by36': expected WIDTHxHEIGHT" in done.stderr
+    done = subprocess.run([*cli, str(tmp_path / "rec2"), "--world", "jungle"], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2 and done.stderr.count("\n") == 1 and "world = 'jungle' (--world)" in done.stderr
+    help_text = subprocess.run([*cli, "--help"], capture_output=True, text=True, timeout=60).stdout
+    assert all(f"  {name:<8} {f.description}" in help_text for name, f in FAMILIES.items())
     with pytest.raises(InputError, match="rate a whole multiple of fps"):
         sim.simulate(tmp_path / "rec3", fps=7.0, rate=50.0)
     with pytest.raises(InputError, match="seed = -1"):
         sim.simulate(tmp_path / "rec3", seed=-1)
+
+
+# --- park is what it was -------------------------------------------------------------
+
+
+def digest(root: Path) -> str:
+    """One hash over every file's path and bytes, but classes.yaml (new since main's commit 5cf7587)."""
+    lines = [f"{hashlib.sha256(p.read_bytes()).hexdigest()} {p.relative_to(root).as_posix()}"
+             for p in sorted(root.rglob("*")) if p.is_file() and p.name != "classes.yaml"]
+    return hashlib.sha256("\n".join(lines).encode()).hexdigest()
+
+
+def test_park_writes_the_same_bytes_as_before_the_world_families(tmp_path):
+    # computed from `wvn sim OUT --seed 5 --duration 2 --size 48x36 --heldout 2 --rear-camera` at main's 5cf7587
+    out = sim.simulate(tmp_path / "park", seed=5, duration=2.0, size=(48, 36), heldout=2, rear="infer")
+    assert sum(1 for p in out.rglob("*.png")) == 86
+    assert digest(out) == "76f695573bcfe73e089cc54971dac6c56af6ac69ce0864fa7571a803ea249468"
+
+
+# --- the world families --------------------------------------------------------------
+
+@pytest.mark.parametrize("world", list(FAMILIES))
+def test_the_traction_of_each_ground_class_shows_in_the_drive_and_the_low_traction_ground_is_crossed_once(world):
+    kind = FAMILIES[world]
+    scene = sim.make_world(3, 60.0, world)
+    states = sim.drive(scene, 60.0, 50.0, 1.0, np.random.default_rng(0))
+    under = scene.terrain(states[:, 1:3])
+    settled = np.convolve(np.diff(np.r_[under[0], under]) != 0, np.ones(25), "full")[: len(under)] == 0  # 0.5 s on it
+    moving = settled & (states[:, 7] > 0.95)  # commanded at full speed
+    for c, traction in kind.traction.items():
+        on = moving & (under == c)
+        assert on.sum() >= 50, f"{world}: the drive spends under 1 s on {sim.CLASS_NAMES[c]}"
+        assert abs(np.median(states[on, 4] / states[on, 7]) - traction) < 0.03
+    low = np.isin(under, kind.low_traction)
+    assert np.count_nonzero(np.diff(low.astype(int)) == 1) == 1  # one crossing
+    assert set(np.unique(under)) == set(kind.traction)  # never on an obstacle's class
+    firm = min(v for c, v in kind.traction.items() if c not in kind.low_traction)
+    assert max(kind.traction[c] for c in kind.low_traction) < 0.25 < 0.8 <= firm
+
+
+def test_an_unknown_world_is_refused_by_name(tmp_path):
+    with pytest.raises(InputError, match=r"world = 'jungle' \(--world\): no such world family; expected one of park"):
+        sim.simulate(tmp_path / "rec", world="jungle")
+    assert not (tmp_path / "rec").exists()

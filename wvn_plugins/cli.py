@@ -105,8 +105,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("folder")
     p.set_defaults(func=cmd_recording_check)
 
-    p = sub.add_parser("sim", help="write a simulated demonstration recording with ground-truth labels")
+    from .worlds import FAMILIES  # pure data: the renderer stays unloaded
+
+    p = sub.add_parser("sim", help="write a simulated demonstration recording with ground-truth labels",
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       description="Simulate an operator's demonstration drive through a world of one family and "
+                       "write it as a recording\nwith a label image per frame and labelled held-out views "
+                       "(docs/recordings.md).",
+                       epilog="worlds:\n" + "\n".join(f"  {name:<8} {f.description}" for name, f in FAMILIES.items()))
     p.add_argument("out", help="new output folder (docs/recordings.md)")
+    p.add_argument("--world", default="park", metavar="NAME",
+                   help=f"world family: {', '.join(FAMILIES)} (default park; listed below)")
     p.add_argument("--seed", type=int, default=0, help="world layout, drive noise and sensor noise")
     p.add_argument("--duration", type=float, default=60.0, help="seconds of demonstration")
     p.add_argument("--size", default="320x240", help="image WIDTHxHEIGHT")
@@ -292,11 +301,12 @@ def cmd_sim(args) -> int:
     from .recording import Recording
     from .sim import parse_size, simulate
 
-    out = simulate(args.out, seed=args.seed, duration=args.duration, size=parse_size(args.size), fps=args.fps,
-                   rate=args.rate, speed=args.speed, rear=args.rear_camera, heldout=args.heldout)
+    out = simulate(args.out, world=args.world, seed=args.seed, duration=args.duration, size=parse_size(args.size),
+                   fps=args.fps, rate=args.rate, speed=args.speed, rear=args.rear_camera, heldout=args.heldout)
     rec = Recording(out)
     frames = ", ".join(f"{rec.frame_count(c)} frames of '{c}'" for c in rec.cameras)
-    print(f"{out}: {rec.state_count} states, {frames}; {args.heldout} held-out views in {out / 'heldout'}")
+    print(f"{out}: {rec.state_count} states, {frames}; {args.heldout} held-out views in {out / 'heldout'} "
+          f"(world {args.world})")
     return 0
 
 

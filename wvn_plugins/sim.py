@@ -1,16 +1,19 @@
-"""A photo-textured outdoor scene seen from a driving robot, with ground truth (docs/recordings.md).
+"""Simulated outdoor worlds seen from a driving robot, with ground truth (docs/recordings.md).
 
-The world is a ground plane whose terrain comes from smooth fields on a 10 cm grid (read
-bilinearly, so class edges stay smooth at any distance) and is textured with
-scikit-image's photographs tiled in world coordinates, mip-mapped so that far terrain
-keeps its mean colour without aliasing. Tree trunks (vertical cylinders), bushes
-(ellipsoids) and walls (boxes) are ray-cast per pixel with a depth test, sky above the
-horizon. An operator drives a pure-pursuit demonstration along a curved trail that runs
-over gravel, grass, tall grass and once across mud; the measured velocity is the command
-times the terrain's traction plus noise, and the pose integrates it.
+A world is a ground plane whose terrain comes from smooth fields on a 10 cm grid (read
+bilinearly, so class edges stay smooth at any distance), textured with tileable images
+in world coordinates, mip-mapped so that far terrain keeps its mean colour without
+aliasing. Obstacles (upright cylinders, ellipsoids, boxes) are ray-cast per pixel with
+a depth test, sky above the horizon. An operator drives a pure-pursuit
+demonstration along a curved route that crosses every traversable ground class and once
+a low-traction patch; the measured velocity is the command times the traction under the
+robot plus noise, and the pose integrates it.
 
-`simulate(out, seed=...)` writes a recording with a label image per frame and a held-out
-folder of labelled views from poses off the demonstration. Same seed, same bytes.
+A world belongs to a family (`worlds.FAMILIES`) with its own layout, textures, traction
+and light; `park` (scikit-image's photographs, tinted) is the original one.
+
+`simulate(out, world=..., seed=...)` writes a recording with a label image per frame and
+a held-out folder of labelled views from poses off the demonstration. Same seed, same bytes.
 """
 
 from __future__ import annotations
@@ -18,11 +21,12 @@ from __future__ import annotations
 import functools
 import math
 import shutil
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
 import numpy as np
+import yaml
 from scipy.ndimage import distance_transform_edt, gaussian_filter
 from scipy.spatial import cKDTree
 from skimage import data as photos
@@ -31,11 +35,10 @@ from .errors import InputError
 from .geometry import Pose
 from .recording import LABEL_IGNORE, LABEL_TRAVERSABLE, LABEL_UNTRAVERSABLE, RecordingWriter, RobotInfo
 from .types import CameraInfo, RobotState
+from .worlds import BUSH, CLASS_LABELS, CLASS_NAMES, GRASS, MUD, PATH, SKY, TALL_GRASS, TRUNK, WALL, family
 
-GRASS, TALL_GRASS, PATH, MUD, TRUNK, BUSH, WALL, SKY = range(8)
-CLASS_NAMES = ("grass", "tall_grass", "path", "mud", "trunk", "bush", "wall", "sky")
-LABELS = np.array([LABEL_TRAVERSABLE] * 3 + [LABEL_UNTRAVERSABLE] * 4 + [LABEL_IGNORE], np.uint8)
-TRACTION = np.array([1.0, 0.9, 1.0, 0.15])  # per ground class: measured / commanded velocity
+LABELS = np.array([CLASS_LABELS[c] for c in range(len(CLASS_NAMES))], np.uint8)  # label image value per class id
+assert (LABELS[GRASS], LABELS[MUD], LABELS[SKY]) == (LABEL_TRAVERSABLE, LABEL_UNTRAVERSABLE, LABEL_IGNORE)
 
 GRID = 0.1  # metres per terrain-field cell
 ROUTE_STEP = 0.05  # metres between route samples
@@ -62,56 +65,94 @@ class Material:
 
 
 @dataclass(frozen=True, eq=False)
+class Obstacles:
+    """Obstacles of one class and one shape, a row each, its brightness factor (tint) last.
+
+    Columns per shape: "pillar" (upright cylinder) x, y, radius, height; "ellipsoid" x, y,
+    z, radius xy, radius z; "box" x, y, yaw, length, thickness, height.
+    """
+
+    cls: int
+    shape: str
+    rows: np.ndarray
+    visible: float = VIEW_DISTANCE  # metres: beyond, they are too thin to draw
+
+
+@dataclass(frozen=True, eq=False)
+class Light:
+    """A world's sky and haze; the defaults are park's."""
+
+    horizon: np.ndarray = field(default_factory=lambda: HORIZON)  # sky colour at the horizon
+    zenith: np.ndarray = field(default_factory=lambda: ZENITH)
+    clouds: bool = True  # in the sky
+    haze: float = HAZE  # metres at which 63 % of a colour is haze
+    fog: np.ndarray = field(default_factory=lambda: HORIZON)  # the haze's colour
+
+
+@dataclass(frozen=True, eq=False)
 class World:
-    """Terrain fields, obstacles and the demonstration route; build one with `make_world`."""
+    """Terrain fields, obstacles, light and the demonstration route; build one with `make_world`."""
 
     origin: np.ndarray  # world xy of field cell (0, 0)
-    fields: np.ndarray  # H x W x 4 float32: path, tall grass, mud (> 0 inside), brightness variation
+    fields: np.ndarray  # H x W x C float32: one per ground layer (> 0 inside it), brightness variation last
     route: np.ndarray  # N x 3: x, y, heading, every ROUTE_STEP metres
-    trunks: np.ndarray  # N x 5: x, y, radius, height, tint
-    bushes: np.ndarray  # N x 6: x, y, z, radius xy, radius z, tint
-    walls: np.ndarray  # N x 7: x, y, yaw, length, thickness, height, tint
-    mud: np.ndarray  # N x 2: centres of the mud patches
+    obstacles: tuple[Obstacles, ...]  # one group per class, drawn in this order
+    mud: np.ndarray  # N x 2: centres of the low-traction patches
+    base: int  # ground class outside every layer
+    layers: tuple[tuple[int, int], ...]  # (field channel, ground class): each paints over the ones before
+    family: str = "park"
+    light: Light = field(default_factory=Light)
 
     def sample(self, xy: np.ndarray) -> np.ndarray:
-        """Bilinear field values (N x 4) at world points (N x 2); beyond the grid the border repeats."""
+        """Bilinear field values (N x C) at world points (N x 2); beyond the grid the border repeats."""
         cells = (np.asarray(xy, np.float64) - self.origin) / GRID
         return _remap(self.fields, cells[:, 0], cells[:, 1], cv2.BORDER_REPLICATE)
 
     def terrain(self, xy: np.ndarray) -> np.ndarray:
-        """Ground class (GRASS, TALL_GRASS, PATH or MUD) at world points (N x 2)."""
-        return _classify(self.sample(xy))
+        """Ground class at world points (N x 2)."""
+        return self.classify(self.sample(xy))
+
+    def classify(self, fields: np.ndarray) -> np.ndarray:
+        cls = np.full(len(fields), self.base, np.int8)
+        for channel, c in self.layers:
+            cls[fields[:, channel] > 0] = c
+        return cls
+
+    def rows(self, cls: int) -> np.ndarray:
+        """The rows of the obstacles of class `cls` (none: an empty array)."""
+        return next((g.rows for g in self.obstacles if g.cls == cls), np.zeros((0, 7)))
 
 
-def make_world(seed: int, length: float) -> World:
-    """A world with a route of `length` metres; the terrain along it is scheduled for a drive of that length."""
+def make_world(seed: int, length: float, world: str = "park") -> World:
+    """A world of family `world` with a route of `length` metres; its terrain is scheduled for a drive of that length."""
+    family(world)
+    return _LAYOUTS[world](seed, length)
+
+
+@functools.cache
+def traction_table(world: str) -> np.ndarray:
+    """Measured / commanded speed per class id in family `world` (NaN where it has no such ground)."""
+    table = np.full(len(CLASS_NAMES), np.nan)
+    for c, value in family(world).traction.items():
+        table[c] = value
+    return table
+
+
+# --- layouts -------------------------------------------------------------------------
+
+
+def _park(seed: int, length: float) -> World:
+    """A gravel trail through grass with a stretch over grass and one of tall grass, mud across it; trunks, bushes, a wall."""
     rng = np.random.default_rng(seed)
-    route = _route(rng, length + 10.0)  # the operator looks ahead beyond the last pose
-    reach = (len(route) - 1) * ROUTE_STEP  # scenery spreads along all of it
-    tree = cKDTree(route[:, :2])
-    origin = route[:, :2].min(0) - MARGIN
-    shape = tuple(np.ceil((route[:, :2].max(0) + MARGIN - origin) / GRID).astype(int)[::-1])
-    # distance to the route and arc length of its nearest point, for every cell (to within half a cell)
-    on_route = np.ones(shape, bool)
-    col, row = np.round((route[:, :2] - origin) / GRID).astype(int).T
-    on_route[row, col] = False
-    arc = np.zeros(shape)
-    arc[row, col] = np.arange(len(route)) * ROUTE_STEP
-    dist, (near_row, near_col) = distance_transform_edt(on_route, sampling=GRID, return_indices=True)
-    s = arc[near_row, near_col]
-
-    def window(centre, half):  # 1 within `half` metres of route position `centre`, smooth 1 m edges
-        x = np.clip(half + 1.0 - np.abs(s - centre), 0.0, 1.0)
-        return x * x * (3 - 2 * x)
+    route, reach, tree, origin, shape, dist, s = _layout(rng, length, (0.12, 0.25), (15.0, 40.0))
 
     def noise(sigma_m):
-        field = gaussian_filter(rng.standard_normal(shape), sigma_m / GRID, mode="nearest")
-        return (field / field.std()).astype(np.float32)
+        return _noise(rng, shape, sigma_m)
 
     # the trail: gravel, then a stretch over grass, gravel with the mud crossing, tall grass, gravel
     s_grass, s_mud, s_tall = (f * length * rng.uniform(0.9, 1.1) for f in (0.17, 0.35, 0.62))
     half_gap = float(np.clip(0.05 * length, 1.0, 3.0))
-    gap_grass, gap_tall = window(s_grass, half_gap), window(s_tall, half_gap)
+    gap_grass, gap_tall = _window(s, s_grass, half_gap), _window(s, s_tall, half_gap)
     path = HALF_WIDTH - 1.35 * np.maximum(gap_grass, gap_tall) - dist + 0.1 * noise(0.3)
     near = np.clip(1.0 - (dist - 2.0) / 2.0, 0.0, 1.0)
     tall = noise(2.5) - 0.35 + 3.0 * (gap_tall - gap_grass) * near
@@ -126,34 +167,57 @@ def make_world(seed: int, length: float) -> World:
         size = rng.uniform(0.8, 2.0)
         patches.append(_beside(route, rng.uniform(0, reach), rng.choice([-1, 1]) * rng.uniform(3.5, 8.0),
                                size, size * rng.uniform(0.5, 1.0)))
-    mud = np.full(shape, -1.0, np.float32)
-    for cx, cy, a, b, yaw in patches:  # 1 - elliptic distance, over the patch's own window of cells
-        extent = 2 * max(a, b)  # beyond it 1 - distance <= -1, the background
-        c0, r0 = np.maximum((np.array([cx, cy]) - extent - origin) // GRID, 0).astype(int)
-        c1, r1 = np.minimum((np.array([cx, cy]) + extent - origin) // GRID + 1, shape[::-1]).astype(int)
-        rows, cols = slice(r0, max(r1, r0)), slice(c0, max(c1, c0))
-        r, c = np.mgrid[rows, cols]
-        dx, dy = origin[0] + c * GRID - cx, origin[1] + r * GRID - cy
-        along, across = dx * math.cos(yaw) + dy * math.sin(yaw), -dx * math.sin(yaw) + dy * math.cos(yaw)
-        mud[rows, cols] = np.maximum(mud[rows, cols], 1.0 - np.hypot(along / a, across / b))
-    mud += 0.15 * noise(0.25)
+    mud = _patches(shape, origin, patches) + 0.15 * noise(0.25)
     shade = 0.7 * noise(1.5) + 0.3 * noise(0.3)
     fields = np.stack([path, tall, mud, shade], -1).astype(np.float32)
 
     trunks, bushes, walls = _place_obstacles(rng, route, tree, reach)
-    return World(origin=origin, fields=fields, route=route, trunks=trunks, bushes=bushes, walls=walls,
-                 mud=np.array([p[:2] for p in patches]))
+    return World(origin=origin, fields=fields, route=route, mud=np.array([p[:2] for p in patches]),
+                 obstacles=(Obstacles(TRUNK, "pillar", trunks), Obstacles(BUSH, "ellipsoid", bushes),
+                            Obstacles(WALL, "box", walls)),
+                 base=GRASS, layers=((1, TALL_GRASS), (0, PATH), (2, MUD)), family="park")
 
 
-def _route(rng, length: float) -> np.ndarray:
+_LAYOUTS = {"park": _park}
+
+
+def _layout(rng, length: float, amp, wavelength):
+    """The route (beyond `length`: the operator looks ahead) and a field grid around it, with per cell the distance
+    to the route and the arc length of its nearest point (to within half a cell)."""
+    route = _route(rng, length + 10.0, amp, wavelength)
+    reach = (len(route) - 1) * ROUTE_STEP  # scenery spreads along all of it
+    tree = cKDTree(route[:, :2])
+    origin = route[:, :2].min(0) - MARGIN
+    shape = tuple(np.ceil((route[:, :2].max(0) + MARGIN - origin) / GRID).astype(int)[::-1])
+    on_route = np.ones(shape, bool)
+    col, row = np.round((route[:, :2] - origin) / GRID).astype(int).T
+    on_route[row, col] = False
+    arc = np.zeros(shape)
+    arc[row, col] = np.arange(len(route)) * ROUTE_STEP
+    dist, (near_row, near_col) = distance_transform_edt(on_route, sampling=GRID, return_indices=True)
+    return route, reach, tree, origin, shape, dist, arc[near_row, near_col]
+
+
+def _route(rng, length: float, amp=(0.12, 0.25), wavelength=(15.0, 40.0)) -> np.ndarray:
     """A smooth curve from the origin along +x: heading is a sum of three slow sinusoids of arc length."""
     s = np.arange(0.0, length + ROUTE_STEP, ROUTE_STEP)
-    amp, lam, phase = rng.uniform(0.12, 0.25, 3), rng.uniform(15.0, 40.0, 3), rng.uniform(0, 2 * np.pi, 3)
+    amp, lam, phase = rng.uniform(*amp, 3), rng.uniform(*wavelength, 3), rng.uniform(0, 2 * np.pi, 3)
     heading = (amp[:, None] * np.sin(2 * np.pi * s / lam[:, None] + phase[:, None])).sum(0)
     heading -= heading[0]
     steps = np.stack([np.cos(heading), np.sin(heading)], -1) * ROUTE_STEP
     xy = np.concatenate([[[0.0, 0.0]], np.cumsum(steps, 0)[:-1]])
     return np.column_stack([xy, heading])
+
+
+def _noise(rng, shape, sigma_m: float) -> np.ndarray:
+    field = gaussian_filter(rng.standard_normal(shape), sigma_m / GRID, mode="nearest")
+    return (field / field.std()).astype(np.float32)
+
+
+def _window(s: np.ndarray, centre: float, half: float) -> np.ndarray:
+    """1 within `half` metres of route position `centre`, with smooth 1 m edges."""
+    x = np.clip(half + 1.0 - np.abs(s - centre), 0.0, 1.0)
+    return x * x * (3 - 2 * x)
 
 
 def _at(route, s: float, offset: float = 0.0) -> tuple[float, float, float]:
@@ -163,13 +227,28 @@ def _at(route, s: float, offset: float = 0.0) -> tuple[float, float, float]:
 
 
 def _beside(route, s: float, offset: float, a: float, b: float) -> tuple:
-    """A mud ellipse: centre x, y `offset` metres left of the route at s, semi-axes a along and b across, yaw."""
+    """A low-traction ellipse: centre x, y `offset` metres left of the route at s, semi-axes a along and b across, yaw."""
     x, y, h = _at(route, s, offset)
     return x, y, a, b, h
 
 
 def _mud_on_route(route, s: float) -> tuple:
     return _beside(route, s, 0.0, 0.6, 1.4)  # ~1.2 m long across the whole trail
+
+
+def _patches(shape, origin, patches) -> np.ndarray:
+    """1 - elliptic distance to the nearest patch centre (x, y, a, b, yaw), each over its own window of cells; -1 far out."""
+    field = np.full(shape, -1.0, np.float32)
+    for cx, cy, a, b, yaw in patches:
+        extent = 2 * max(a, b)  # beyond it 1 - distance <= -1, the background
+        c0, r0 = np.maximum((np.array([cx, cy]) - extent - origin) // GRID, 0).astype(int)
+        c1, r1 = np.minimum((np.array([cx, cy]) + extent - origin) // GRID + 1, shape[::-1]).astype(int)
+        rows, cols = slice(r0, max(r1, r0)), slice(c0, max(c1, c0))
+        r, c = np.mgrid[rows, cols]
+        dx, dy = origin[0] + c * GRID - cx, origin[1] + r * GRID - cy
+        along, across = dx * math.cos(yaw) + dy * math.sin(yaw), -dx * math.sin(yaw) + dy * math.cos(yaw)
+        field[rows, cols] = np.maximum(field[rows, cols], 1.0 - np.hypot(along / a, across / b))
+    return field
 
 
 def _place_obstacles(rng, route, tree, reach: float):
@@ -209,20 +288,16 @@ def _place_obstacles(rng, route, tree, reach: float):
     return (np.array(trunks).reshape(-1, 5), np.array(bushes).reshape(-1, 6), np.array(walls).reshape(-1, 7))
 
 
-def _classify(fields: np.ndarray) -> np.ndarray:
-    cls = np.full(len(fields), GRASS, np.int8)
-    cls[fields[:, 1] > 0] = TALL_GRASS
-    cls[fields[:, 0] > 0] = PATH
-    cls[fields[:, 2] > 0] = MUD
-    return cls
-
-
 # --- textures ------------------------------------------------------------------------
 
-
 @functools.cache
-def materials() -> dict[int, Material]:
-    """One material per class but sky, coloured from scikit-image's grass, gravel and brick photographs."""
+def materials(world: str = "park") -> dict[int, Material]:
+    """One material per class of family `world` but sky."""
+    return _MATERIALS[world]()
+
+
+def _park_materials() -> dict[int, Material]:
+    """Coloured from scikit-image's grass, gravel and brick photographs."""
     grass, gravel, brick = (_normalised(_seamless(img.astype(np.float64))) for img in
                             (photos.grass(), photos.gravel(), photos.brick()))
     bark = _normalised(_seamless(cv2.resize(photos.gravel()[:128].astype(np.float64), (512, 512))))  # stretched up
@@ -239,6 +314,9 @@ def materials() -> dict[int, Material]:
         BUSH: _material(_colour(grass, (46, 84, 42), 1.3), 0.35),
         WALL: _material(_colour(brick.T, (152, 90, 72), 0.9), 1.4),
     }
+
+
+_MATERIALS = {"park": _park_materials}
 
 
 def _seamless(tex: np.ndarray) -> np.ndarray:
@@ -320,6 +398,7 @@ def render(world: World, camera: CameraInfo, T_world_camera: Pose, rng: np.rando
     `rng` adds sensor noise; without it the image is noise-free.
     """
     h, w = camera.height, camera.width
+    light = world.light
     d = _rotate(_rays(camera.K.tobytes(), w, h), T_world_camera.rotation)
     o = T_world_camera.translation
     n = h * w
@@ -329,47 +408,50 @@ def render(world: World, camera: CameraInfo, T_world_camera: Pose, rng: np.rando
     shade, incidence = np.ones(n), np.ones(n)  # brightness; |cos| of the angle between ray and surface normal
 
     down = d[:, 2] < -1e-9
-    t = -o[2] / d[down, 2]
-    hit = o + t[:, None] * d[down]
+    t_ground = -o[2] / d[down, 2]
+    hit = o + t_ground[:, None] * d[down]
     fields = world.sample(hit[:, :2])
-    depth[down], cls[down] = t, _classify(fields)
+    depth[down], cls[down] = t_ground, world.classify(fields)
     tex_u[down], tex_v[down] = hit[:, 0], hit[:, 1]
-    shade[down] = 1.0 + 0.12 * fields[:, 3]  # the ground is lit as in the reference (SUN[2])
+    shade[down] = 1.0 + 0.12 * fields[:, -1]  # the ground is lit as in the reference (SUN[2])
     incidence[down] = -d[down, 2]
 
     T_camera_world = T_world_camera.inverse()
-    for kind, rows, hit_fn in ((TRUNK, world.trunks, _hit_trunk), (BUSH, world.bushes, _hit_bush),
-                               (WALL, world.walls, _hit_wall)):
-        for obj in rows[_in_view(kind, rows, T_camera_world, camera)]:
-            idx = _screen_box(_corners(kind, obj), T_camera_world, camera)
+    view = min(VIEW_DISTANCE, 5 * light.haze)  # beyond 5 haze distances, 99 % is haze
+    for group in world.obstacles:
+        hit_fn = _HIT[group.shape]
+        for obj in group.rows[_in_view(group.shape, group.rows, T_camera_world, camera, min(view, group.visible))]:
+            idx = _screen_box(_corners(group.shape, obj), T_camera_world, camera)
             if idx is None:
                 continue
             with np.errstate(invalid="ignore", divide="ignore"):  # rays that miss carry inf / nan
-                t, normal, tu, tv = hit_fn(o, d[idx], obj)
-            closer = t < depth[idx]
+                t_hit, normal, tu, tv = hit_fn(o, d[idx], obj)
+            closer = t_hit < depth[idx]
             sel, normal = idx[closer], normal[closer]
-            depth[sel], cls[sel], tex_u[sel], tex_v[sel] = t[closer], kind, tu[closer], tv[closer]
+            depth[sel], cls[sel], tex_u[sel], tex_v[sel] = t_hit[closer], group.cls, tu[closer], tv[closer]
             incidence[sel] = np.abs((d[sel] * normal).sum(1))
             lit = AMBIENT + DIFFUSE * np.maximum(_rotate(normal, SUN[None])[:, 0], 0.0)
             shade[sel] = obj[-1] * lit / (AMBIENT + DIFFUSE * SUN[2])
 
     footprint = depth / (math.sqrt(camera.K[0, 0] * camera.K[1, 1]) * np.sqrt(np.maximum(incidence, 0.05)))
     colour = np.zeros((n, 3), np.float32)
-    for kind, material in materials().items():
+    for kind, material in materials(world.family).items():
         sel = np.flatnonzero(cls == kind)
         if len(sel):
             colour[sel] = _texture(material, tex_u[sel], tex_v[sel], footprint[sel])
-    haze = (1.0 - np.exp(-depth / HAZE))[:, None]
-    colour = colour * shade[:, None] * (1 - haze) + haze * HORIZON
+    haze = (1.0 - np.exp(-depth / light.haze))[:, None]
+    colour = colour * shade[:, None] * (1 - haze) + haze * light.fog
 
     sky = cls == SKY
     if sky.any():
         up = np.clip(d[sky, 2], 0.0, 1.0)
-        gradient = HORIZON + (ZENITH - HORIZON) * np.sqrt(up)[:, None]
-        reach = 500.0 / np.maximum(up, 0.02)  # clouds on a plane 500 m up
-        cloud = _remap(_clouds(), (o[0] + reach * d[sky, 0]) / 15.0, (o[1] + reach * d[sky, 1]) / 15.0, cv2.BORDER_WRAP)
-        cloud = cloud.reshape(-1, 1) * np.clip(up * 8.0, 0.0, 1.0)[:, None]
-        colour[sky] = gradient * (1 - cloud) + CLOUD * cloud
+        gradient = light.horizon + (light.zenith - light.horizon) * np.sqrt(up)[:, None]
+        if light.clouds:
+            reach = 500.0 / np.maximum(up, 0.02)  # clouds on a plane 500 m up
+            cloud = _remap(_clouds(), (o[0] + reach * d[sky, 0]) / 15.0, (o[1] + reach * d[sky, 1]) / 15.0, cv2.BORDER_WRAP)
+            cloud = cloud.reshape(-1, 1) * np.clip(up * 8.0, 0.0, 1.0)[:, None]
+            gradient = gradient * (1 - cloud) + CLOUD * cloud
+        colour[sky] = gradient
     if rng is not None:
         colour += 1.5 * rng.standard_normal(colour.shape, dtype=np.float32)
     image = np.clip(colour + 0.5, 0, 255).astype(np.uint8).reshape(h, w, 3)
@@ -394,38 +476,41 @@ def _rotate(points: np.ndarray, R: np.ndarray) -> np.ndarray:
     return sum(points[:, i : i + 1] * R[:, i] for i in range(R.shape[1]))
 
 
-def _corners(kind: int, obj: np.ndarray) -> np.ndarray:
+def _corners(shape: str, obj: np.ndarray) -> np.ndarray:
     """The 8 corners of an obstacle's bounding box, corner 4i + 2j + k at (x_i, y_j, z_k)."""
-    if kind == TRUNK:
+    if shape == "pillar":
         x, y, r, height = obj[:4]
         lo, hi = (x - r, y - r, 0.0), (x + r, y + r, height)
-    elif kind == BUSH:
+    elif shape == "ellipsoid":
         x, y, z, r, rz = obj[:5]
         lo, hi = (x - r, y - r, max(z - rz, 0.0)), (x + r, y + r, z + rz)
     else:
         x, y, yaw, length, thick, height = obj[:6]
+        z0, z1 = 0.0, height
         c, s = math.cos(yaw), math.sin(yaw)
         ends = [(x + a * c - b * s, y + a * s + b * c) for a in (-length / 2, length / 2) for b in (-thick / 2, thick / 2)]
-        return np.array([(ex, ey, z) for ex, ey in ends for z in (0.0, height)])
+        return np.array([(ex, ey, z) for ex, ey in ends for z in (z0, z1)])
     return np.array([(a, b, c) for a in (lo[0], hi[0]) for b in (lo[1], hi[1]) for c in (lo[2], hi[2])])
 
 
-def _in_view(kind: int, rows: np.ndarray, T_camera_world: Pose, camera: CameraInfo) -> np.ndarray:
+def _bounds(shape: str, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Centres (N x 3) and radii of the obstacles' bounding spheres."""
+    if shape == "pillar":
+        return np.c_[rows[:, :2], rows[:, 3] / 2], np.hypot(rows[:, 2], rows[:, 3] / 2)
+    if shape == "ellipsoid":
+        return rows[:, :3], np.maximum(rows[:, 3], rows[:, 4])
+    return np.c_[rows[:, :2], rows[:, 5] / 2], np.sqrt((rows[:, 3] / 2) ** 2 + (rows[:, 4] / 2) ** 2 + (rows[:, 5] / 2) ** 2)
+
+
+def _in_view(shape: str, rows: np.ndarray, T_camera_world: Pose, camera: CameraInfo, reach: float) -> np.ndarray:
     """Which obstacles' bounding spheres reach into the view frustum (with a 2-pixel margin)
-    within VIEW_DISTANCE. Rays cannot hit the others (or, beyond VIEW_DISTANCE, barely show
+    within `reach` metres. Rays cannot hit the others (or, beyond VIEW_DISTANCE, barely show
     them through the haze), so a frame costs the same however long the route is.
     """
-    if kind == TRUNK:
-        centre = np.c_[rows[:, :2], rows[:, 3] / 2]
-        radius = np.hypot(rows[:, 2], rows[:, 3] / 2)
-    elif kind == BUSH:
-        centre, radius = rows[:, :3], np.maximum(rows[:, 3], rows[:, 4])
-    else:
-        centre = np.c_[rows[:, :2], rows[:, 5] / 2]
-        radius = np.sqrt((rows[:, 3] / 2) ** 2 + (rows[:, 4] / 2) ** 2 + (rows[:, 5] / 2) ** 2)
+    centre, radius = _bounds(shape, rows)
     x, y, z = T_camera_world.apply(centre).T
     (fx, _, cx), (_, fy, cy) = camera.K[0], camera.K[1]
-    inside = (z + radius >= NEAR) & (z - radius <= VIEW_DISTANCE)
+    inside = (z + radius >= NEAR) & (z - radius <= reach)
     for f, c, lateral, edges in ((fx, cx, x, (-2.0, camera.width + 2.0)), (fy, cy, y, (-2.0, camera.height + 2.0))):
         for edge, sign in zip(edges, (1.0, -1.0)):  # plane through the optical centre and an image edge
             distance = sign * (f * lateral + (c - edge) * z) / math.hypot(f, c - edge)
@@ -460,7 +545,7 @@ def _first_root(a, b, c):
     return np.where((disc > 0) & (a > 1e-12) & (t > 0), t, np.inf)
 
 
-def _hit_trunk(o, d, obj):
+def _hit_pillar(o, d, obj):
     x, y, r, height = obj[:4]
     ox, oy = o[0] - x, o[1] - y
     t = _first_root(d[:, 0] ** 2 + d[:, 1] ** 2, 2 * (d[:, 0] * ox + d[:, 1] * oy), ox * ox + oy * oy - r * r)
@@ -471,7 +556,7 @@ def _hit_trunk(o, d, obj):
     return t, normal, np.arctan2(ny, nx) * r, z
 
 
-def _hit_bush(o, d, obj):
+def _hit_ellipsoid(o, d, obj):
     centre, radii = np.array(obj[:3]), np.array([obj[3], obj[3], obj[4]])
     q, e = (o - centre) / radii, d / radii
     t = _first_root((e * e).sum(1), 2 * (e @ q), q @ q - 1.0)
@@ -481,7 +566,7 @@ def _hit_bush(o, d, obj):
     return t, normal, np.arctan2(local[:, 1], local[:, 0]) * obj[3], local[:, 2] + obj[2]
 
 
-def _hit_wall(o, d, obj):
+def _hit_box(o, d, obj):
     x, y, yaw, length, thick, height = obj[:6]
     c, s = math.cos(yaw), math.sin(yaw)
     to_local = np.array([[c, s, 0], [-s, c, 0], [0, 0, 1]])
@@ -497,6 +582,9 @@ def _hit_wall(o, d, obj):
     local_normal[np.arange(len(ld)), axis] = -np.sign(ld[np.arange(len(ld)), axis])
     p = lo + np.where(np.isfinite(t), t, 0.0)[:, None] * ld
     return t, local_normal @ to_local, p[:, 0] + p[:, 1], p[:, 2] + height / 2
+
+
+_HIT = {"pillar": _hit_pillar, "ellipsoid": _hit_ellipsoid, "box": _hit_box}
 
 
 # --- the robot -----------------------------------------------------------------------
@@ -537,7 +625,7 @@ def drive(world: World, duration: float, rate: float, speed: float, rng: np.rand
     pure pursuit along the route; the robot moves at the command times the traction under
     it (first-order lag of 0.15 s) plus noise, and the pose integrates that measured motion.
     """
-    dt, route = 1.0 / rate, world.route
+    dt, route, traction_of = 1.0 / rate, world.route, traction_table(world.family)
     x, y, yaw, traction, near = 0.0, 0.0, float(route[0, 2]), 1.0, 0
     ahead = int(LOOKAHEAD / ROUTE_STEP)
     rows = []
@@ -549,7 +637,7 @@ def drive(world: World, duration: float, rate: float, speed: float, rng: np.rand
         fx, fy = tx * math.cos(yaw) + ty * math.sin(yaw), -tx * math.sin(yaw) + ty * math.cos(yaw)
         cmd_vx = speed * min(1.0, t)
         cmd_wz = float(np.clip(cmd_vx * 2.0 * fy / max(fx * fx + fy * fy, 1e-6), -1.0, 1.0))
-        ground = TRACTION[world.terrain(np.array([[x, y]]))[0]]
+        ground = traction_of[world.terrain(np.array([[x, y]]))[0]]
         traction += (ground - traction) * min(1.0, dt / 0.15)
         vx, vy, wz = np.array([cmd_vx, 0.0, cmd_wz]) * traction + rng.normal(0.0, 0.02, 3)
         rows.append((t, x, y, yaw, vx, vy, wz, cmd_vx, 0.0, cmd_wz))
@@ -562,10 +650,11 @@ def drive(world: World, duration: float, rate: float, speed: float, rng: np.rand
 # --- the recording -------------------------------------------------------------------
 
 
-def simulate(out: str | Path, *, seed: int = 0, duration: float = 60.0, size: tuple[int, int] = (320, 240),
-             fps: float = 10.0, rate: float = 50.0, speed: float = 1.0, rear: str | None = None,
-             heldout: int = 24) -> Path:
-    """Write a recording of a demonstration to `out` and `heldout` labelled unseen views to out/heldout/.
+def simulate(out: str | Path, *, world: str = "park", seed: int = 0, duration: float = 60.0,
+             size: tuple[int, int] = (320, 240), fps: float = 10.0, rate: float = 50.0, speed: float = 1.0,
+             rear: str | None = None, heldout: int = 24) -> Path:
+    """Write a recording of a demonstration in a world of family `world` to `out`, and `heldout` labelled unseen
+    views to out/heldout/ with the world's class table (heldout/classes.yaml).
 
     `rear`: None (front camera only), "infer" (a rear camera, inference only) or
     "train" (a rear camera also used for training). `rate` must be a whole multiple of `fps`.
@@ -573,6 +662,7 @@ def simulate(out: str | Path, *, seed: int = 0, duration: float = 60.0, size: tu
     out = Path(out)
     width, height = size
     step = rate / fps
+    kind = family(world)
     if not (duration > 0 and speed > 0 and fps > 0 and abs(step - round(step)) < 1e-9 and step >= 1):
         raise InputError(f"simulate: duration = {duration}, speed = {speed}, fps = {fps}, rate = {rate}: "
                          "expected duration, speed, fps > 0 and rate a whole multiple of fps")
@@ -581,11 +671,11 @@ def simulate(out: str | Path, *, seed: int = 0, duration: float = 60.0, size: tu
                          "32x24, heldout >= 0 and seed >= 0")
     if rear not in (None, "infer", "train"):
         raise InputError(f"simulate: rear = {rear!r}; expected None, 'infer' or 'train'")
-    world = make_world(seed, speed * duration)
+    scene = make_world(seed, speed * duration, world)
     cameras = [front_camera(width, height)]
     if rear:
         cameras.append(rear_camera(width, height, use_for_training=rear == "train"))
-    states = drive(world, duration, rate, speed, np.random.default_rng([seed, 1]))
+    states = drive(scene, duration, rate, speed, np.random.default_rng([seed, 1]))
     with RecordingWriter(out, robot=ROBOT, cameras=cameras, extra_columns=("wz", "cmd_wz")) as writer:
         for k, (t, x, y, yaw, vx, vy, wz, cmd_vx, cmd_vy, cmd_wz) in enumerate(states):
             pose = base_pose(x, y, yaw)
@@ -594,11 +684,22 @@ def simulate(out: str | Path, *, seed: int = 0, duration: float = 60.0, size: tu
             if k % round(step):
                 continue
             for c, camera in enumerate(cameras):
-                image, label, _ = render(world, camera, pose @ camera.T_base_camera, np.random.default_rng([seed, 2, c, k]))
+                image, label, _ = render(scene, camera, pose @ camera.T_base_camera, np.random.default_rng([seed, 2, c, k]))
                 writer.add_frame(camera.name, t, image)
                 writer.add_label(camera.name, t, label)
-    _write_heldout(world, cameras[0], out / "heldout", heldout, np.random.default_rng([seed, 3]))
+    _write_heldout(scene, cameras[0], out / "heldout", heldout, np.random.default_rng([seed, 3]))
+    (out / "heldout/classes.yaml").write_text(yaml.safe_dump({"world": world, "classes": kind.class_table()},
+                                                             sort_keys=False))
     return out
+
+
+def read_classes(heldout: str | Path) -> dict[int, dict]:
+    """The class table a simulated recording's heldout/classes.yaml holds: id -> name, label, role, traction."""
+    path = Path(heldout) / "classes.yaml"
+    try:
+        return {int(c): spec for c, spec in yaml.safe_load(path.read_text())["classes"].items()}
+    except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"{path}: not a class table written by wvn sim ({exc}); simulate the recording again") from exc
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -609,8 +710,16 @@ def parse_size(text: str) -> tuple[int, int]:
     return int(width), int(height)
 
 
+def _footprints(world: World) -> np.ndarray:
+    """x, y and ground radius of every obstacle, to keep held-out cameras off them."""
+    columns = {"pillar": ([0, 1, 2], 1.0), "ellipsoid": ([0, 1, 3], 1.0), "box": ([0, 1, 3], 0.5)}
+    return np.concatenate([np.zeros((0, 3))] + [g.rows[:, columns[g.shape][0]] * (1, 1, columns[g.shape][1])
+                                                for g in world.obstacles])
+
+
 def _write_heldout(world: World, camera: CameraInfo, folder: Path, count: int, rng: np.random.Generator) -> None:
-    """Views from poses the demonstration never had: 2-7 m off the trail, half of them facing a mud patch within 8 m.
+    """Views from poses the demonstration never had: 2-7 m off the route, half of them facing a low-traction patch
+    within 8 m.
 
     Each view has its image, its label and its class ids (8-bit PNG, CLASS_NAMES order) under one stem.
     """
@@ -618,8 +727,7 @@ def _write_heldout(world: World, camera: CameraInfo, folder: Path, count: int, r
     images.mkdir(parents=True)
     labels.mkdir()
     classes.mkdir()
-    obstacles = np.concatenate([world.trunks[:, [0, 1, 2]], world.bushes[:, [0, 1, 3]],
-                                world.walls[:, [0, 1, 3]] * (1, 1, 0.5)])
+    obstacles = _footprints(world)
     written = 0
     for _ in range(50 * max(count, 1)):
         if written == count:
