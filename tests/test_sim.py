@@ -21,8 +21,9 @@ from wvn_plugins.worlds import FAMILIES
 
 # SPEC section 5 label values per class, written out here rather than taken from sim.LABELS
 EXPECTED_LABEL = {sim.GRASS: 255, sim.TALL_GRASS: 255, sim.PATH: 255, sim.MUD: 0, sim.TRUNK: 0, sim.BUSH: 0,
-                  sim.WALL: 0, sim.SKY: 127}
+                  sim.WALL: 0, sim.SKY: 127, sim.IVY: 255, sim.BRUSHWOOD: 0}
 LABEL_OF = np.array([EXPECTED_LABEL[c] for c in range(len(sim.CLASS_NAMES))], np.uint8)
+ASSETS = Path(__file__).parent / "data/wvn_assets"
 
 
 @pytest.fixture(scope="module")
@@ -181,13 +182,13 @@ def test_same_seed_same_bytes_other_seed_other_world(tmp_path):
 def test_cli_writes_a_recording_and_refuses_bad_options(tmp_path):
     cli = [sys.executable, "-m", "wvn_plugins.cli", "sim"]
     done = subprocess.run([*cli, str(tmp_path / "rec"), "--seed", "3", "--duration", "2", "--size", "48x36",
-                           "--rear-camera", "--heldout", "2", "--world", "park"], capture_output=True, text=True,
+                           "--rear-camera", "--heldout", "2", "--world", "photo"], capture_output=True, text=True,
                           timeout=120)
     assert done.returncode == 0, done.stderr
     assert "100 states, 20 frames of 'front', 20 frames of 'rear'; 2 held-out views" in done.stdout
     meta = yaml.safe_load((tmp_path / "rec/recording.yaml").read_text())
     assert meta["cameras"]["rear"]["use_for_training"] is False and meta["cameras"]["front"]["width"] == 48
-    assert yaml.safe_load((tmp_path / "rec/heldout/classes.yaml").read_text())["world"] == "park"
+    assert yaml.safe_load((tmp_path / "rec/heldout/classes.yaml").read_text())["world"] == "photo"
     done = subprocess.run([*cli, str(tmp_path / "rec2"), "--size", "48by36"], capture_output=True, text=True, timeout=60)
     assert done.returncode == 2 and "size '48by36': expected WIDTHxHEIGHT" in done.stderr
     done = subprocess.run([*cli, str(tmp_path / "rec2"), "--world", "jungle"], capture_output=True, text=True, timeout=60)
@@ -219,6 +220,43 @@ def test_park_writes_the_same_bytes_as_before_the_world_families(tmp_path):
 
 # --- the world families --------------------------------------------------------------
 
+NEW_WORLDS = ["photo"]
+
+
+@pytest.fixture(scope="module", params=NEW_WORLDS)
+def family_recording(request, tmp_path_factory):
+    """A short recording of each new family with enough held-out views to show every one of its classes."""
+    out = sim.simulate(tmp_path_factory.mktemp(request.param) / "rec", world=request.param, seed=1, duration=8.0,
+                       size=(96, 72), fps=1.0, heldout=8)
+    return request.param, out
+
+
+def test_each_family_shows_all_its_classes_in_the_heldout_views_labelled_as_the_class_table_says(family_recording):
+    world, out = family_recording
+    kind = FAMILIES[world]
+    table = yaml.safe_load((out / "heldout/classes.yaml").read_text())
+    assert table["world"] == world and sim.read_classes(out / "heldout") == table["classes"]
+    assert sorted(table["classes"]) == sorted(kind.classes)
+    for c, spec in table["classes"].items():
+        assert spec["name"] == sim.CLASS_NAMES[c] and spec["label"] == EXPECTED_LABEL[c]
+        assert spec["role"] == ("obstacle" if c in kind.obstacles else "sky" if c == sim.SKY else
+                                "low_traction" if EXPECTED_LABEL[c] == 0 else "ground")
+        assert spec.get("traction") == kind.traction.get(c)
+    seen, facing_low = set(), 0
+    for path in sorted((out / "heldout/classes").glob("*.png")):
+        classes = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        label = cv2.imread(str(out / "heldout/labels" / path.name), cv2.IMREAD_UNCHANGED)
+        np.testing.assert_array_equal(label, LABEL_OF[classes])
+        assert (label == 0).mean() >= 0.03 and (label == 255).mean() >= 0.15
+        seen |= set(np.unique(classes).tolist())
+        facing_low += np.isin(classes, kind.low_traction).mean() > 0.005
+    assert seen == set(kind.classes)  # every class of the family, and none of another
+    assert facing_low >= 4  # every other view faces the low-traction ground
+    rec = Recording(out)
+    for frame in rec.frames("front"):  # the drive's own frames: labels of this family's classes only
+        assert set(np.unique(rec.label_for("front", frame.t))) <= {0, 127, 255}
+
+
 @pytest.mark.parametrize("world", list(FAMILIES))
 def test_the_traction_of_each_ground_class_shows_in_the_drive_and_the_low_traction_ground_is_crossed_once(world):
     kind = FAMILIES[world]
@@ -238,7 +276,41 @@ def test_the_traction_of_each_ground_class_shows_in_the_drive_and_the_low_tracti
     assert max(kind.traction[c] for c in kind.low_traction) < 0.25 < 0.8 <= firm
 
 
+@pytest.mark.parametrize("world", NEW_WORLDS)
+def test_each_family_is_deterministic_per_seed(tmp_path, world):
+    def files(root):
+        return {p.relative_to(root): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+    kw = dict(world=world, duration=1.0, size=(48, 36), heldout=2)
+    a = files(sim.simulate(tmp_path / "a", seed=5, **kw))
+    assert a == files(sim.simulate(tmp_path / "b", seed=5, **kw)) and len(a) > 25
+    c = files(sim.simulate(tmp_path / "c", seed=6, **kw))
+    assert c[Path("heldout/images/0000.png")] != a[Path("heldout/images/0000.png")]
+    assert not np.allclose(sim.make_world(5, 30.0, world).route, sim.make_world(6, 30.0, world).route)
+
+
+def test_the_photo_world_is_textured_only_by_tiles_cut_from_the_shipped_photographs():
+    tiles = sim.photo_textures(ASSETS)
+    for name, tile in tiles.items():  # the package data is what the photographs give
+        shipped = cv2.cvtColor(cv2.imread(str(sim.TEXTURES / f"{name}.png")), cv2.COLOR_BGR2RGB)
+        np.testing.assert_array_equal(shipped, tile)
+        assert tile.shape == (256, 256, 3)
+        _, _, _, width, height = sim.PHOTO_CROPS[name]
+        for axis, extent in ((0, height), (1, width)):  # it wraps: the last row (column) leads on to the first as
+            texels = np.moveaxis(tile.astype(float), axis, 0)  # the photograph's neighbouring pixels do (raw: >= 1.8 x)
+            step = math.ceil(256 / extent)  # tile texels per photograph pixel, where the crop was enlarged
+            assert np.abs(texels[0] - texels[-1]).mean() < 1.5 * np.abs(texels[step:] - texels[:-step]).mean()
+    assert (sim.TEXTURES / "SOURCE.md").is_file() and (sim.TEXTURES / "LICENSE").is_file()
+    materials = sim.materials("photo")
+    level0 = {c: m.atlas[1:257, 1:257] for c, m in materials.items()}
+    for c, name in ((sim.IVY, "ivy"), (sim.PATH, "path"), (sim.TRUNK, "bark"), (sim.BRUSHWOOD, "brushwood")):
+        np.testing.assert_array_equal(level0[c], tiles[name])
+    path = tiles["path"].astype(float)
+    assert level0[sim.MUD].mean() < 0.7 * path.mean()  # mud: the path, darker and blurred
+    assert np.abs(np.diff(level0[sim.MUD], axis=1)).mean() < 0.2 * np.abs(np.diff(path, axis=1)).mean()
+
+
 def test_an_unknown_world_is_refused_by_name(tmp_path):
-    with pytest.raises(InputError, match=r"world = 'jungle' \(--world\): no such world family; expected one of park"):
+    with pytest.raises(InputError, match=r"world = 'jungle' \(--world\): no such world family; expected one of park, photo"):
         sim.simulate(tmp_path / "rec", world="jungle")
     assert not (tmp_path / "rec").exists()

@@ -9,8 +9,9 @@ demonstration along a curved route that crosses every traversable ground class a
 a low-traction patch; the measured velocity is the command times the traction under the
 robot plus noise, and the pose integrates it.
 
-A world belongs to a family (`worlds.FAMILIES`) with its own layout, textures, traction
-and light; `park` (scikit-image's photographs, tinted) is the original one.
+The world families (`worlds.FAMILIES`) differ in layout, textures, traction and light:
+`park` (the original: scikit-image's photographs, tinted) and `photo` (tiles cut from
+the shipped real photographs only).
 
 `simulate(out, world=..., seed=...)` writes a recording with a label image per frame and
 a held-out folder of labelled views from poses off the demonstration. Same seed, same bytes.
@@ -35,7 +36,7 @@ from .errors import InputError
 from .geometry import Pose
 from .recording import LABEL_IGNORE, LABEL_TRAVERSABLE, LABEL_UNTRAVERSABLE, RecordingWriter, RobotInfo
 from .types import CameraInfo, RobotState
-from .worlds import BUSH, CLASS_LABELS, CLASS_NAMES, GRASS, MUD, PATH, SKY, TALL_GRASS, TRUNK, WALL, family
+from .worlds import BRUSHWOOD, BUSH, CLASS_LABELS, CLASS_NAMES, GRASS, IVY, MUD, PATH, SKY, TALL_GRASS, TRUNK, WALL, family
 
 LABELS = np.array([CLASS_LABELS[c] for c in range(len(CLASS_NAMES))], np.uint8)  # label image value per class id
 assert (LABELS[GRASS], LABELS[MUD], LABELS[SKY]) == (LABEL_TRAVERSABLE, LABEL_UNTRAVERSABLE, LABEL_IGNORE)
@@ -52,6 +53,7 @@ HORIZON, ZENITH, CLOUD = np.array([196.0, 208, 220]), np.array([92.0, 138, 204])
 HAZE = 120.0  # metres at which 63 % of a colour is haze
 VIEW_DISTANCE = 250.0  # metres: obstacles farther away are lost in haze (87 %) and under a pixel wide
 ROBOT = RobotInfo(footprint_width=0.4, footprint_length=0.8, base_height=0.0)
+TEXTURES = Path(__file__).parent / "textures"  # the photo family's tiles, cut by `photo_textures`
 
 
 @dataclass(frozen=True, eq=False)
@@ -178,7 +180,33 @@ def _park(seed: int, length: float) -> World:
                  base=GRASS, layers=((1, TALL_GRASS), (0, PATH), (2, MUD)), family="park")
 
 
-_LAYOUTS = {"park": _park}
+def _photo(seed: int, length: float) -> World:
+    """A winding forest-floor path through ground ivy that ends halfway, the drive going on over the ivy; mud across
+    the path; brushwood piles and trunks."""
+    rng = np.random.default_rng([seed, 1])
+    route, reach, tree, origin, shape, dist, s = _layout(rng, length, (0.15, 0.35), (12.0, 30.0))
+    s_mud, s_end = (f * length * rng.uniform(0.9, 1.1) for f in (0.3, 0.6))
+    ends = np.clip((s - s_end) / 2.0, 0.0, 1.0)  # the path narrows to nothing over 2 m
+    path = 0.7 - 2.0 * ends - dist + 0.12 * _noise(rng, shape, 0.3)
+    patches = [_beside(route, s_mud, 0.0, 0.55, 1.3)] + _side_patches(rng, route, reach, s_mud, 0.7, (3.0, 9.0))
+    mud = _patches(shape, origin, patches) + 0.15 * _noise(rng, shape, 0.25)
+    shade = 0.6 * _noise(rng, shape, 2.0) + 0.4 * _noise(rng, shape, 0.4)
+    room = _Room(tree)
+    trunks = [(x, y, r, rng.uniform(9.0, 18.0), rng.uniform(0.85, 1.15))
+              for x, y, r in room.scatter(rng, route, reach, int(0.35 * reach), (2.0, 14.0), (0.12, 0.35), 1.6)]
+    piles = []
+    for x, y, r in room.scatter(rng, route, reach, int(0.45 * reach), (2.0, 10.0), (0.7, 1.6), 1.4):
+        rz = r * rng.uniform(0.45, 0.75)
+        piles.append((x, y, -0.2 * rz, r, rz, rng.uniform(0.85, 1.15)))
+    light = Light(horizon=np.array([238.0, 242, 238]), zenith=np.array([236.0, 243, 245]), clouds=False,
+                  fog=np.array([226.0, 232, 230]))  # the photographs' overexposed sky
+    return World(origin=origin, fields=np.stack([path, mud, shade], -1).astype(np.float32), route=route,
+                 mud=np.array([p[:2] for p in patches]),
+                 obstacles=(Obstacles(TRUNK, "pillar", _array(trunks, 5)), Obstacles(BRUSHWOOD, "ellipsoid", _array(piles, 6))),
+                 base=IVY, layers=((0, PATH), (1, MUD)), family="photo", light=light)
+
+
+_LAYOUTS = {"park": _park, "photo": _photo}
 
 
 def _layout(rng, length: float, amp, wavelength):
@@ -236,6 +264,21 @@ def _mud_on_route(route, s: float) -> tuple:
     return _beside(route, s, 0.0, 0.6, 1.4)  # ~1.2 m long across the whole trail
 
 
+def _side_patches(rng, route, reach: float, s_crossing: float, inner: float, out: tuple[float, float]) -> list:
+    """Low-traction ellipses beside the route (inner edge `inner` m from its centre line, off the footprint)
+    away from the crossing, and out at `out` metres."""
+    patches = []
+    for _ in range(rng.integers(3, 6)):
+        s_side, b = rng.uniform(3.0, reach), rng.uniform(0.5, 1.0)
+        if abs(s_side - s_crossing) > 4.0:
+            patches.append(_beside(route, s_side, rng.choice([-1, 1]) * (inner + b), rng.uniform(0.6, 1.3), b))
+    for _ in range(rng.integers(2, 5)):
+        size = rng.uniform(0.8, 2.0)
+        patches.append(_beside(route, rng.uniform(0, reach), rng.choice([-1, 1]) * rng.uniform(*out), size,
+                               size * rng.uniform(0.5, 1.0)))
+    return patches
+
+
 def _patches(shape, origin, patches) -> np.ndarray:
     """1 - elliptic distance to the nearest patch centre (x, y, a, b, yaw), each over its own window of cells; -1 far out."""
     field = np.full(shape, -1.0, np.float32)
@@ -249,6 +292,43 @@ def _patches(shape, origin, patches) -> np.ndarray:
         along, across = dx * math.cos(yaw) + dy * math.sin(yaw), -dx * math.sin(yaw) + dy * math.cos(yaw)
         field[rows, cols] = np.maximum(field[rows, cols], 1.0 - np.hypot(along / a, across / b))
     return field
+
+
+def _spot(rng, route, reach: float, offset: tuple[float, float]) -> tuple[float, float, float]:
+    """A random point `offset` metres (a range) to either side of the route."""
+    s = rng.uniform(0.0, reach)
+    return _at(route, s, rng.choice([-1, 1]) * rng.uniform(*offset))
+
+
+class _Room:
+    """The ground obstacles have taken so far (circles): a new one keeps clear of the route and 0.5 m from them."""
+
+    def __init__(self, tree: cKDTree):
+        self.tree, self.taken = tree, np.zeros((0, 3))
+
+    def take(self, points: np.ndarray, r: float, clearance: float) -> bool:
+        """Take circles of radius r at `points` (k x 2) if all keep `clearance` + r from the route."""
+        points = np.atleast_2d(points)
+        if self.tree.query(points)[0].min() < clearance + r:
+            return False
+        gap = np.hypot(*(points[:, None, :] - self.taken[None, :, :2]).transpose(2, 0, 1)) - self.taken[:, 2] - r
+        if gap.size and gap.min() <= 0.5:
+            return False
+        self.taken = np.concatenate([self.taken, np.c_[points, np.full(len(points), r)]])
+        return True
+
+    def scatter(self, rng, route, reach: float, tries: int, offset, radius, clearance: float) -> list:
+        """Up to `tries` circles (x, y, r), r in the range `radius`, `offset` metres beside the route."""
+        placed = []
+        for _ in range(tries):
+            (x, y, _), r = _spot(rng, route, reach, offset), rng.uniform(*radius)
+            if self.take(np.array([x, y]), r, clearance):
+                placed.append((x, y, r))
+        return placed
+
+
+def _array(rows: list, columns: int) -> np.ndarray:
+    return np.array(rows, float).reshape(-1, columns)
 
 
 def _place_obstacles(rng, route, tree, reach: float):
@@ -290,6 +370,54 @@ def _place_obstacles(rng, route, tree, reach: float):
 
 # --- textures ------------------------------------------------------------------------
 
+# The photo family's tiles: photograph (tests/data/wvn_assets), x, y, width, height of the crop, in pixels
+PHOTO_CROPS = {
+    "ivy": ("forest_grass.png", 760, 700, 480, 320),  # ground ivy, foreshortened: the crop is wider than tall
+    "path": ("forest_clean.png", 620, 800, 380, 240),  # the bare forest floor between the stumps
+    "brushwood": ("forest_clean.png", 40, 530, 220, 220),  # the pile of branches on the left
+    "bark": ("forest_clean.png", 600, 120, 36, 540),  # the middle of the pine trunk in the centre
+}
+TILE = 256  # texels per side of a cut tile
+
+
+def photo_textures(folder: str | Path) -> dict[str, np.ndarray]:
+    """The photo family's tiles cut from the real photographs in `folder`: TILE x TILE RGB uint8, seamless.
+
+    Each crop's large-scale lighting is divided out (its brightness blurred over a quarter
+    of the crop), so that a tile repeats without a bright and a dark side. The package
+    ships their output in TEXTURES (`write_photo_textures`); nothing reads tests/ at run time.
+    """
+    tiles = {}
+    for name, (file, x, y, w, h) in PHOTO_CROPS.items():
+        image = cv2.imread(str(Path(folder) / file), cv2.IMREAD_COLOR)
+        if image is None:
+            raise InputError(f"{Path(folder) / file}: missing or not an image; expected the photograph of "
+                             "tests/data/wvn_assets")
+        crop = cv2.cvtColor(image, cv2.COLOR_BGR2RGB)[y:y + h, x:x + w].astype(np.float64)
+        brightness = crop.mean(2)
+        crop *= (brightness.mean() / gaussian_filter(brightness, min(w, h) / 4, mode="reflect"))[..., None]
+        tile = cv2.resize(crop, (TILE, TILE), interpolation=cv2.INTER_AREA)
+        mean = tile.mean((0, 1))
+        tile = np.stack([_seamless(tile[..., k]) for k in range(3)], -1) + mean
+        tiles[name] = np.clip(np.round(tile), 0, 255).astype(np.uint8)
+    return tiles
+
+
+def write_photo_textures(folder: str | Path, out: str | Path = TEXTURES) -> None:
+    """Cut the tiles from the photographs in `folder` and write them to `out` as NAME.png."""
+    for name, tile in photo_textures(folder).items():
+        cv2.imwrite(str(Path(out) / f"{name}.png"), cv2.cvtColor(tile, cv2.COLOR_RGB2BGR))
+
+
+@functools.cache
+def _tile(name: str) -> np.ndarray:
+    """A shipped photo tile as float32 RGB."""
+    image = cv2.imread(str(TEXTURES / f"{name}.png"), cv2.IMREAD_COLOR)
+    if image is None:
+        raise InputError(f"{TEXTURES / name}.png: missing; the package is incomplete, reinstall it")
+    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB).astype(np.float32)
+
+
 @functools.cache
 def materials(world: str = "park") -> dict[int, Material]:
     """One material per class of family `world` but sky."""
@@ -316,7 +444,20 @@ def _park_materials() -> dict[int, Material]:
     }
 
 
-_MATERIALS = {"park": _park_materials}
+def _photo_materials() -> dict[int, Material]:
+    """The real photographs' tiles only; mud is the path, darker and blurred."""
+    path = _tile("path")
+    mud = 0.55 * gaussian_filter(path, (6.0, 6.0, 0.0), mode="wrap")
+    return {
+        IVY: _material(_tile("ivy"), 1.2),
+        PATH: _material(path, 1.1),
+        MUD: _material(mud.astype(np.float32), 1.1),
+        TRUNK: _material(_tile("bark"), 0.4, 4.0),
+        BRUSHWOOD: _material(_tile("brushwood"), 1.2),
+    }
+
+
+_MATERIALS = {"park": _park_materials, "photo": _photo_materials}
 
 
 def _seamless(tex: np.ndarray) -> np.ndarray:

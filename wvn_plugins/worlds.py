@@ -15,10 +15,11 @@ from .errors import InputError
 
 TRAVERSABLE, UNTRAVERSABLE, IGNORE = 255, 0, 127  # SPEC section 5 label values
 
-CLASS_NAMES = ("grass", "tall_grass", "path", "mud", "trunk", "bush", "wall", "sky")
-GRASS, TALL_GRASS, PATH, MUD, TRUNK, BUSH, WALL, SKY = range(len(CLASS_NAMES))
+CLASS_NAMES = ("grass", "tall_grass", "path", "mud", "trunk", "bush", "wall", "sky", "ivy", "brushwood")
+GRASS, TALL_GRASS, PATH, MUD, TRUNK, BUSH, WALL, SKY, IVY, BRUSHWOOD = range(len(CLASS_NAMES))
 CLASS_LABELS = {GRASS: TRAVERSABLE, TALL_GRASS: TRAVERSABLE, PATH: TRAVERSABLE, MUD: UNTRAVERSABLE,
-                TRUNK: UNTRAVERSABLE, BUSH: UNTRAVERSABLE, WALL: UNTRAVERSABLE, SKY: IGNORE}
+                TRUNK: UNTRAVERSABLE, BUSH: UNTRAVERSABLE, WALL: UNTRAVERSABLE, SKY: IGNORE,
+                IVY: TRAVERSABLE, BRUSHWOOD: UNTRAVERSABLE}
 
 # what a class is in a world, as heldout/classes.yaml writes it
 GROUND, LOW_TRACTION, OBSTACLE, SKY_ROLE = "ground", "low_traction", "obstacle", "sky"
@@ -62,6 +63,8 @@ class Family:
 FAMILIES = {f.name: f for f in (
     Family("park", "the original: a gravel trail through grass and tall grass, mud, trunks, bushes, a wall",
            {GRASS: 1.0, TALL_GRASS: 0.9, PATH: 1.0, MUD: 0.15}, (TRUNK, BUSH, WALL)),
+    Family("photo", "tiles cut from real photographs only: a forest-floor path in ground ivy, mud, brushwood, trunks",
+           {IVY: 0.92, PATH: 1.0, MUD: 0.2}, (TRUNK, BRUSHWOOD)),
 )}
 
 
