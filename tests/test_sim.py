@@ -21,7 +21,8 @@ from wvn_plugins.worlds import FAMILIES
 
 # SPEC section 5 label values per class, written out here rather than taken from sim.LABELS
 EXPECTED_LABEL = {sim.GRASS: 255, sim.TALL_GRASS: 255, sim.PATH: 255, sim.MUD: 0, sim.TRUNK: 0, sim.BUSH: 0,
-                  sim.WALL: 0, sim.SKY: 127, sim.IVY: 255, sim.BRUSHWOOD: 0}
+                  sim.WALL: 0, sim.SKY: 127, sim.IVY: 255, sim.BRUSHWOOD: 0, sim.LEAF_LITTER: 255, sim.FOREST_FLOOR: 255,
+                  sim.BOG: 0, sim.LOG: 0, sim.ROOT: 0}
 LABEL_OF = np.array([EXPECTED_LABEL[c] for c in range(len(sim.CLASS_NAMES))], np.uint8)
 ASSETS = Path(__file__).parent / "data/wvn_assets"
 
@@ -220,7 +221,7 @@ def test_park_writes_the_same_bytes_as_before_the_world_families(tmp_path):
 
 # --- the world families --------------------------------------------------------------
 
-NEW_WORLDS = ["photo"]
+NEW_WORLDS = ["photo", "forest"]
 
 
 @pytest.fixture(scope="module", params=NEW_WORLDS)
@@ -308,6 +309,35 @@ def test_the_photo_world_is_textured_only_by_tiles_cut_from_the_shipped_photogra
     path = tiles["path"].astype(float)
     assert level0[sim.MUD].mean() < 0.7 * path.mean()  # mud: the path, darker and blurred
     assert np.abs(np.diff(level0[sim.MUD], axis=1)).mean() < 0.2 * np.abs(np.diff(path, axis=1)).mean()
+
+
+def test_forest_sun_flecks_are_hard_edged_and_lie_on_the_world_not_on_the_camera():
+    world = sim.make_world(2, 30.0, "forest")
+    world = dataclasses.replace(world, light=dataclasses.replace(world.light, haze=1e9))  # no haze between
+    no_canopy = dataclasses.replace(world, light=dataclasses.replace(world.light, sunlit=None, ambient=sim.AMBIENT,
+                                                                     direct=sim.DIFFUSE))
+    camera = sim.front_camera(160, 120)
+    x, y, heading = world.route[200]
+    ahead = np.c_[np.array([x, y]) + np.linspace(2.0, 4.0, 41)[:, None] * [math.cos(heading), math.sin(heading)], np.zeros(41)]
+    light = world.light.relight(ahead, np.full(41, sim.SUN[2]))
+    assert light.max() > 1.0 and light.min() < 0.5
+    sun, shade = (np.flatnonzero(np.convolve(light == v, np.ones(7), "same") == 7)[0] for v in (light.max(), light.min()))
+    for point, expected in ((ahead[sun], light.max()), (ahead[shade], light.min())):  # 15 cm inside a fleck, a shadow
+        for back, turn in ((0.0, 0.0), (1.5, 0.3)):  # two cameras, the second farther back and turned
+            T = sim.base_pose(x - back * math.cos(heading), y - back * math.sin(heading), heading + turn) @ camera.T_base_camera
+            row, col = project(camera, T, point)
+            lit, plain = (float(sim.render(w, camera, T)[0][row, col, 2]) for w in (world, no_canopy))  # blue: unclipped
+            assert lit / plain == pytest.approx(expected, rel=0.05)
+    # along a ground line, light is shade or sun, the steps between them under 15 cm wide (a real penumbra of leaves
+    # 20 m up: 0.5 degrees of sun x 20 m = 17 cm)
+    line = np.c_[x + np.arange(0, 30, 0.01), np.full(3000, y), np.zeros(3000)]
+    light = world.light.relight(line, np.full(3000, sim.SUN[2]))
+    shade, sun = light.min(), light.max()
+    assert sun > 3 * shade
+    between = (light > shade + 0.1 * (sun - shade)) & (light < sun - 0.1 * (sun - shade))
+    assert 0.1 < (light > (shade + sun) / 2).mean() < 0.6 and between.mean() < 0.1
+    runs = np.diff(np.flatnonzero(np.diff(np.r_[0, between.astype(int), 0]) != 0))[::2]
+    assert runs.max() <= 15
 
 
 def test_an_unknown_world_is_refused_by_name(tmp_path):

@@ -3,15 +3,15 @@
 A world is a ground plane whose terrain comes from smooth fields on a 10 cm grid (read
 bilinearly, so class edges stay smooth at any distance), textured with tileable images
 in world coordinates, mip-mapped so that far terrain keeps its mean colour without
-aliasing. Obstacles (upright cylinders, ellipsoids, boxes) are ray-cast per pixel with
-a depth test, sky above the horizon. An operator drives a pure-pursuit
+aliasing. Obstacles (upright and lying cylinders, ellipsoids, boxes) are ray-cast per
+pixel with a depth test, sky above the horizon. An operator drives a pure-pursuit
 demonstration along a curved route that crosses every traversable ground class and once
 a low-traction patch; the measured velocity is the command times the traction under the
 robot plus noise, and the pose integrates it.
 
 The world families (`worlds.FAMILIES`) differ in layout, textures, traction and light:
-`park` (the original: scikit-image's photographs, tinted) and `photo` (tiles cut from
-the shipped real photographs only).
+`park` (the original: scikit-image's photographs, tinted), `photo` (tiles cut from the
+shipped real photographs only) and `forest` (hard-edged sun flecks through a canopy).
 
 `simulate(out, world=..., seed=...)` writes a recording with a label image per frame and
 a held-out folder of labelled views from poses off the demonstration. Same seed, same bytes.
@@ -36,7 +36,8 @@ from .errors import InputError
 from .geometry import Pose
 from .recording import LABEL_IGNORE, LABEL_TRAVERSABLE, LABEL_UNTRAVERSABLE, RecordingWriter, RobotInfo
 from .types import CameraInfo, RobotState
-from .worlds import BRUSHWOOD, BUSH, CLASS_LABELS, CLASS_NAMES, GRASS, IVY, MUD, PATH, SKY, TALL_GRASS, TRUNK, WALL, family
+from .worlds import (BOG, BRUSHWOOD, BUSH, CLASS_LABELS, CLASS_NAMES, FOREST_FLOOR, GRASS, IVY, LEAF_LITTER, LOG, MUD, PATH,
+                     ROOT, SKY, TALL_GRASS, TRUNK, WALL, family)
 
 LABELS = np.array([CLASS_LABELS[c] for c in range(len(CLASS_NAMES))], np.uint8)  # label image value per class id
 assert (LABELS[GRASS], LABELS[MUD], LABELS[SKY]) == (LABEL_TRAVERSABLE, LABEL_UNTRAVERSABLE, LABEL_IGNORE)
@@ -71,7 +72,8 @@ class Obstacles:
     """Obstacles of one class and one shape, a row each, its brightness factor (tint) last.
 
     Columns per shape: "pillar" (upright cylinder) x, y, radius, height; "ellipsoid" x, y,
-    z, radius xy, radius z; "box" x, y, yaw, length, thickness, height.
+    z, radius xy, radius z; "box" x, y, yaw, length, thickness, height; "log" (a cylinder
+    lying along yaw) x, y, z, yaw, length, radius.
     """
 
     cls: int
@@ -82,13 +84,39 @@ class Obstacles:
 
 @dataclass(frozen=True, eq=False)
 class Light:
-    """A world's sky and haze; the defaults are park's."""
+    """A world's sky, haze and sunlight; the defaults are park's (a fixed sun, nothing casts shadows).
+
+    `sunlit` is a tileable map (1 sunlit .. 0 in shadow) of a layer `height` metres up, a
+    canopy, `period` metres a tile; a surface point looks at it along the sun, so its
+    shadows lie on the ground and on obstacles alike.
+    """
 
     horizon: np.ndarray = field(default_factory=lambda: HORIZON)  # sky colour at the horizon
     zenith: np.ndarray = field(default_factory=lambda: ZENITH)
     clouds: bool = True  # in the sky
     haze: float = HAZE  # metres at which 63 % of a colour is haze
     fog: np.ndarray = field(default_factory=lambda: HORIZON)  # the haze's colour
+    ambient: float = AMBIENT  # sky light; `direct`: sunlight, both relative to park's shading
+    direct: float = DIFFUSE
+    sunlit: np.ndarray | None = None
+    height: float = 0.0
+    period: float = 1.0
+
+    @property
+    def varies(self) -> bool:
+        """Whether it changes park's shading at all."""
+        return self.sunlit is not None or (self.ambient, self.direct) != (AMBIENT, DIFFUSE)
+
+    def relight(self, points: np.ndarray, cosine: np.ndarray) -> np.ndarray:
+        """Factor on park's shading of surface points (N x 3) whose normals make `cosine` with the sun."""
+        sun = 1.0
+        if self.sunlit is not None:
+            reach = (self.height - points[:, 2]) / SUN[2]  # along the sun, up to the layer
+            n = self.sunlit.shape[0]
+            x = (points[:, 0] + reach * SUN[0]) / self.period
+            y = (points[:, 1] + reach * SUN[1]) / self.period
+            sun = _remap(self.sunlit, np.mod(x, 1.0) * n - 0.5, np.mod(y, 1.0) * n - 0.5, cv2.BORDER_WRAP)
+        return (self.ambient + self.direct * sun * cosine) / (AMBIENT + DIFFUSE * cosine)
 
 
 @dataclass(frozen=True, eq=False)
@@ -206,7 +234,53 @@ def _photo(seed: int, length: float) -> World:
                  base=IVY, layers=((0, PATH), (1, MUD)), family="photo", light=light)
 
 
-_LAYOUTS = {"park": _park, "photo": _photo}
+def _forest(seed: int, length: float) -> World:
+    """A leaf-litter trail over the forest floor, lost for one stretch, with a bog across it; dense trunks with roots,
+    fallen logs; sun flecks through a canopy."""
+    rng = np.random.default_rng([seed, 2])
+    route, reach, tree, origin, shape, dist, s = _layout(rng, length, (0.1, 0.3), (12.0, 35.0))
+    s_bog, s_lost = (f * length * rng.uniform(0.9, 1.1) for f in (0.38, 0.66))
+    lost = _window(s, s_lost, float(np.clip(0.05 * length, 1.0, 3.0)))  # the drive crosses the forest floor here
+    trail = 0.6 - 1.4 * lost - dist + 0.18 * _noise(rng, shape, 0.4)
+    patches = [_beside(route, s_bog, 0.0, 0.5, 1.6)] + _side_patches(rng, route, reach, s_bog, 0.6, (3.0, 10.0))
+    bog = _patches(shape, origin, patches) + 0.2 * _noise(rng, shape, 0.3)
+    shade = 0.6 * _noise(rng, shape, 1.0) + 0.4 * _noise(rng, shape, 0.2)
+
+    room = _Room(tree)
+    trunks = [(x, y, r, rng.uniform(16.0, 28.0), rng.uniform(0.75, 1.15))
+              for x, y, r in room.scatter(rng, route, reach, int(1.6 * reach), (1.8, 24.0), (0.12, 0.45), 1.6)]
+    logs = []
+    for _ in range(int(0.4 * reach)):
+        x, y, _ = _spot(rng, route, reach, (2.0, 12.0))
+        r, long, yaw = rng.uniform(0.12, 0.3), rng.uniform(2.0, 6.0), rng.uniform(-np.pi, np.pi)
+        axis = np.linspace(-long / 2, long / 2, 9)[:, None] * (math.cos(yaw), math.sin(yaw))
+        if room.take(np.array([x, y]) + axis, r, 1.3):
+            logs.append((x, y, 0.85 * r, yaw, long, r, rng.uniform(0.8, 1.1)))
+    roots = []
+    for x, y, r, _, _ in trunks:  # two to four roots wind from a trunk's foot, clear of the route
+        if tree.query([x, y])[0] > 7.0:
+            continue
+        for heading in rng.uniform(0, 2 * np.pi) + np.arange(rng.integers(2, 5)) * 2 * np.pi / 4:
+            start, width = np.array([x, y]) + 0.8 * r * np.array([math.cos(heading), math.sin(heading)]), min(0.08, 0.3 * r)
+            for _ in range(4):
+                heading += rng.normal(0.0, 0.5)
+                long = rng.uniform(0.25, 0.5)
+                end = start + long * np.array([math.cos(heading), math.sin(heading)])
+                if tree.query(end)[0] < 0.9 + width:
+                    break
+                # a segment reaches a radius into the next, so that no flat end shows at a bend
+                roots.append((*(start + end) / 2, 0.3 * width, heading, long + width, width, rng.uniform(0.8, 1.1)))
+                start = end
+    canopy = Light(horizon=np.array([214.0, 226, 214]), zenith=np.array([236.0, 240, 234]), clouds=False, haze=45.0,
+                   fog=np.array([58.0, 70, 54]), ambient=0.35, direct=1.0, sunlit=_canopy(rng), height=20.0, period=24.0)
+    return World(origin=origin, fields=np.stack([trail, bog, shade], -1).astype(np.float32), route=route,
+                 mud=np.array([p[:2] for p in patches]),
+                 obstacles=(Obstacles(TRUNK, "pillar", _array(trunks, 5)), Obstacles(LOG, "log", _array(logs, 7)),
+                            Obstacles(ROOT, "log", _array(roots, 7), visible=15.0)),
+                 base=FOREST_FLOOR, layers=((0, LEAF_LITTER), (1, BOG)), family="forest", light=canopy)
+
+
+_LAYOUTS = {"park": _park, "photo": _photo, "forest": _forest}
 
 
 def _layout(rng, length: float, amp, wavelength):
@@ -368,6 +442,14 @@ def _place_obstacles(rng, route, tree, reach: float):
     return (np.array(trunks).reshape(-1, 5), np.array(bushes).reshape(-1, 6), np.array(walls).reshape(-1, 7))
 
 
+def _canopy(rng) -> np.ndarray:
+    """Gaps in a canopy, a tileable 512 x 512 map: 1 where the sun comes through, 0 in shade; edges a texel wide."""
+    n = 512
+    gaps = _normalised(sum(w * _normalised(gaussian_filter(rng.standard_normal((n, n)), sigma, mode="wrap"))
+                           for w, sigma in ((1.0, 5.0), (0.7, 16.0))))
+    return np.clip((gaps - 0.45) / 0.08 + 0.5, 0.0, 1.0).astype(np.float32)  # about a third of the floor sunlit
+
+
 # --- textures ------------------------------------------------------------------------
 
 # The photo family's tiles: photograph (tests/data/wvn_assets), x, y, width, height of the crop, in pixels
@@ -457,7 +539,69 @@ def _photo_materials() -> dict[int, Material]:
     }
 
 
-_MATERIALS = {"park": _park_materials, "photo": _photo_materials}
+def _forest_materials() -> dict[int, Material]:
+    """Leaves and needles drawn one by one; bark from the photograph's pine."""
+    rng = np.random.default_rng(23)
+    litter = _leaves(rng, (74, 52, 36), 2600, (4.0, 10.0),
+                     [(156, 96, 50), (182, 124, 62), (124, 74, 42), (196, 156, 84), (104, 70, 44)])
+    moss = _colour(_normalised(gaussian_filter(rng.standard_normal((TILE, TILE)), 1.5, mode="wrap")), (84, 96, 52), 1.6)
+    floor = _strokes(rng, moss, 2400, (5.0, 12.0), np.pi, [(168, 124, 76), (136, 100, 62), (196, 156, 100)])
+    murk = _normalised(gaussian_filter(rng.standard_normal((TILE, TILE)), 6.0, mode="wrap"))
+    water = np.clip((murk - 0.6) / 0.3, 0.0, 1.0)[..., None]
+    tufts = np.clip((_normalised(gaussian_filter(rng.standard_normal((TILE, TILE)), 3.0, mode="wrap")) - 1.0) / 0.4, 0, 1)[..., None]
+    bog = (_colour(murk, (46, 40, 30), 0.5) * (1 - water) + water * np.float32([92, 100, 106])) * (1 - tufts) \
+        + tufts * np.float32([64, 86, 40])
+    bark = _tile("bark")
+    return {
+        LEAF_LITTER: _material(litter, 0.8),
+        FOREST_FLOOR: _material(floor, 0.9),
+        BOG: _material(bog.astype(np.float32), 1.4),
+        TRUNK: _material(bark * np.float32([0.86, 0.78, 0.68]), 0.5, 4.0),  # the pine's bluish grey, browned
+        LOG: _material(bark * np.float32([1.0, 1.05, 0.78]), 0.6, 3.0),  # greyer, mossy
+        ROOT: _material(bark * np.float32([0.95, 0.8, 0.62]), 0.2, 1.0),
+    }
+
+
+_MATERIALS = {"park": _park_materials, "photo": _photo_materials, "forest": _forest_materials}
+
+
+def _wrapped(n: int, x: float, y: float, reach: float):
+    """Offsets at which a mark of `reach` pixels at (x, y) must be drawn again so that the tile wraps."""
+    xs = [0] + [d for d, edge in ((n, x < reach), (-n, x > n - reach)) if edge]
+    ys = [0] + [d for d, edge in ((n, y < reach), (-n, y > n - reach)) if edge]
+    return [(dx, dy) for dx in xs for dy in ys]
+
+
+def _leaves(rng, base, count: int, size: tuple[float, float], palette) -> np.ndarray:
+    """A tileable TILE x TILE layer of `count` overlapping leaves (ellipses `size` pixels long) over colour `base`."""
+    canvas = np.full((TILE, TILE, 3), base, np.float32)
+    for _ in range(count):
+        x, y = rng.uniform(0, TILE, 2)
+        long = rng.uniform(*size)
+        axes = (int(16 * long), int(16 * long * rng.uniform(0.35, 0.6)))
+        angle = rng.uniform(0, 180)
+        colour = np.asarray(palette[rng.integers(len(palette))], float) * rng.uniform(0.75, 1.2)
+        for dx, dy in _wrapped(TILE, x, y, long):
+            centre = (int(16 * (x + dx)), int(16 * (y + dy)))
+            cv2.ellipse(canvas, centre, axes, angle, 0, 360, colour.tolist(), -1, cv2.LINE_AA, 4)
+            cv2.ellipse(canvas, centre, axes, angle, 0, 360, (0.55 * colour).tolist(), 1, cv2.LINE_AA, 4)
+    return canvas
+
+
+def _strokes(rng, canvas, count: int, length: tuple[float, float], spread: float, palette, upright=False) -> np.ndarray:
+    """`count` thin strokes (needles, blades) `length` pixels long drawn over a tileable canvas; their angle is
+    uniform within `spread` radians, around the tile's columns when `upright`."""
+    canvas = canvas.copy()
+    for _ in range(count):
+        x, y = rng.uniform(0, TILE, 2)
+        long = rng.uniform(*length)
+        angle = rng.uniform(-spread, spread) + (np.pi / 2 if upright else 0.0)
+        colour = (np.asarray(palette[rng.integers(len(palette))], float) * rng.uniform(0.7, 1.2)).tolist()
+        dx, dy = long * math.cos(angle), long * math.sin(angle)
+        for ox, oy in _wrapped(TILE, x, y, long):
+            p0, p1 = (int(16 * (x + ox)), int(16 * (y + oy))), (int(16 * (x + ox + dx)), int(16 * (y + oy + dy)))
+            cv2.line(canvas, p0, p1, colour, 1, cv2.LINE_AA, 4)
+    return canvas
 
 
 def _seamless(tex: np.ndarray) -> np.ndarray:
@@ -547,6 +691,7 @@ def render(world: World, camera: CameraInfo, T_world_camera: Pose, rng: np.rando
     cls = np.full(n, SKY, np.int8)
     tex_u, tex_v = np.zeros(n), np.zeros(n)
     shade, incidence = np.ones(n), np.ones(n)  # brightness; |cos| of the angle between ray and surface normal
+    cosine = np.full(n, SUN[2])  # of the angle between surface normal and sun, clipped at 0
 
     down = d[:, 2] < -1e-9
     t_ground = -o[2] / d[down, 2]
@@ -571,8 +716,12 @@ def render(world: World, camera: CameraInfo, T_world_camera: Pose, rng: np.rando
             sel, normal = idx[closer], normal[closer]
             depth[sel], cls[sel], tex_u[sel], tex_v[sel] = t_hit[closer], group.cls, tu[closer], tv[closer]
             incidence[sel] = np.abs((d[sel] * normal).sum(1))
-            lit = AMBIENT + DIFFUSE * np.maximum(_rotate(normal, SUN[None])[:, 0], 0.0)
+            cosine[sel] = np.maximum(_rotate(normal, SUN[None])[:, 0], 0.0)
+            lit = AMBIENT + DIFFUSE * cosine[sel]
             shade[sel] = obj[-1] * lit / (AMBIENT + DIFFUSE * SUN[2])
+    if light.varies:
+        solid = np.flatnonzero(cls != SKY)
+        shade[solid] *= light.relight(o + depth[solid, None] * d[solid], cosine[solid])
 
     footprint = depth / (math.sqrt(camera.K[0, 0] * camera.K[1, 1]) * np.sqrt(np.maximum(incidence, 0.05)))
     colour = np.zeros((n, 3), np.float32)
@@ -625,9 +774,13 @@ def _corners(shape: str, obj: np.ndarray) -> np.ndarray:
     elif shape == "ellipsoid":
         x, y, z, r, rz = obj[:5]
         lo, hi = (x - r, y - r, max(z - rz, 0.0)), (x + r, y + r, z + rz)
-    else:
-        x, y, yaw, length, thick, height = obj[:6]
-        z0, z1 = 0.0, height
+    else:  # an oriented box: a box's own, a log's around it
+        if shape == "box":
+            x, y, yaw, length, thick, height = obj[:6]
+            z0, z1 = 0.0, height
+        else:
+            x, y, z, yaw, length, r = obj[:6]
+            thick, z0, z1 = 2 * r, max(z - r, 0.0), z + r
         c, s = math.cos(yaw), math.sin(yaw)
         ends = [(x + a * c - b * s, y + a * s + b * c) for a in (-length / 2, length / 2) for b in (-thick / 2, thick / 2)]
         return np.array([(ex, ey, z) for ex, ey in ends for z in (z0, z1)])
@@ -640,7 +793,9 @@ def _bounds(shape: str, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return np.c_[rows[:, :2], rows[:, 3] / 2], np.hypot(rows[:, 2], rows[:, 3] / 2)
     if shape == "ellipsoid":
         return rows[:, :3], np.maximum(rows[:, 3], rows[:, 4])
-    return np.c_[rows[:, :2], rows[:, 5] / 2], np.sqrt((rows[:, 3] / 2) ** 2 + (rows[:, 4] / 2) ** 2 + (rows[:, 5] / 2) ** 2)
+    if shape == "box":
+        return np.c_[rows[:, :2], rows[:, 5] / 2], np.sqrt((rows[:, 3] / 2) ** 2 + (rows[:, 4] / 2) ** 2 + (rows[:, 5] / 2) ** 2)
+    return rows[:, :3], np.hypot(rows[:, 4] / 2, rows[:, 5])
 
 
 def _in_view(shape: str, rows: np.ndarray, T_camera_world: Pose, camera: CameraInfo, reach: float) -> np.ndarray:
@@ -725,7 +880,28 @@ def _hit_box(o, d, obj):
     return t, local_normal @ to_local, p[:, 0] + p[:, 1], p[:, 2] + height / 2
 
 
-_HIT = {"pillar": _hit_pillar, "ellipsoid": _hit_ellipsoid, "box": _hit_box}
+def _hit_log(o, d, obj):
+    """A lying cylinder with flat ends; texture u around it, v along it (as a pillar's bark)."""
+    x, y, z, yaw, length, r = obj[:6]
+    c, s = math.cos(yaw), math.sin(yaw)
+    to_local = np.array([[c, s, 0], [-s, c, 0], [0, 0, 1]])  # local x along the log
+    lo = to_local @ (o - (x, y, z))
+    ld = d @ to_local.T
+    side = _first_root(ld[:, 1] ** 2 + ld[:, 2] ** 2, 2 * (ld[:, 1] * lo[1] + ld[:, 2] * lo[2]), lo[1] ** 2 + lo[2] ** 2 - r * r)
+    side = np.where(np.abs(lo[0] + side * ld[:, 0]) <= length / 2, side, np.inf)
+    end = (np.where(ld[:, 0] > 0, -length / 2, length / 2) - lo[0]) / ld[:, 0]  # the end that faces the ray
+    p_end = lo + np.where(np.isfinite(end), end, 0.0)[:, None] * ld
+    end = np.where((end > 0) & (p_end[:, 1] ** 2 + p_end[:, 2] ** 2 <= r * r), end, np.inf)
+    on_end = end < side
+    t = np.where(on_end, end, side)
+    p = lo + np.where(np.isfinite(t), t, 0.0)[:, None] * ld
+    local_normal = np.where(on_end[:, None], np.c_[-np.sign(ld[:, 0]), np.zeros((len(ld), 2))],
+                            np.c_[np.zeros(len(ld)), p[:, 1:] / r])
+    u = np.where(on_end, p[:, 1], np.arctan2(p[:, 2], p[:, 1]) * r)
+    return t, local_normal @ to_local, u, np.where(on_end, p[:, 2], p[:, 0])
+
+
+_HIT = {"pillar": _hit_pillar, "ellipsoid": _hit_ellipsoid, "box": _hit_box, "log": _hit_log}
 
 
 # --- the robot -----------------------------------------------------------------------
@@ -853,7 +1029,7 @@ def parse_size(text: str) -> tuple[int, int]:
 
 def _footprints(world: World) -> np.ndarray:
     """x, y and ground radius of every obstacle, to keep held-out cameras off them."""
-    columns = {"pillar": ([0, 1, 2], 1.0), "ellipsoid": ([0, 1, 3], 1.0), "box": ([0, 1, 3], 0.5)}
+    columns = {"pillar": ([0, 1, 2], 1.0), "ellipsoid": ([0, 1, 3], 1.0), "box": ([0, 1, 3], 0.5), "log": ([0, 1, 4], 0.5)}
     return np.concatenate([np.zeros((0, 3))] + [g.rows[:, columns[g.shape][0]] * (1, 1, columns[g.shape][1])
                                                 for g in world.obstacles])
 

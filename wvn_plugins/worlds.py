@@ -15,11 +15,14 @@ from .errors import InputError
 
 TRAVERSABLE, UNTRAVERSABLE, IGNORE = 255, 0, 127  # SPEC section 5 label values
 
-CLASS_NAMES = ("grass", "tall_grass", "path", "mud", "trunk", "bush", "wall", "sky", "ivy", "brushwood")
-GRASS, TALL_GRASS, PATH, MUD, TRUNK, BUSH, WALL, SKY, IVY, BRUSHWOOD = range(len(CLASS_NAMES))
+CLASS_NAMES = ("grass", "tall_grass", "path", "mud", "trunk", "bush", "wall", "sky",
+               "ivy", "brushwood", "leaf_litter", "forest_floor", "bog", "log", "root")
+(GRASS, TALL_GRASS, PATH, MUD, TRUNK, BUSH, WALL, SKY,
+ IVY, BRUSHWOOD, LEAF_LITTER, FOREST_FLOOR, BOG, LOG, ROOT) = range(len(CLASS_NAMES))
 CLASS_LABELS = {GRASS: TRAVERSABLE, TALL_GRASS: TRAVERSABLE, PATH: TRAVERSABLE, MUD: UNTRAVERSABLE,
                 TRUNK: UNTRAVERSABLE, BUSH: UNTRAVERSABLE, WALL: UNTRAVERSABLE, SKY: IGNORE,
-                IVY: TRAVERSABLE, BRUSHWOOD: UNTRAVERSABLE}
+                IVY: TRAVERSABLE, BRUSHWOOD: UNTRAVERSABLE, LEAF_LITTER: TRAVERSABLE, FOREST_FLOOR: TRAVERSABLE,
+                BOG: UNTRAVERSABLE, LOG: UNTRAVERSABLE, ROOT: UNTRAVERSABLE}
 
 # what a class is in a world, as heldout/classes.yaml writes it
 GROUND, LOW_TRACTION, OBSTACLE, SKY_ROLE = "ground", "low_traction", "obstacle", "sky"
@@ -65,6 +68,8 @@ FAMILIES = {f.name: f for f in (
            {GRASS: 1.0, TALL_GRASS: 0.9, PATH: 1.0, MUD: 0.15}, (TRUNK, BUSH, WALL)),
     Family("photo", "tiles cut from real photographs only: a forest-floor path in ground ivy, mud, brushwood, trunks",
            {IVY: 0.92, PATH: 1.0, MUD: 0.2}, (TRUNK, BRUSHWOOD)),
+    Family("forest", "a leaf-litter trail in hard sun flecks and shade, a bog, trunks, fallen logs, roots",
+           {LEAF_LITTER: 1.0, FOREST_FLOOR: 0.85, BOG: 0.1}, (TRUNK, LOG, ROOT)),
 )}
 
 
