@@ -221,7 +221,7 @@ def test_park_writes_the_same_bytes_as_before_the_world_families(tmp_path):
 
 # --- the world families --------------------------------------------------------------
 
-NEW_WORLDS = ["photo", "forest"]
+NEW_WORLDS = ["photo", "forest", "meadow"]
 
 
 @pytest.fixture(scope="module", params=NEW_WORLDS)
@@ -319,7 +319,7 @@ def test_forest_sun_flecks_are_hard_edged_and_lie_on_the_world_not_on_the_camera
     camera = sim.front_camera(160, 120)
     x, y, heading = world.route[200]
     ahead = np.c_[np.array([x, y]) + np.linspace(2.0, 4.0, 41)[:, None] * [math.cos(heading), math.sin(heading)], np.zeros(41)]
-    light = world.light.relight(ahead, np.full(41, sim.SUN[2]))
+    light = world.light.relight(ahead, np.full(41, sim.SUN[2]), 0.0)
     assert light.max() > 1.0 and light.min() < 0.5
     sun, shade = (np.flatnonzero(np.convolve(light == v, np.ones(7), "same") == 7)[0] for v in (light.max(), light.min()))
     for point, expected in ((ahead[sun], light.max()), (ahead[shade], light.min())):  # 15 cm inside a fleck, a shadow
@@ -331,13 +331,35 @@ def test_forest_sun_flecks_are_hard_edged_and_lie_on_the_world_not_on_the_camera
     # along a ground line, light is shade or sun, the steps between them under 15 cm wide (a real penumbra of leaves
     # 20 m up: 0.5 degrees of sun x 20 m = 17 cm)
     line = np.c_[x + np.arange(0, 30, 0.01), np.full(3000, y), np.zeros(3000)]
-    light = world.light.relight(line, np.full(3000, sim.SUN[2]))
+    light = world.light.relight(line, np.full(3000, sim.SUN[2]), 0.0)
     shade, sun = light.min(), light.max()
     assert sun > 3 * shade
     between = (light > shade + 0.1 * (sun - shade)) & (light < sun - 0.1 * (sun - shade))
     assert 0.1 < (light > (shade + sun) / 2).mean() < 0.6 and between.mean() < 0.1
     runs = np.diff(np.flatnonzero(np.diff(np.r_[0, between.astype(int), 0]) != 0))[::2]
     assert runs.max() <= 15
+
+
+def test_meadow_light_changes_along_the_drive_and_bushes_share_the_tall_grass_colour():
+    world = sim.make_world(4, 60.0, "meadow")
+    camera = sim.front_camera(160, 120)
+    x, y, heading = world.route[400]
+    T = sim.base_pose(x, y, heading + 1.2) @ camera.T_base_camera  # looking across the meadow
+    views = [sim.render(world, camera, T, t=t) for t in (0.0, 15.0, 30.0, 45.0)]
+    for _, _, cls in views[1:]:
+        np.testing.assert_array_equal(cls, views[0][2])  # the same view ...
+    ground = views[0][2] != sim.SKY
+    brightness = [image[ground].mean() for image, _, _ in views]
+    assert max(brightness) > 1.1 * min(brightness)  # ... lit differently as time goes on
+    shadows = np.array([world.light.relight(np.c_[np.linspace(0, 150, 600), np.zeros(600), np.zeros(600)],
+                                            np.full(600, sim.SUN[2]), t) for t in (0.0, 10.0)])
+    shadows /= [[world.light.overall(0.0)], [world.light.overall(10.0)]]
+    assert shadows.max() > 1.5 * shadows.min() and np.abs(shadows[0] - shadows[1]).max() > 0.2  # the clouds drift
+    image, _, cls = views[0]
+    hsv = cv2.cvtColor(image, cv2.COLOR_RGB2HSV).astype(float)
+    bush, tall = cls == sim.BUSH, cls == sim.TALL_GRASS
+    assert bush.mean() > 0.01 and tall.mean() > 0.2
+    assert abs(hsv[bush, 0].mean() - hsv[tall, 0].mean()) < 6  # OpenCV hue, 0..180: the same yellow-green
 
 
 def test_an_unknown_world_is_refused_by_name(tmp_path):

@@ -11,7 +11,8 @@ robot plus noise, and the pose integrates it.
 
 The world families (`worlds.FAMILIES`) differ in layout, textures, traction and light:
 `park` (the original: scikit-image's photographs, tinted), `photo` (tiles cut from the
-shipped real photographs only) and `forest` (hard-edged sun flecks through a canopy).
+shipped real photographs only), `forest` (hard-edged sun flecks through a canopy) and
+`meadow` (drifting cloud shadows, light that dims and brightens over time).
 
 `simulate(out, world=..., seed=...)` writes a recording with a label image per frame and
 a held-out folder of labelled views from poses off the demonstration. Same seed, same bytes.
@@ -87,8 +88,9 @@ class Light:
     """A world's sky, haze and sunlight; the defaults are park's (a fixed sun, nothing casts shadows).
 
     `sunlit` is a tileable map (1 sunlit .. 0 in shadow) of a layer `height` metres up, a
-    canopy, `period` metres a tile; a surface point looks at it along the sun, so its
-    shadows lie on the ground and on obstacles alike.
+    canopy or clouds, `period` metres a tile, drifting with `wind` (m/s); a surface point
+    looks at it along the sun, so its shadows lie on the ground and on obstacles alike.
+    `dimming` rows (amplitude, period s, phase) scale all light by 1 + sum a sin(2 pi t / P + phase).
     """
 
     horizon: np.ndarray = field(default_factory=lambda: HORIZON)  # sky colour at the horizon
@@ -101,22 +103,28 @@ class Light:
     sunlit: np.ndarray | None = None
     height: float = 0.0
     period: float = 1.0
+    wind: tuple[float, float] = (0.0, 0.0)
+    dimming: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
     @property
     def varies(self) -> bool:
         """Whether it changes park's shading at all."""
-        return self.sunlit is not None or (self.ambient, self.direct) != (AMBIENT, DIFFUSE)
+        return self.sunlit is not None or len(self.dimming) > 0 or (self.ambient, self.direct) != (AMBIENT, DIFFUSE)
 
-    def relight(self, points: np.ndarray, cosine: np.ndarray) -> np.ndarray:
+    def overall(self, t: float) -> float:
+        a, period, phase = self.dimming.T
+        return float(1.0 + (a * np.sin(2 * np.pi * t / period + phase)).sum())
+
+    def relight(self, points: np.ndarray, cosine: np.ndarray, t: float) -> np.ndarray:
         """Factor on park's shading of surface points (N x 3) whose normals make `cosine` with the sun."""
         sun = 1.0
         if self.sunlit is not None:
             reach = (self.height - points[:, 2]) / SUN[2]  # along the sun, up to the layer
             n = self.sunlit.shape[0]
-            x = (points[:, 0] + reach * SUN[0]) / self.period
-            y = (points[:, 1] + reach * SUN[1]) / self.period
+            x = (points[:, 0] + reach * SUN[0] - self.wind[0] * t) / self.period
+            y = (points[:, 1] + reach * SUN[1] - self.wind[1] * t) / self.period
             sun = _remap(self.sunlit, np.mod(x, 1.0) * n - 0.5, np.mod(y, 1.0) * n - 0.5, cv2.BORDER_WRAP)
-        return (self.ambient + self.direct * sun * cosine) / (AMBIENT + DIFFUSE * cosine)
+        return self.overall(t) * (self.ambient + self.direct * sun * cosine) / (AMBIENT + DIFFUSE * cosine)
 
 
 @dataclass(frozen=True, eq=False)
@@ -280,7 +288,34 @@ def _forest(seed: int, length: float) -> World:
                  base=FOREST_FLOOR, layers=((0, LEAF_LITTER), (1, BOG)), family="forest", light=canopy)
 
 
-_LAYOUTS = {"park": _park, "photo": _photo, "forest": _forest}
+def _meadow(seed: int, length: float) -> World:
+    """A mown strip through tall grass, interrupted twice so the drive walks through the tall grass, mud across it;
+    bushes; cloud shadows drifting over it all and light that dims and brightens."""
+    rng = np.random.default_rng([seed, 3])
+    route, reach, tree, origin, shape, dist, s = _layout(rng, length, (0.08, 0.2), (25.0, 60.0))
+    s_tall, s_mud, s_tall2 = (f * length * rng.uniform(0.9, 1.1) for f in (0.18, 0.42, 0.66))
+    half = float(np.clip(0.08 * length, 1.5, 6.0))
+    tall = np.maximum(_window(s, s_tall, half), _window(s, s_tall2, half))
+    strip = 0.9 - 2.0 * tall - dist + 0.1 * _noise(rng, shape, 0.5)
+    patches = [_beside(route, s_mud, 0.0, 0.6, 1.5)] + _side_patches(rng, route, reach, s_mud, 0.7, (3.0, 9.0))
+    mud = _patches(shape, origin, patches) + 0.15 * _noise(rng, shape, 0.25)
+    shade = 0.7 * _noise(rng, shape, 3.0) + 0.3 * _noise(rng, shape, 0.5)
+    bushes = []
+    for x, y, r in _Room(tree).scatter(rng, route, reach, int(1.1 * reach), (1.6, 14.0), (0.45, 1.4), 1.2):
+        rz = r * rng.uniform(0.6, 1.0)
+        bushes.append((x, y, rz * rng.uniform(0.3, 0.6), r, rz, rng.uniform(0.85, 1.15)))
+    speed, heading = rng.uniform(2.0, 3.5), rng.uniform(0, 2 * np.pi)
+    wind = (speed * math.cos(heading), speed * math.sin(heading))
+    dimming = np.array([(0.12, rng.uniform(40.0, 80.0), rng.uniform(0, 2 * np.pi)),
+                        (0.06, rng.uniform(15.0, 30.0), rng.uniform(0, 2 * np.pi))])
+    clouds = Light(ambient=0.5, direct=0.6, sunlit=_cloud_shadows(rng), height=1000.0, period=150.0, wind=wind,
+                   dimming=dimming)
+    return World(origin=origin, fields=np.stack([strip, mud, shade], -1).astype(np.float32), route=route,
+                 mud=np.array([p[:2] for p in patches]), obstacles=(Obstacles(BUSH, "ellipsoid", _array(bushes, 6)),),
+                 base=TALL_GRASS, layers=((0, GRASS), (1, MUD)), family="meadow", light=clouds)
+
+
+_LAYOUTS = {"park": _park, "photo": _photo, "forest": _forest, "meadow": _meadow}
 
 
 def _layout(rng, length: float, amp, wavelength):
@@ -450,6 +485,14 @@ def _canopy(rng) -> np.ndarray:
     return np.clip((gaps - 0.45) / 0.08 + 0.5, 0.0, 1.0).astype(np.float32)  # about a third of the floor sunlit
 
 
+def _cloud_shadows(rng) -> np.ndarray:
+    """Cloud shadows, a tileable 256 x 256 map: 1 in sunshine, 0.25 under a cloud, soft edges."""
+    n = 256
+    cover = gaussian_filter(rng.standard_normal((n, n)), 14.0, mode="wrap")
+    cover = np.clip((cover / cover.std() - 0.3) / 0.6, 0.0, 1.0)
+    return (1.0 - 0.75 * cover * cover * (3 - 2 * cover)).astype(np.float32)
+
+
 # --- textures ------------------------------------------------------------------------
 
 # The photo family's tiles: photograph (tests/data/wvn_assets), x, y, width, height of the crop, in pixels
@@ -562,7 +605,27 @@ def _forest_materials() -> dict[int, Material]:
     }
 
 
-_MATERIALS = {"park": _park_materials, "photo": _photo_materials, "forest": _forest_materials}
+def _meadow_materials() -> dict[int, Material]:
+    """Mown grass from scikit-image's photograph, tall grass as blades drawn one by one, bushes as leaves of the
+    tall grass's colours (so colour alone does not tell them apart), mud."""
+    rng = np.random.default_rng(29)
+    grass = _normalised(_seamless(photos.grass().astype(np.float64)))
+    base = _colour(_normalised(gaussian_filter(rng.standard_normal((TILE, TILE)), 3.0, mode="wrap")), (70, 82, 38), 1.0)
+    blades = [(158, 164, 86), (128, 144, 62), (176, 170, 104), (100, 124, 50)]
+    tall = _strokes(rng, base, 3200, (10.0, 28.0), 0.5, blades, upright=True)
+    bush = _leaves(rng, (54, 66, 30), 3000, (3.0, 7.0), blades)
+    smooth = _normalised(gaussian_filter(rng.standard_normal((TILE, TILE)), 4.0, mode="wrap"))
+    puddles = np.clip((_normalised(gaussian_filter(rng.standard_normal((TILE, TILE)), 12.0, mode="wrap")) - 0.9) / 0.6, 0, 1)
+    mud = _colour(smooth, (90, 72, 54), 0.5) * (1 - 0.6 * puddles[..., None]) + 0.6 * puddles[..., None] * np.float32([118, 118, 116])
+    return {
+        GRASS: _material(_colour(grass, (96, 140, 60), 1.0), 0.4),
+        TALL_GRASS: _material(tall, 1.0),
+        BUSH: _material(bush, 0.6),
+        MUD: _material(mud.astype(np.float32), 1.5),
+    }
+
+
+_MATERIALS = {"park": _park_materials, "photo": _photo_materials, "forest": _forest_materials, "meadow": _meadow_materials}
 
 
 def _wrapped(n: int, x: float, y: float, reach: float):
@@ -677,10 +740,11 @@ def _texture(material: Material, u: np.ndarray, v: np.ndarray, footprint: np.nda
 # --- rendering -----------------------------------------------------------------------
 
 
-def render(world: World, camera: CameraInfo, T_world_camera: Pose, rng: np.random.Generator | None = None):
-    """Ray-cast one view: (RGB uint8 H x W x 3, label uint8 H x W, class id int8 H x W).
+def render(world: World, camera: CameraInfo, T_world_camera: Pose, rng: np.random.Generator | None = None, t: float = 0.0):
+    """Ray-cast one view at time `t` (s): (RGB uint8 H x W x 3, label uint8 H x W, class id int8 H x W).
 
-    `rng` adds sensor noise; without it the image is noise-free.
+    `rng` adds sensor noise; without it the image is noise-free. Only a world whose light
+    drifts (meadow) looks different at another time.
     """
     h, w = camera.height, camera.width
     light = world.light
@@ -721,7 +785,7 @@ def render(world: World, camera: CameraInfo, T_world_camera: Pose, rng: np.rando
             shade[sel] = obj[-1] * lit / (AMBIENT + DIFFUSE * SUN[2])
     if light.varies:
         solid = np.flatnonzero(cls != SKY)
-        shade[solid] *= light.relight(o + depth[solid, None] * d[solid], cosine[solid])
+        shade[solid] *= light.relight(o + depth[solid, None] * d[solid], cosine[solid], t)
 
     footprint = depth / (math.sqrt(camera.K[0, 0] * camera.K[1, 1]) * np.sqrt(np.maximum(incidence, 0.05)))
     colour = np.zeros((n, 3), np.float32)
@@ -737,8 +801,9 @@ def render(world: World, camera: CameraInfo, T_world_camera: Pose, rng: np.rando
         up = np.clip(d[sky, 2], 0.0, 1.0)
         gradient = light.horizon + (light.zenith - light.horizon) * np.sqrt(up)[:, None]
         if light.clouds:
-            reach = 500.0 / np.maximum(up, 0.02)  # clouds on a plane 500 m up
-            cloud = _remap(_clouds(), (o[0] + reach * d[sky, 0]) / 15.0, (o[1] + reach * d[sky, 1]) / 15.0, cv2.BORDER_WRAP)
+            reach = 500.0 / np.maximum(up, 0.02)  # clouds on a plane 500 m up, drifting with the wind
+            cloud = _remap(_clouds(), (o[0] + reach * d[sky, 0] - light.wind[0] * t) / 15.0,
+                           (o[1] + reach * d[sky, 1] - light.wind[1] * t) / 15.0, cv2.BORDER_WRAP)
             cloud = cloud.reshape(-1, 1) * np.clip(up * 8.0, 0.0, 1.0)[:, None]
             gradient = gradient * (1 - cloud) + CLOUD * cloud
         colour[sky] = gradient
@@ -1001,10 +1066,12 @@ def simulate(out: str | Path, *, world: str = "park", seed: int = 0, duration: f
             if k % round(step):
                 continue
             for c, camera in enumerate(cameras):
-                image, label, _ = render(scene, camera, pose @ camera.T_base_camera, np.random.default_rng([seed, 2, c, k]))
+                image, label, _ = render(scene, camera, pose @ camera.T_base_camera,
+                                         np.random.default_rng([seed, 2, c, k]), t)
                 writer.add_frame(camera.name, t, image)
                 writer.add_label(camera.name, t, label)
-    _write_heldout(scene, cameras[0], out / "heldout", heldout, np.random.default_rng([seed, 3]))
+    _write_heldout(scene, cameras[0], out / "heldout", heldout, np.random.default_rng([seed, 3]),
+                   np.random.default_rng([seed, 5]), duration)
     (out / "heldout/classes.yaml").write_text(yaml.safe_dump({"world": world, "classes": kind.class_table()},
                                                              sort_keys=False))
     return out
@@ -1034,9 +1101,10 @@ def _footprints(world: World) -> np.ndarray:
                                                 for g in world.obstacles])
 
 
-def _write_heldout(world: World, camera: CameraInfo, folder: Path, count: int, rng: np.random.Generator) -> None:
+def _write_heldout(world: World, camera: CameraInfo, folder: Path, count: int, rng: np.random.Generator,
+                   clock: np.random.Generator, duration: float) -> None:
     """Views from poses the demonstration never had: 2-7 m off the route, half of them facing a low-traction patch
-    within 8 m.
+    within 8 m, each at a random time of the drive (`clock`).
 
     Each view has its image, its label and its class ids (8-bit PNG, CLASS_NAMES order) under one stem.
     """
@@ -1062,7 +1130,7 @@ def _write_heldout(world: World, camera: CameraInfo, folder: Path, count: int, r
         if len(obstacles) and np.min(np.hypot(obstacles[:, 0] - x, obstacles[:, 1] - y) - obstacles[:, 2]) < 1.0:
             continue
         image, label, cls = render(world, camera, base_pose(x, y, yaw) @ camera.T_base_camera,
-                                   np.random.default_rng([int(rng.integers(2**31)), 4]))
+                                   np.random.default_rng([int(rng.integers(2**31)), 4]), clock.uniform(0.0, duration))
         if (label == LABEL_UNTRAVERSABLE).mean() < 0.03 or (label == LABEL_TRAVERSABLE).mean() < 0.15:
             continue  # a view for evaluation shows both kinds of ground truth
         name = f"{written:04d}.png"

@@ -70,6 +70,8 @@ FAMILIES = {f.name: f for f in (
            {IVY: 0.92, PATH: 1.0, MUD: 0.2}, (TRUNK, BRUSHWOOD)),
     Family("forest", "a leaf-litter trail in hard sun flecks and shade, a bog, trunks, fallen logs, roots",
            {LEAF_LITTER: 1.0, FOREST_FLOOR: 0.85, BOG: 0.1}, (TRUNK, LOG, ROOT)),
+    Family("meadow", "a mown strip through traversable tall grass, look-alike bushes, mud, drifting clouds",
+           {GRASS: 1.0, TALL_GRASS: 0.85, MUD: 0.2}, (BUSH,)),
 )}
 
 
