@@ -1,4 +1,5 @@
-"""The simulator: ground truth, the drive, determinism, the recording it writes, the world families, the CLI."""
+"""The simulator: ground truth, the drive, determinism, the recording it writes, the world families, the camera
+options, the CLI."""
 
 from __future__ import annotations
 
@@ -51,8 +52,10 @@ def project(camera, T_world_camera, point):
     return int(round(v / w)), int(round(u / w))  # row, column
 
 
-def test_every_ground_pixel_shows_the_terrain_under_it_and_sky_is_above_the_horizon(bare_world):
-    camera = sim.front_camera(160, 120)
+@pytest.mark.parametrize("optics", [{}, {"focal": (110.0, 140.0), "camera_height": 1.3, "pitch": 8.0},
+                                    {"focal": 90.0, "camera_height": 0.25, "pitch": 35.0}])
+def test_every_ground_pixel_shows_the_terrain_under_it_and_sky_is_above_the_horizon(bare_world, optics):
+    camera = sim.front_camera(160, 120, **optics)
     route = bare_world.route
     for k in (0, 120, 240):  # a few poses along the route
         T = sim.base_pose(*route[k]) @ camera.T_base_camera
@@ -62,7 +65,7 @@ def test_every_ground_pixel_shows_the_terrain_under_it_and_sky_is_above_the_hori
         expected = bare_world.terrain(xy[below])
         assert (cls.ravel()[below] != expected).sum() <= 2  # float ties on a class edge at most
         assert set(np.unique(cls.ravel()[below])) >= {sim.PATH, sim.GRASS}
-        horizon = camera.K[1, 2] - camera.K[1, 1] * math.tan(math.radians(20))
+        horizon = camera.K[1, 2] - camera.K[1, 1] * math.tan(math.radians(optics.get("pitch", 20.0)))
         rows = np.arange(camera.height)
         assert np.all(label[rows < horizon - 1] == 127) and np.all(cls[rows < horizon - 1] == sim.SKY)
         assert np.all(np.isin(label[rows > horizon + 1], (0, 255)))
@@ -183,17 +186,19 @@ def test_same_seed_same_bytes_other_seed_other_world(tmp_path):
 def test_cli_writes_a_recording_and_refuses_bad_options(tmp_path):
     cli = [sys.executable, "-m", "wvn_plugins.cli", "sim"]
     done = subprocess.run([*cli, str(tmp_path / "rec"), "--seed", "3", "--duration", "2", "--size", "48x36",
-                           "--rear-camera", "--heldout", "2", "--world", "photo"], capture_output=True, text=True,
-                          timeout=120)
+                           "--rear-camera", "--heldout", "2", "--world", "photo", "--focal", "40,44", "--pitch", "15",
+                           "--camera-height", "0.8"], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert "100 states, 20 frames of 'front', 20 frames of 'rear'; 2 held-out views" in done.stdout
     meta = yaml.safe_load((tmp_path / "rec/recording.yaml").read_text())
     assert meta["cameras"]["rear"]["use_for_training"] is False and meta["cameras"]["front"]["width"] == 48
+    assert meta["cameras"]["front"]["K"][:5] == [40.0, 0.0, 23.5, 0.0, 44.0] and meta["cameras"]["rear"]["K"][4] == 44.0
+    assert meta["cameras"]["front"]["T_base_camera"][2] == 0.8 and meta["cameras"]["rear"]["T_base_camera"][:3] == [-0.3, 0.0, 0.8]
     assert yaml.safe_load((tmp_path / "rec/heldout/classes.yaml").read_text())["world"] == "photo"
     done = subprocess.run([*cli, str(tmp_path / "rec2"), "--size", "48by36"], capture_output=True, text=True, timeout=60)
     assert done.returncode == 2 and "size '48by36': expected WIDTHxHEIGHT" in done.stderr
-    done = subprocess.run([*cli, str(tmp_path / "rec2"), "--world", "jungle"], capture_output=True, text=True, timeout=60)
-    assert done.returncode == 2 and done.stderr.count("\n") == 1 and "world = 'jungle' (--world)" in done.stderr
+    done = subprocess.run([*cli, str(tmp_path / "rec2"), "--pitch", "90"], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2 and done.stderr.count("\n") == 1 and "pitch = 90.0 (--pitch)" in done.stderr
     help_text = subprocess.run([*cli, "--help"], capture_output=True, text=True, timeout=60).stdout
     assert all(f"  {name:<8} {f.description}" in help_text for name, f in FAMILIES.items())
     with pytest.raises(InputError, match="rate a whole multiple of fps"):
@@ -362,7 +367,32 @@ def test_meadow_light_changes_along_the_drive_and_bushes_share_the_tall_grass_co
     assert abs(hsv[bush, 0].mean() - hsv[tall, 0].mean()) < 6  # OpenCV hue, 0..180: the same yellow-green
 
 
-def test_an_unknown_world_is_refused_by_name(tmp_path):
-    with pytest.raises(InputError, match=r"world = 'jungle' \(--world\): no such world family; expected one of park, photo"):
-        sim.simulate(tmp_path / "rec", world="jungle")
+# --- camera options ------------------------------------------------------------------
+
+
+def test_camera_options_are_written_as_K_and_T_base_camera(tmp_path):
+    out = sim.simulate(tmp_path / "rec", world="meadow", duration=0.4, size=(64, 48), focal=(70.0, 80.0),
+                       camera_height=1.1, pitch=-5.0, fps=5.0, heldout=0)
+    meta = yaml.safe_load((out / "recording.yaml").read_text())["cameras"]["front"]
+    assert meta["K"] == [70.0, 0.0, 31.5, 0.0, 80.0, 23.5, 0.0, 0.0, 1.0]
+    T = Recording(out).cameras["front"].T_base_camera
+    np.testing.assert_allclose(T.translation, [0.3, 0.0, 1.1])
+    p = math.radians(-5.0)
+    np.testing.assert_allclose(T.rotation[:, 2], [math.cos(p), 0.0, -math.sin(p)], atol=1e-12)  # optical z: 5 deg up
+    np.testing.assert_allclose(T.rotation[:, 0], [0.0, -1.0, 0.0], atol=1e-12)  # optical x: right
+    assert Recording(out).frame_count("front") == 2
+
+
+@pytest.mark.parametrize("options, message", [
+    ({"focal": -100.0}, r"focal = -100.0 \(--focal\): expected a focal length > 0"),
+    ({"focal": (100.0, 0.0)}, r"focal = \(100.0, 0.0\) \(--focal\)"),
+    ({"pitch": 90.0}, r"pitch = 90.0 \(--pitch\): expected degrees down from level, between -90 and 90"),
+    ({"pitch": -120.0}, r"pitch = -120.0 \(--pitch\)"),
+    ({"camera_height": 0.0}, r"camera_height = 0.0 \(--camera-height\): expected metres above the ground, > 0"),
+    ({"world": "jungle"}, r"world = 'jungle' \(--world\): no such world family; expected one of park, photo, forest, meadow"),
+])
+def test_bad_world_and_camera_options_are_refused_by_name(tmp_path, options, message):
+    with pytest.raises(InputError, match=message):
+        sim.simulate(tmp_path / "rec", duration=1.0, **options)
     assert not (tmp_path / "rec").exists()
+

@@ -119,6 +119,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="world layout, drive noise and sensor noise")
     p.add_argument("--duration", type=float, default=60.0, help="seconds of demonstration")
     p.add_argument("--size", default="320x240", help="image WIDTHxHEIGHT")
+    p.add_argument("--focal", metavar="FX[,FY]", help="focal lengths in pixels at --size (default 0.8 x width)")
+    p.add_argument("--camera-height", type=float, default=0.6, metavar="M", help="camera above the ground, metres")
+    p.add_argument("--pitch", type=float, default=20.0, metavar="DEG", help="camera pitch, degrees down from level")
     p.add_argument("--fps", type=float, default=10.0, help="camera frames per second")
     p.add_argument("--rate", type=float, default=50.0, help="states per second, a whole multiple of --fps")
     p.add_argument("--speed", type=float, default=1.0, help="commanded forward speed, m/s")
@@ -299,10 +302,12 @@ def cmd_recording_check(args) -> int:
 
 def cmd_sim(args) -> int:
     from .recording import Recording
-    from .sim import parse_size, simulate
+    from .sim import parse_focal, parse_size, simulate
 
     out = simulate(args.out, world=args.world, seed=args.seed, duration=args.duration, size=parse_size(args.size),
-                   fps=args.fps, rate=args.rate, speed=args.speed, rear=args.rear_camera, heldout=args.heldout)
+                   focal=None if args.focal is None else parse_focal(args.focal), camera_height=args.camera_height,
+                   pitch=args.pitch, fps=args.fps, rate=args.rate, speed=args.speed, rear=args.rear_camera,
+                   heldout=args.heldout)
     rec = Recording(out)
     frames = ", ".join(f"{rec.frame_count(c)} frames of '{c}'" for c in rec.cameras)
     print(f"{out}: {rec.state_count} states, {frames}; {args.heldout} held-out views in {out / 'heldout'} "

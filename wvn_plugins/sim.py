@@ -972,20 +972,26 @@ _HIT = {"pillar": _hit_pillar, "ellipsoid": _hit_ellipsoid, "box": _hit_box, "lo
 # --- the robot -----------------------------------------------------------------------
 
 
-def front_camera(width: int = 320, height: int = 240) -> CameraInfo:
-    """0.6 m up, 0.3 m ahead of the base, pitched 20 degrees down; about 64 degrees horizontal field of view."""
-    return _camera("front", width, height, x=0.3, z=0.6, yaw=0.0, pitch=math.radians(20), use_for_training=True)
+def front_camera(width: int = 320, height: int = 240, *, focal=None, camera_height: float = 0.6,
+                 pitch: float = 20.0) -> CameraInfo:
+    """`camera_height` m up, 0.3 m ahead of the base, pitched `pitch` degrees down; focal lengths `focal` (fx or
+    (fx, fy), pixels) default to 0.8 x width, about 64 degrees horizontal field of view."""
+    return _camera("front", width, height, x=0.3, z=camera_height, yaw=0.0, pitch=pitch, focal=focal,
+                   use_for_training=True)
 
 
-def rear_camera(width: int = 320, height: int = 240, use_for_training: bool = False) -> CameraInfo:
-    return _camera("rear", width, height, x=-0.3, z=0.6, yaw=math.pi, pitch=math.radians(20),
+def rear_camera(width: int = 320, height: int = 240, use_for_training: bool = False, *, focal=None,
+                camera_height: float = 0.6, pitch: float = 20.0) -> CameraInfo:
+    """The front camera mirrored, 0.3 m behind the base, looking back."""
+    return _camera("rear", width, height, x=-0.3, z=camera_height, yaw=math.pi, pitch=pitch, focal=focal,
                    use_for_training=use_for_training)
 
 
-def _camera(name, width, height, *, x, z, yaw, pitch, use_for_training) -> CameraInfo:
-    f = 0.8 * width
-    K = np.array([[f, 0, (width - 1) / 2], [0, f, (height - 1) / 2], [0, 0, 1.0]])
+def _camera(name, width, height, *, x, z, yaw, pitch, focal, use_for_training) -> CameraInfo:
+    fx, fy = _optics(width, focal, z, pitch)
+    K = np.array([[fx, 0, (width - 1) / 2], [0, fy, (height - 1) / 2], [0, 0, 1.0]])
     optical = np.array([[0, 0, 1], [-1, 0, 0], [0, -1, 0]], float)  # columns: optical x, y, z in base axes
+    pitch = math.radians(pitch)
     cp, sp, cy, sy = math.cos(pitch), math.sin(pitch), math.cos(yaw), math.sin(yaw)
     tilt = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])  # +pitch turns forward (x) towards the ground
     turn = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
@@ -994,6 +1000,22 @@ def _camera(name, width, height, *, x, z, yaw, pitch, use_for_training) -> Camer
     m[:3, 3] = (x, 0.0, z)
     return CameraInfo(name=name, width=width, height=height, K=K, T_base_camera=Pose(m),
                       use_for_training=use_for_training)
+
+
+def _optics(width: int, focal, camera_height: float, pitch: float) -> tuple[float, float]:
+    """The focal lengths (fx, fy) of `focal` (None: 0.8 x width; a number; or two), after checking all three
+    options; a value that cannot be a camera's is an InputError naming the option."""
+    if not (math.isfinite(camera_height) and camera_height > 0):
+        raise InputError(f"camera_height = {camera_height!r} (--camera-height): expected metres above the ground, > 0")
+    if not (math.isfinite(pitch) and -90 < pitch < 90):
+        raise InputError(f"pitch = {pitch!r} (--pitch): expected degrees down from level, between -90 and 90 (exclusive)")
+    if focal is None:
+        f = 0.8 * width
+        return f, f
+    values = np.atleast_1d(np.asarray(focal, float)).tolist()
+    if len(values) not in (1, 2) or not all(math.isfinite(v) and v > 0 for v in values):
+        raise InputError(f"focal = {focal!r} (--focal): expected a focal length > 0 in pixels, fx or fx,fy")
+    return values[0], values[-1]
 
 
 def base_pose(x: float, y: float, yaw: float) -> Pose:
@@ -1033,13 +1055,16 @@ def drive(world: World, duration: float, rate: float, speed: float, rng: np.rand
 
 
 def simulate(out: str | Path, *, world: str = "park", seed: int = 0, duration: float = 60.0,
-             size: tuple[int, int] = (320, 240), fps: float = 10.0, rate: float = 50.0, speed: float = 1.0,
-             rear: str | None = None, heldout: int = 24) -> Path:
+             size: tuple[int, int] = (320, 240), focal=None, camera_height: float = 0.6, pitch: float = 20.0,
+             fps: float = 10.0, rate: float = 50.0, speed: float = 1.0, rear: str | None = None,
+             heldout: int = 24) -> Path:
     """Write a recording of a demonstration in a world of family `world` to `out`, and `heldout` labelled unseen
     views to out/heldout/ with the world's class table (heldout/classes.yaml).
 
-    `rear`: None (front camera only), "infer" (a rear camera, inference only) or
-    "train" (a rear camera also used for training). `rate` must be a whole multiple of `fps`.
+    `focal`: fx or (fx, fy) in pixels at `size` (default 0.8 x width); `camera_height` in
+    metres, `pitch` in degrees down. `rear`: None (front camera only), "infer" (a rear
+    camera, inference only) or "train" (a rear camera also used for training). `rate`
+    must be a whole multiple of `fps`.
     """
     out = Path(out)
     width, height = size
@@ -1053,10 +1078,11 @@ def simulate(out: str | Path, *, world: str = "park", seed: int = 0, duration: f
                          "32x24, heldout >= 0 and seed >= 0")
     if rear not in (None, "infer", "train"):
         raise InputError(f"simulate: rear = {rear!r}; expected None, 'infer' or 'train'")
-    scene = make_world(seed, speed * duration, world)
-    cameras = [front_camera(width, height)]
+    optics = dict(focal=focal, camera_height=camera_height, pitch=pitch)
+    cameras = [front_camera(width, height, **optics)]
     if rear:
-        cameras.append(rear_camera(width, height, use_for_training=rear == "train"))
+        cameras.append(rear_camera(width, height, use_for_training=rear == "train", **optics))
+    scene = make_world(seed, speed * duration, world)
     states = drive(scene, duration, rate, speed, np.random.default_rng([seed, 1]))
     with RecordingWriter(out, robot=ROBOT, cameras=cameras, extra_columns=("wz", "cmd_wz")) as writer:
         for k, (t, x, y, yaw, vx, vy, wz, cmd_vx, cmd_vy, cmd_wz) in enumerate(states):
@@ -1092,6 +1118,17 @@ def parse_size(text: str) -> tuple[int, int]:
     if not (sep and width.isdigit() and height.isdigit()):
         raise InputError(f"size '{text}': expected WIDTHxHEIGHT in pixels, e.g. 320x240")
     return int(width), int(height)
+
+
+def parse_focal(text: str) -> float | tuple[float, float]:
+    """'256' -> 256.0, '256,240' -> (256.0, 240.0); the values are checked by `simulate`."""
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) not in (1, 2):
+        raise InputError(f"focal '{text}': expected FX or FX,FY in pixels, e.g. 256 or 256,240")
+    return values[0] if len(values) == 1 else (values[0], values[1])
 
 
 def _footprints(world: World) -> np.ndarray:
