@@ -190,6 +190,7 @@ def test_cli_writes_a_recording_and_refuses_bad_options(tmp_path):
                            "--camera-height", "0.8"], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert "100 states, 20 frames of 'front', 20 frames of 'rear'; 2 held-out views" in done.stdout
+    assert "sim photo:   0%|" in done.stderr and "0/42" in done.stderr  # a progress bar over 40 frames, 2 views
     meta = yaml.safe_load((tmp_path / "rec/recording.yaml").read_text())
     assert meta["cameras"]["rear"]["use_for_training"] is False and meta["cameras"]["front"]["width"] == 48
     assert meta["cameras"]["front"]["K"][:5] == [40.0, 0.0, 23.5, 0.0, 44.0] and meta["cameras"]["rear"]["K"][4] == 44.0
@@ -197,7 +198,8 @@ def test_cli_writes_a_recording_and_refuses_bad_options(tmp_path):
     assert yaml.safe_load((tmp_path / "rec/heldout/classes.yaml").read_text())["world"] == "photo"
     done = subprocess.run([*cli, str(tmp_path / "rec2"), "--size", "48by36"], capture_output=True, text=True, timeout=60)
     assert done.returncode == 2 and "size '48by36': expected WIDTHxHEIGHT" in done.stderr
-    done = subprocess.run([*cli, str(tmp_path / "rec2"), "--pitch", "90"], capture_output=True, text=True, timeout=60)
+    done = subprocess.run([*cli, str(tmp_path / "rec2"), "--pitch", "90", "--quiet"], capture_output=True, text=True,
+                          timeout=60)
     assert done.returncode == 2 and done.stderr.count("\n") == 1 and "pitch = 90.0 (--pitch)" in done.stderr
     help_text = subprocess.run([*cli, "--help"], capture_output=True, text=True, timeout=60).stdout
     assert all(f"  {name:<8} {f.description}" in help_text for name, f in FAMILIES.items())
@@ -396,3 +398,10 @@ def test_bad_world_and_camera_options_are_refused_by_name(tmp_path, options, mes
         sim.simulate(tmp_path / "rec", duration=1.0, **options)
     assert not (tmp_path / "rec").exists()
 
+
+def test_a_progress_bar_counts_the_frames_and_held_out_views_only_when_asked(tmp_path, capfd):
+    sim.simulate(tmp_path / "quiet", duration=0.4, size=(48, 36), fps=5.0, heldout=1)
+    assert capfd.readouterr().err == ""
+    sim.simulate(tmp_path / "bar", duration=0.4, size=(48, 36), fps=5.0, heldout=1, progress=True)
+    err = capfd.readouterr().err
+    assert "sim park:   0%|" in err and "0/3" in err  # of two frames and a held-out view

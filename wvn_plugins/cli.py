@@ -128,6 +128,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rear-camera", nargs="?", const="infer", choices=["infer", "train"],
                    help="add a rear camera: inference only (the default) or also for training")
     p.add_argument("--heldout", type=int, default=24, help="labelled unseen views written to OUT/heldout/")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_sim)
     p = sub.add_parser("demo", help="simulate a drive, learn on it with the offline preset, score unseen views",
                        description="The whole method in a minute or two, no download: wvn sim, wvn run offline "
@@ -307,7 +308,7 @@ def cmd_sim(args) -> int:
     out = simulate(args.out, world=args.world, seed=args.seed, duration=args.duration, size=parse_size(args.size),
                    focal=None if args.focal is None else parse_focal(args.focal), camera_height=args.camera_height,
                    pitch=args.pitch, fps=args.fps, rate=args.rate, speed=args.speed, rear=args.rear_camera,
-                   heldout=args.heldout)
+                   heldout=args.heldout, progress=not args.quiet)
     rec = Recording(out)
     frames = ", ".join(f"{rec.frame_count(c)} frames of '{c}'" for c in rec.cameras)
     print(f"{out}: {rec.state_count} states, {frames}; {args.heldout} held-out views in {out / 'heldout'} "

@@ -32,6 +32,7 @@ import yaml
 from scipy.ndimage import distance_transform_edt, gaussian_filter
 from scipy.spatial import cKDTree
 from skimage import data as photos
+from tqdm import tqdm
 
 from .errors import InputError
 from .geometry import Pose
@@ -1056,15 +1057,15 @@ def drive(world: World, duration: float, rate: float, speed: float, rng: np.rand
 
 def simulate(out: str | Path, *, world: str = "park", seed: int = 0, duration: float = 60.0,
              size: tuple[int, int] = (320, 240), focal=None, camera_height: float = 0.6, pitch: float = 20.0,
-             fps: float = 10.0, rate: float = 50.0, speed: float = 1.0, rear: str | None = None,
-             heldout: int = 24) -> Path:
+             fps: float = 10.0, rate: float = 50.0, speed: float = 1.0, rear: str | None = None, heldout: int = 24,
+             progress: bool = False) -> Path:
     """Write a recording of a demonstration in a world of family `world` to `out`, and `heldout` labelled unseen
     views to out/heldout/ with the world's class table (heldout/classes.yaml).
 
     `focal`: fx or (fx, fy) in pixels at `size` (default 0.8 x width); `camera_height` in
     metres, `pitch` in degrees down. `rear`: None (front camera only), "infer" (a rear
     camera, inference only) or "train" (a rear camera also used for training). `rate`
-    must be a whole multiple of `fps`.
+    must be a whole multiple of `fps`. `progress`: a progress bar over the frames.
     """
     out = Path(out)
     width, height = size
@@ -1084,20 +1085,23 @@ def simulate(out: str | Path, *, world: str = "park", seed: int = 0, duration: f
         cameras.append(rear_camera(width, height, use_for_training=rear == "train", **optics))
     scene = make_world(seed, speed * duration, world)
     states = drive(scene, duration, rate, speed, np.random.default_rng([seed, 1]))
-    with RecordingWriter(out, robot=ROBOT, cameras=cameras, extra_columns=("wz", "cmd_wz")) as writer:
-        for k, (t, x, y, yaw, vx, vy, wz, cmd_vx, cmd_vy, cmd_wz) in enumerate(states):
-            pose = base_pose(x, y, yaw)
-            writer.add_state(RobotState(t=t, T_world_base=pose, v=(vx, vy), cmd=(cmd_vx, cmd_vy),
-                                        extra={"wz": wz, "cmd_wz": cmd_wz}))
-            if k % round(step):
-                continue
-            for c, camera in enumerate(cameras):
-                image, label, _ = render(scene, camera, pose @ camera.T_base_camera,
-                                         np.random.default_rng([seed, 2, c, k]), t)
-                writer.add_frame(camera.name, t, image)
-                writer.add_label(camera.name, t, label)
-    _write_heldout(scene, cameras[0], out / "heldout", heldout, np.random.default_rng([seed, 3]),
-                   np.random.default_rng([seed, 5]), duration)
+    frames = len(range(0, len(states), round(step))) * len(cameras)
+    with tqdm(total=frames + heldout, desc=f"sim {world}", unit="view", disable=not progress, leave=False) as bar:
+        with RecordingWriter(out, robot=ROBOT, cameras=cameras, extra_columns=("wz", "cmd_wz")) as writer:
+            for k, (t, x, y, yaw, vx, vy, wz, cmd_vx, cmd_vy, cmd_wz) in enumerate(states):
+                pose = base_pose(x, y, yaw)
+                writer.add_state(RobotState(t=t, T_world_base=pose, v=(vx, vy), cmd=(cmd_vx, cmd_vy),
+                                            extra={"wz": wz, "cmd_wz": cmd_wz}))
+                if k % round(step):
+                    continue
+                for c, camera in enumerate(cameras):
+                    image, label, _ = render(scene, camera, pose @ camera.T_base_camera,
+                                             np.random.default_rng([seed, 2, c, k]), t)
+                    writer.add_frame(camera.name, t, image)
+                    writer.add_label(camera.name, t, label)
+                    bar.update()
+        _write_heldout(scene, cameras[0], out / "heldout", heldout, np.random.default_rng([seed, 3]),
+                       np.random.default_rng([seed, 5]), duration, bar.update)
     (out / "heldout/classes.yaml").write_text(yaml.safe_dump({"world": world, "classes": kind.class_table()},
                                                              sort_keys=False))
     return out
@@ -1139,7 +1143,7 @@ def _footprints(world: World) -> np.ndarray:
 
 
 def _write_heldout(world: World, camera: CameraInfo, folder: Path, count: int, rng: np.random.Generator,
-                   clock: np.random.Generator, duration: float) -> None:
+                   clock: np.random.Generator, duration: float, advance=lambda: None) -> None:
     """Views from poses the demonstration never had: 2-7 m off the route, half of them facing a low-traction patch
     within 8 m, each at a random time of the drive (`clock`).
 
@@ -1175,6 +1179,7 @@ def _write_heldout(world: World, camera: CameraInfo, folder: Path, count: int, r
         cv2.imwrite(str(labels / name), label)
         cv2.imwrite(str(classes / name), cls.astype(np.uint8))  # class ids, CLASS_NAMES order
         written += 1
+        advance()
     if written < count:
         shutil.rmtree(folder)
         raise InputError(f"simulate: found only {written} of {count} held-out views showing both kinds of terrain")
