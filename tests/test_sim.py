@@ -18,7 +18,7 @@ import yaml
 from wvn_plugins import sim
 from wvn_plugins.errors import InputError
 from wvn_plugins.recording import Recording
-from wvn_plugins.worlds import FAMILIES
+from wvn_plugins.worlds import FAMILIES, read_classes
 
 # SPEC section 5 label values per class, written out here rather than taken from sim.LABELS
 EXPECTED_LABEL = {sim.GRASS: 255, sim.TALL_GRASS: 255, sim.PATH: 255, sim.MUD: 0, sim.TRUNK: 0, sim.BUSH: 0,
@@ -243,7 +243,7 @@ def test_each_family_shows_all_its_classes_in_the_heldout_views_labelled_as_the_
     world, out = family_recording
     kind = FAMILIES[world]
     table = yaml.safe_load((out / "heldout/classes.yaml").read_text())
-    assert table["world"] == world and sim.read_classes(out / "heldout") == table["classes"]
+    assert table["world"] == world and read_classes(out / "heldout") == table["classes"]
     assert sorted(table["classes"]) == sorted(kind.classes)
     for c, spec in table["classes"].items():
         assert spec["name"] == sim.CLASS_NAMES[c] and spec["label"] == EXPECTED_LABEL[c]
@@ -405,3 +405,11 @@ def test_a_progress_bar_counts_the_frames_and_held_out_views_only_when_asked(tmp
     sim.simulate(tmp_path / "bar", duration=0.4, size=(48, 36), fps=5.0, heldout=1, progress=True)
     err = capfd.readouterr().err
     assert "sim park:   0%|" in err and "0/3" in err  # of two frames and a held-out view
+
+
+def test_a_missing_or_foreign_class_table_is_refused_naming_the_file(tmp_path):
+    with pytest.raises(InputError, match=r"classes.yaml: not a class table written by wvn sim"):
+        read_classes(tmp_path)
+    (tmp_path / "classes.yaml").write_text("world: park\n")
+    with pytest.raises(InputError, match=rf"{tmp_path}/classes.yaml: not a class table .*'classes'"):
+        read_classes(tmp_path)

@@ -1107,15 +1107,6 @@ def simulate(out: str | Path, *, world: str = "park", seed: int = 0, duration: f
     return out
 
 
-def read_classes(heldout: str | Path) -> dict[int, dict]:
-    """The class table a simulated recording's heldout/classes.yaml holds: id -> name, label, role, traction."""
-    path = Path(heldout) / "classes.yaml"
-    try:
-        return {int(c): spec for c, spec in yaml.safe_load(path.read_text())["classes"].items()}
-    except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError) as exc:
-        raise InputError(f"{path}: not a class table written by wvn sim ({exc}); simulate the recording again") from exc
-
-
 def parse_size(text: str) -> tuple[int, int]:
     """'320x240' -> (320, 240)."""
     width, sep, height = text.lower().partition("x")

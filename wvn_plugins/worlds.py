@@ -10,6 +10,9 @@ be firmer in one world than in another.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
+
+import yaml
 
 from .errors import InputError
 
@@ -80,3 +83,12 @@ def family(name: str) -> Family:
     if name not in FAMILIES:
         raise InputError(f"world = {name!r} (--world): no such world family; expected one of {', '.join(FAMILIES)}")
     return FAMILIES[name]
+
+
+def read_classes(heldout: str | Path) -> dict[int, dict]:
+    """The class table a simulated recording's heldout/classes.yaml holds: id -> name, label, role, traction."""
+    path = Path(heldout) / "classes.yaml"
+    try:
+        return {int(c): spec for c, spec in yaml.safe_load(path.read_text())["classes"].items()}
+    except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"{path}: not a class table written by wvn sim ({exc}); simulate the recording again") from exc
