@@ -14,7 +14,7 @@ what lies outside the backbone: frame - backbone, as a share of the backbone's t
 (target <= 10 %). A subsampler that needs no features runs beside the backbone, so only
 the part of it that outlasts the backbone counts as outside. Torch gets one core fewer
 than the machine has by default, the setting in which the extractor runs it beside
-(`wvn_plugins.features`); ``--threads`` changes that.
+(`wvn_plugins.pipeline.features`); ``--threads`` changes that.
 """
 
 from __future__ import annotations
@@ -29,12 +29,12 @@ import numpy as np
 import torch
 
 from wvn_plugins.config import load_config
-from wvn_plugins.features import FeatureExtractor
-from wvn_plugins.interfaces import Context
-from wvn_plugins.model import TraversabilityModel
-from wvn_plugins.plugins import get_registry
-from wvn_plugins.pooling import segment_means
-from wvn_plugins.types import Segments
+from wvn_plugins.pipeline.features import FeatureExtractor
+from wvn_plugins.plugin.interfaces import Context
+from wvn_plugins.core.model import TraversabilityModel
+from wvn_plugins.plugin.registry import get_registry
+from wvn_plugins.core.pooling import segment_means
+from wvn_plugins.core.types import Segments
 
 ASSETS = Path(__file__).resolve().parent.parent / "tests" / "data" / "wvn_assets"  # WVN release assets, MIT
 IMAGES = ["bahnhofstrasse_raw.png", "mountain_bike_trail_raw.png", "mpi_indoor_raw.png", "mpi_outdoor_raw.png"]

@@ -4,7 +4,7 @@
     .venv/bin/python benchmarks/long_mission.py --minutes 3     # a shorter run
     from benchmarks.long_mission import main; rows = main(minutes=3)
 
-Simulates a demonstration with `wvn sim` (`wvn_plugins.sim.simulate`, in its own process; duration = minutes x 60 s;
+Simulates a demonstration with `wvn sim` (`wvn_plugins.data.sim.simulate`, in its own process; duration = minutes x 60 s;
 rendering costs ~20 ms a frame, so the default is 5 fps instead of the simulator's 10:
 9000 frames for 30 minutes), then replays it with the `offline` preset and the release
 values (images freed after `mission.image_max_age` = 30 s, checkpoints every
@@ -34,10 +34,10 @@ import psutil
 
 from wvn_plugins import hookimpl
 from wvn_plugins.config import load_config
-from wvn_plugins.plugins import get_registry
-from wvn_plugins.recording import Recording
-from wvn_plugins.replay import Replay
-from wvn_plugins.sim import parse_size
+from wvn_plugins.plugin.registry import get_registry
+from wvn_plugins.data.recording import Recording
+from wvn_plugins.runtime.replay import Replay
+from wvn_plugins.data.sim import parse_size
 
 MIB = 2**20
 

@@ -31,10 +31,10 @@ from pathlib import Path
 import numpy as np
 
 from wvn_plugins.config import load_config
-from wvn_plugins.demo import heldout_by_class
-from wvn_plugins.predict import predict_folder
-from wvn_plugins.replay import run_replay
-from wvn_plugins.sim import CLASS_NAMES, MUD, SKY, simulate
+from wvn_plugins.runtime.demo import heldout_by_class
+from wvn_plugins.runtime.predict import predict_folder
+from wvn_plugins.runtime.replay import run_replay
+from wvn_plugins.data.sim import CLASS_NAMES, MUD, SKY, simulate
 
 
 def evaluate(seed: int, duration: int, work: Path, config: str = "offline", overrides=()) -> dict:

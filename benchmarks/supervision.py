@@ -25,10 +25,10 @@ import torch
 from skimage.segmentation import slic
 
 from wvn_plugins.config import MissionConfig, SupervisionConfig
-from wvn_plugins.geometry import Pose
-from wvn_plugins.mission import MissionGraph
-from wvn_plugins.supervision import SupervisionGraph
-from wvn_plugins.types import CameraInfo, ScoredState, Segments
+from wvn_plugins.core.geometry import Pose
+from wvn_plugins.learning.mission import MissionGraph
+from wvn_plugins.learning.supervision import SupervisionGraph
+from wvn_plugins.core.types import CameraInfo, ScoredState, Segments
 
 IMAGE = Path(__file__).resolve().parent.parent / "tests/data/wvn_assets/mountain_bike_trail_raw.png"  # WVN release assets, MIT
 SIZE = (224, 224)

@@ -20,8 +20,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from wvn_builtins.scores.traction import TractionScore  # noqa: E402
-from wvn_plugins.geometry import Pose  # noqa: E402
-from wvn_plugins.types import RobotState  # noqa: E402
+from wvn_plugins.core.geometry import Pose  # noqa: E402
+from wvn_plugins.core.types import RobotState  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 ASSETS = Path(__file__).resolve().parent.parent / "tests" / "data" / "wvn_assets"  # WVN release assets, MIT

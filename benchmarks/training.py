@@ -19,7 +19,7 @@ import numpy as np
 import torch
 
 from wvn_plugins.config import LearningConfig
-from wvn_plugins.learning import Trainer, select_threshold
+from wvn_plugins.learning.trainer import Trainer, select_threshold
 
 
 @dataclass

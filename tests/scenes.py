@@ -12,9 +12,9 @@ import math
 
 import numpy as np
 
-from wvn_plugins.geometry import Pose
-from wvn_plugins.recording import RecordingWriter, RobotInfo
-from wvn_plugins.types import CameraInfo, RobotState
+from wvn_plugins.core.geometry import Pose
+from wvn_plugins.data.recording import RecordingWriter, RobotInfo
+from wvn_plugins.core.types import CameraInfo, RobotState
 
 WIDTH, HEIGHT = 128, 96
 PATH_HALF_WIDTH, WALL_Y = 0.6, 2.2

@@ -13,7 +13,7 @@ from safetensors.torch import save_file
 from wvn_builtins.backbones.dino import DinoBackbone
 from wvn_builtins.backbones.multiscale import MultiscaleBackbone
 from wvn_builtins.backbones.stego import RELEASE_URL, StegoBackbone
-from wvn_plugins.errors import CheckpointError, PluginError
+from wvn_plugins.core.errors import CheckpointError, PluginError
 
 from assets import ASSETS
 VIT16 = "vit_small_patch16_224.dino"
@@ -370,7 +370,7 @@ def test_multiscale_default_energies_barely_move_with_viewing_distance():
     import dataclasses
     import math
 
-    from wvn_plugins import sim
+    from wvn_plugins.data import sim
 
     world = sim.make_world(1, 30.0)
     world = dataclasses.replace(world, trunks=np.zeros((0, 5)), bushes=np.zeros((0, 6)), walls=np.zeros((0, 7)))

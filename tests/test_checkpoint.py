@@ -12,12 +12,12 @@ import time
 import pytest
 import torch
 
-from wvn_plugins import checkpoint
-from wvn_plugins.errors import CheckpointError
+from wvn_plugins.core import checkpoint
+from wvn_plugins.core.errors import CheckpointError
 
 WRITER = textwrap.dedent("""
     import sys, torch
-    from wvn_plugins.checkpoint import save_atomic
+    from wvn_plugins.core.checkpoint import save_atomic
     path = sys.argv[1]
     n = 0
     while True:

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from wvn_plugins.config import load_config, presets
-from wvn_plugins.errors import ConfigError
+from wvn_plugins.core.errors import ConfigError
 
 WVN = str(Path(sys.executable).with_name("wvn"))
 

@@ -15,10 +15,10 @@ from rosbags.rosbag1 import Writer as Writer1
 from rosbags.rosbag2 import StoragePlugin, Writer as Writer2
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from wvn_plugins.convert import convert
-from wvn_plugins.errors import ConfigError, RecordingError
-from wvn_plugins.geometry import Pose
-from wvn_plugins.recording import Recording
+from wvn_plugins.data.convert import convert
+from wvn_plugins.core.errors import ConfigError, RecordingError
+from wvn_plugins.core.geometry import Pose
+from wvn_plugins.data.recording import Recording
 
 T0 = 1_700_000_000.0  # epoch-like stamps: recordings keep absolute times
 W, H = 32, 24

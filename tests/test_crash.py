@@ -30,10 +30,10 @@ import pytest
 import torch
 
 import scenes
-from wvn_plugins import checkpoint
+from wvn_plugins.core import checkpoint
 from wvn_plugins.config import load_config
-from wvn_plugins.errors import CheckpointError
-from wvn_plugins.replay import CHECKPOINT, MODEL, Replay, resume_replay, run_replay
+from wvn_plugins.core.errors import CheckpointError
+from wvn_plugins.runtime.replay import CHECKPOINT, MODEL, Replay, resume_replay, run_replay
 
 WVN = str(Path(sys.executable).with_name("wvn"))
 SETTINGS = ["runtime.overlays=0", "runtime.checkpoint_period=0.2"]
@@ -87,7 +87,7 @@ class Forked:
 
             Forked._context = multiprocessing.get_context("forkserver")
             Forked._context.set_forkserver_preload(
-                ["wvn_plugins.cli", "wvn_plugins.replay"] + [ep.value for ep in entry_points(group="wvn_plugins")])
+                ["wvn_plugins.cli", "wvn_plugins.runtime.replay"] + [ep.value for ep in entry_points(group="wvn_plugins")])
         code = f"import sys; from wvn_plugins.cli import main; sys.exit(main({list(args)!r}))"
         self.process = Forked._context.Process(target=exec, args=(code,))
         self.process.start()
@@ -198,7 +198,7 @@ DRIVER = textwrap.dedent('''
         print(json.dumps({"skip": f"cannot mount a tmpfs: {exc}"}))
         sys.exit(0)
 
-    from wvn_plugins import checkpoint
+    from wvn_plugins.core import checkpoint
     from wvn_plugins.cli import main as wvn
 
     SETTINGS = ["--set", "runtime.overlays=0", "--set", "runtime.checkpoint_period=0.2"]

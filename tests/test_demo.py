@@ -10,10 +10,10 @@ import cv2
 import numpy as np
 import pytest
 
-from wvn_plugins.demo import MARKER, run_demo
-from wvn_plugins.errors import InputError
-from wvn_plugins.predict import load_model
-from wvn_plugins.sim import MUD
+from wvn_plugins.runtime.demo import MARKER, run_demo
+from wvn_plugins.core.errors import InputError
+from wvn_plugins.runtime.predict import load_model
+from wvn_plugins.data.sim import MUD
 
 WVN = str(Path(sys.executable).with_name("wvn"))
 

@@ -27,11 +27,11 @@ import scenes
 from wvn_plugins import Backbone, Features, InferenceMode, Prediction, Score, Subsampler, hookimpl
 from wvn_plugins.cli import main as wvn
 from wvn_plugins.config import load_config
-from wvn_plugins.errors import PluginError
-from wvn_plugins.pipeline import build_pipeline
-from wvn_plugins.plugins import get_registry
-from wvn_plugins.predict import load_model
-from wvn_plugins.replay import MAX_CONSECUTIVE_PLUGIN_ERRORS, CHECKPOINT, MODEL, Replay, run_replay
+from wvn_plugins.core.errors import PluginError
+from wvn_plugins.pipeline.build import build_pipeline
+from wvn_plugins.plugin.registry import get_registry
+from wvn_plugins.runtime.predict import load_model
+from wvn_plugins.runtime.replay import MAX_CONSECUTIVE_PLUGIN_ERRORS, CHECKPOINT, MODEL, Replay, run_replay
 
 FAST = ["runtime.overlays=0", "runtime.checkpoint_period=1000"]
 
@@ -284,7 +284,7 @@ class FlakyScore(Score):
     def update(self, state):
         if Calls.tick(self.name):
             raise ZeroDivisionError("float division by zero")
-        from wvn_plugins.types import ScoredState
+        from wvn_plugins.core.types import ScoredState
 
         return [ScoredState(state.t, state.T_world_base, 1.0)] if state.T_world_base is not None else []
 

@@ -11,11 +11,11 @@ import torch
 from wvn_builtins.backbones.multiscale import MultiscaleBackbone
 from wvn_builtins.segmenters.slic import SlicSubsampler
 from wvn_builtins.segmenters.stego_knn import StegoKnnSubsampler
-from wvn_plugins.errors import InputError, PluginError
-from wvn_plugins.features import FeatureExtractor
-from wvn_plugins.interfaces import Backbone, Subsampler
-from wvn_plugins.pooling import segment_means
-from wvn_plugins.types import Features
+from wvn_plugins.core.errors import InputError, PluginError
+from wvn_plugins.pipeline.features import FeatureExtractor
+from wvn_plugins.plugin.interfaces import Backbone, Subsampler
+from wvn_plugins.core.pooling import segment_means
+from wvn_plugins.core.types import Features
 
 from assets import ASSETS
 SOURCE = str(ASSETS / "forest_clean.png")

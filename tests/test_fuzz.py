@@ -28,10 +28,10 @@ from hypothesis import strategies as st
 
 from wvn_builtins.scores.traction import TractionScore
 from wvn_plugins.config import Config, load_config
-from wvn_plugins.errors import ConfigError, InputError, RecordingError, WvnError
-from wvn_plugins.geometry import Pose
-from wvn_plugins.recording import Recording, RecordingWriter, RobotInfo
-from wvn_plugins.types import CameraInfo, RobotState
+from wvn_plugins.core.errors import ConfigError, InputError, RecordingError, WvnError
+from wvn_plugins.core.geometry import Pose
+from wvn_plugins.data.recording import Recording, RecordingWriter, RobotInfo
+from wvn_plugins.core.types import CameraInfo, RobotState
 from yaml_checks import assert_not_valid_yaml_anywhere
 
 PROFILES = {
@@ -138,7 +138,7 @@ def _get(tree, path):
 
 
 def _plugin_params(raw, parent):
-    from wvn_plugins.plugins import get_registry
+    from wvn_plugins.plugin.registry import get_registry
 
     slot = parent[0]
     return get_registry().get(slot, raw[slot]["name"]).cls.Params.model_fields

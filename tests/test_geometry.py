@@ -6,8 +6,8 @@ import cv2
 import numpy as np
 import pytest
 
-from wvn_plugins.errors import InputError
-from wvn_plugins.geometry import PinholeCamera, Pose, check_intrinsics, clip_near, rescale_intrinsics
+from wvn_plugins.core.errors import InputError
+from wvn_plugins.core.geometry import PinholeCamera, Pose, check_intrinsics, clip_near, rescale_intrinsics
 
 K = np.array([[500.0, 0.0, 100.0], [0.0, 400.0, 300.0], [0.0, 0.0, 1.0]])  # off-centre for 640 x 480
 

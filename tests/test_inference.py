@@ -13,9 +13,9 @@ from wvn_builtins.inference.pixel import PixelInference, squared_norm_upsampled
 from wvn_builtins.inference.segment import SegmentInference
 from wvn_builtins.segmenters.random import RandomSubsampler
 from wvn_builtins.segmenters.slic import SlicSubsampler
-from wvn_plugins.model import TraversabilityModel
-from wvn_plugins.pooling import segment_means
-from wvn_plugins.types import Features, Segments
+from wvn_plugins.core.model import TraversabilityModel
+from wvn_plugins.core.pooling import segment_means
+from wvn_plugins.core.types import Features, Segments
 
 from assets import ASSETS
 ORIGINAL = (224, 299)  # the WVN camera images: 299 x 224

@@ -12,8 +12,8 @@ import pytest
 import torch
 
 from wvn_plugins.config import LearningConfig
-from wvn_plugins.learning import Trainer, reconstruction_loss, roc_threshold, select_threshold, traversability_loss
-from wvn_plugins.model import TraversabilityModel
+from wvn_plugins.learning.trainer import Trainer, reconstruction_loss, roc_threshold, select_threshold, traversability_loss
+from wvn_plugins.core.model import TraversabilityModel
 
 
 @dataclass

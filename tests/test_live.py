@@ -27,16 +27,16 @@ import pytest
 import scenes
 from wvn_plugins import hookimpl
 from wvn_plugins.config import load_config
-from wvn_plugins.errors import InputError
-from wvn_plugins.geometry import Pose
-from wvn_plugins.live import LiveError, LiveRun, run_live
-from wvn_plugins.pipeline import build_pipeline
-from wvn_plugins.plugins import get_registry
-from wvn_plugins.predict import load_model
-from wvn_plugins.recording import Recording, RecordingWriter, RobotInfo
-from wvn_plugins.replay import Replay
-from wvn_plugins.sources import QueueSource, RecordingPlayback
-from wvn_plugins.types import CameraInfo, RobotState
+from wvn_plugins.core.errors import InputError
+from wvn_plugins.core.geometry import Pose
+from wvn_plugins.runtime.live import LiveError, LiveRun, run_live
+from wvn_plugins.pipeline.build import build_pipeline
+from wvn_plugins.plugin.registry import get_registry
+from wvn_plugins.runtime.predict import load_model
+from wvn_plugins.data.recording import Recording, RecordingWriter, RobotInfo
+from wvn_plugins.runtime.replay import Replay
+from wvn_plugins.data.sources import QueueSource, RecordingPlayback
+from wvn_plugins.core.types import CameraInfo, RobotState
 
 WVN = str(Path(sys.executable).with_name("wvn"))
 FAST = ["runtime.overlays=0", "runtime.checkpoint_period=1000"]

@@ -10,9 +10,9 @@ from pathlib import Path
 
 import pytest
 
-from wvn_plugins.errors import PluginError
-from wvn_plugins.interfaces import Subsampler
-from wvn_plugins.plugins import PluginRegistry
+from wvn_plugins.core.errors import PluginError
+from wvn_plugins.plugin.interfaces import Subsampler
+from wvn_plugins.plugin.registry import PluginRegistry
 
 WVN = str(Path(sys.executable).with_name("wvn"))
 
@@ -175,7 +175,7 @@ def test_config_selecting_third_party_plugin_validates_and_builds(site, tmp_path
         [sys.executable, "-c", textwrap.dedent(f"""
             import numpy as np
             from wvn_plugins.config import load_config
-            from wvn_plugins.plugins import get_registry
+            from wvn_plugins.plugin.registry import get_registry
             config = load_config({str(config)!r})
             info = get_registry().get("subsampler", config.subsampler.name)
             plugin = info.build(config.subsampler.params)

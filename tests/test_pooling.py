@@ -9,8 +9,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from wvn_builtins.segmenters.slic import SlicSubsampler
-from wvn_plugins.errors import InputError
-from wvn_plugins.pooling import segment_means, upsample
+from wvn_plugins.core.errors import InputError
+from wvn_plugins.core.pooling import segment_means, upsample
 
 from assets import ASSETS
 

@@ -12,7 +12,7 @@ import pytest
 
 from test_plugins import make_distribution
 from wvn_plugins.config import load_config
-from wvn_plugins.sim import simulate
+from wvn_plugins.data.sim import simulate
 
 README = Path(__file__).parents[1] / "README.md"
 WVN = str(Path(sys.executable).with_name("wvn"))

@@ -11,10 +11,10 @@ import pytest
 import yaml
 from PIL import Image
 
-from wvn_plugins.errors import RecordingError
-from wvn_plugins.geometry import Pose
-from wvn_plugins.recording import Recording, RecordingWriter, RobotInfo
-from wvn_plugins.types import CameraInfo, Frame, RobotState
+from wvn_plugins.core.errors import RecordingError
+from wvn_plugins.core.geometry import Pose
+from wvn_plugins.data.recording import Recording, RecordingWriter, RobotInfo
+from wvn_plugins.core.types import CameraInfo, Frame, RobotState
 
 W, H = 16, 12
 K = np.array([[20.0, 0, 7.5], [0, 20.0, 5.5], [0, 0, 1]])

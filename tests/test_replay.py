@@ -14,10 +14,10 @@ import torch
 
 import scenes
 from wvn_plugins.config import load_config
-from wvn_plugins.pipeline import build_pipeline
-from wvn_plugins.predict import load_model
-from wvn_plugins.recording import Recording
-from wvn_plugins.replay import resume_replay, run_replay
+from wvn_plugins.pipeline.build import build_pipeline
+from wvn_plugins.runtime.predict import load_model
+from wvn_plugins.data.recording import Recording
+from wvn_plugins.runtime.replay import resume_replay, run_replay
 
 WVN = str(Path(sys.executable).with_name("wvn"))
 FAST = ["runtime.overlays=2", "runtime.checkpoint_period=1000"]
@@ -106,7 +106,7 @@ def test_stopped_and_resumed_run_ends_like_an_uninterrupted_one(walk, learned, t
 def test_stuck_stretch_gets_low_labels(tmp_path):
     path = tmp_path / "recording"
     scenes.write_walk(path, length=6.0, stuck=(2.5, 3.0))
-    from wvn_plugins.replay import Replay
+    from wvn_plugins.runtime.replay import Replay
 
     replay = Replay(load_config("offline", FAST), path, tmp_path / "out", progress=False)
     replay.run()

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from wvn_plugins.scheduler import CameraScheduler
-from wvn_plugins.types import Frame
+from wvn_plugins.runtime.scheduler import CameraScheduler
+from wvn_plugins.core.types import Frame
 
 IMAGE = np.zeros((2, 2, 3), np.uint8)
 
@@ -59,14 +59,14 @@ def test_bad_weights():
 
 
 def _state(t, x):
-    from wvn_plugins.geometry import Pose
-    from wvn_plugins.types import RobotState
+    from wvn_plugins.core.geometry import Pose
+    from wvn_plugins.core.types import RobotState
 
     return RobotState(t=t, T_world_base=Pose.from_xyz_quat((x, 0, 0), (0, 0, 0, 1)))
 
 
 def test_frames_wait_for_odometry_and_get_the_interpolated_pose():
-    from wvn_plugins.scheduler import FramePoser
+    from wvn_plugins.runtime.scheduler import FramePoser
 
     skips = []
     poser = FramePoser(lambda cause, message: skips.append((cause, message)), max_gap=0.5)
@@ -81,7 +81,7 @@ def test_frames_wait_for_odometry_and_get_the_interpolated_pose():
 
 
 def test_frame_poser_bounds_the_waiting_frames_and_round_trips():
-    from wvn_plugins.scheduler import FramePoser
+    from wvn_plugins.runtime.scheduler import FramePoser
 
     skips = []
     poser = FramePoser(lambda cause, message: skips.append(cause), max_waiting=2)

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 import yaml
 
-from wvn_plugins import sim
-from wvn_plugins.errors import InputError
-from wvn_plugins.recording import Recording
+from wvn_plugins.data import sim
+from wvn_plugins.core.errors import InputError
+from wvn_plugins.data.recording import Recording
 
 # SPEC section 5 label values per class, written out here rather than taken from sim.LABELS
 EXPECTED_LABEL = {sim.GRASS: 255, sim.TALL_GRASS: 255, sim.PATH: 255, sim.MUD: 0, sim.TRUNK: 0, sim.BUSH: 0,

@@ -24,11 +24,11 @@ import yaml
 import scenes
 import torch
 from wvn_plugins.config import validate
-from wvn_plugins.errors import ConfigError
-from wvn_plugins.plugins import get_registry
-from wvn_plugins.replay import run_replay
-from wvn_plugins.geometry import Pose
-from wvn_plugins.study import finished_metrics, load_study, run_study, simulate_missing
+from wvn_plugins.core.errors import ConfigError
+from wvn_plugins.plugin.registry import get_registry
+from wvn_plugins.runtime.replay import run_replay
+from wvn_plugins.core.geometry import Pose
+from wvn_plugins.runtime.study import finished_metrics, load_study, run_study, simulate_missing
 
 WVN = str(Path(sys.executable).with_name("wvn"))
 GOOD = ["slic/walk/seed0", "slic/walk/seed1", "random/walk/seed0", "random/walk/seed1"]

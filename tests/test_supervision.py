@@ -9,11 +9,11 @@ import torch
 
 from wvn_builtins.scores.traction import TractionScore
 from wvn_plugins.config import MissionConfig, SupervisionConfig
-from wvn_plugins.errors import InputError
-from wvn_plugins.geometry import Pose
-from wvn_plugins.mission import GridIndex, MissionGraph
-from wvn_plugins.supervision import Footprint, SupervisionGraph
-from wvn_plugins.types import CameraInfo, RobotState, ScoredState, Segments
+from wvn_plugins.core.errors import InputError
+from wvn_plugins.core.geometry import Pose
+from wvn_plugins.learning.mission import GridIndex, MissionGraph
+from wvn_plugins.learning.supervision import Footprint, SupervisionGraph
+from wvn_plugins.core.types import CameraInfo, RobotState, ScoredState, Segments
 
 WIDTH = 0.3
 MAP = (120, 160)  # segment map resolution (height, width): the native 240 x 320 halved

@@ -11,11 +11,11 @@ from scipy.special import expit
 
 from wvn_builtins.scores.traction import TractionScore
 from wvn_plugins import hookimpl
-from wvn_plugins.errors import InputError
-from wvn_plugins.geometry import Pose
-from wvn_plugins.interfaces import Params, Score
-from wvn_plugins.plugins import PluginRegistry, get_registry
-from wvn_plugins.types import RobotState, ScoredState
+from wvn_plugins.core.errors import InputError
+from wvn_plugins.core.geometry import Pose
+from wvn_plugins.plugin.interfaces import Params, Score
+from wvn_plugins.plugin.registry import PluginRegistry, get_registry
+from wvn_plugins.core.types import RobotState, ScoredState
 
 from assets import ASSETS
 RELEASE = dict(filter="per_sample", pairing="nearest")

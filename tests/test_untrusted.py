@@ -23,14 +23,14 @@ import torch
 import yaml
 
 import scenes
-from wvn_plugins import checkpoint
+from wvn_plugins.core import checkpoint
 from wvn_plugins.config import load_config
-from wvn_plugins.errors import CheckpointError, ConfigError, PluginError, WvnError
-from wvn_plugins.pipeline import build_plugin
-from wvn_plugins.plugins import get_registry
-from wvn_plugins.predict import load_model
-from wvn_plugins.replay import CHECKPOINT, MODEL, Replay, run_replay
-from wvn_plugins.weights import load_weights
+from wvn_plugins.core.errors import CheckpointError, ConfigError, PluginError, WvnError
+from wvn_plugins.pipeline.build import build_plugin
+from wvn_plugins.plugin.registry import get_registry
+from wvn_plugins.runtime.predict import load_model
+from wvn_plugins.runtime.replay import CHECKPOINT, MODEL, Replay, run_replay
+from wvn_plugins.plugin.weights import load_weights
 from yaml_checks import assert_not_valid_yaml_anywhere
 
 
@@ -59,7 +59,7 @@ def attacks(marker: Path) -> dict[str, object]:
         "functools.partial": Call(functools.partial(os.system, f"touch {m}")),
         "operator.methodcaller": Call(operator.methodcaller("touch"), marker),
         "pickle.loads": Call(pickle.loads, pickle.dumps(Call(os.system, f"touch {m}"))),
-        "wvn_plugins.checkpoint.write_text_atomic": Call(checkpoint.write_text_atomic, marker, "pwned"),
+        "wvn_plugins.core.checkpoint.write_text_atomic": Call(checkpoint.write_text_atomic, marker, "pwned"),
         "shutil.copyfile": Call(__import__("shutil").copyfile, __file__, m),
     }
 

@@ -5,8 +5,8 @@ from pathlib import Path
 import pytest
 
 from wvn_plugins.config import load_config
-from wvn_plugins.errors import ConfigError, RecordingError
-from wvn_plugins.recording import Recording
+from wvn_plugins.core.errors import ConfigError, RecordingError
+from wvn_plugins.data.recording import Recording
 
 
 def assert_not_valid_yaml_anywhere(folder: Path, value: str, recording_yaml: str) -> None:

@@ -13,7 +13,7 @@ import json
 import os
 import sys
 
-from .errors import WvnError
+from .core.errors import WvnError
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -152,7 +152,7 @@ def add_overrides(parser: argparse.ArgumentParser) -> None:
 
 
 def cmd_plugins(args) -> int:
-    from .plugins import get_registry
+    from .plugin.registry import get_registry
 
     registry = get_registry()
     if args.json:
@@ -221,8 +221,8 @@ def cmd_run(args) -> int:
     from pathlib import Path
 
     from .config import load_config
-    from .errors import ConfigError
-    from .replay import resume_replay, run_replay, summary
+    from .core.errors import ConfigError
+    from .runtime.replay import resume_replay, run_replay, summary
 
     if args.resume:
         if args.config or args.recording or args.overrides:
@@ -247,8 +247,8 @@ def cmd_live(args) -> int:
     from pathlib import Path
 
     from .config import load_config
-    from .live import LiveRun, summary
-    from .sources import RecordingPlayback
+    from .runtime.live import LiveRun, summary
+    from .data.sources import RecordingPlayback
 
     config = load_config(args.config, args.overrides)
     live = LiveRun(config, RecordingPlayback(args.recording, args.speed), args.out, duration=args.duration,
@@ -262,7 +262,7 @@ def cmd_live(args) -> int:
 
 
 def cmd_predict(args) -> int:
-    from .predict import predict_folder
+    from .runtime.predict import predict_folder
 
     result = predict_folder(args.model, args.images, args.out, labels=args.labels, overlays=args.overlays,
                             progress=not args.quiet)
@@ -277,7 +277,7 @@ def cmd_predict(args) -> int:
 
 
 def cmd_recording_check(args) -> int:
-    from .recording import Recording
+    from .data.recording import Recording
 
     rec = Recording(args.folder)
     t0, t1 = rec.time_span()
@@ -289,8 +289,8 @@ def cmd_recording_check(args) -> int:
 
 
 def cmd_sim(args) -> int:
-    from .recording import Recording
-    from .sim import parse_size, simulate
+    from .data.recording import Recording
+    from .data.sim import parse_size, simulate
 
     out = simulate(args.out, seed=args.seed, duration=args.duration, size=parse_size(args.size), fps=args.fps,
                    rate=args.rate, speed=args.speed, rear=args.rear_camera, heldout=args.heldout)
@@ -301,7 +301,7 @@ def cmd_sim(args) -> int:
 
 
 def cmd_demo(args) -> int:
-    from .demo import run_demo, table
+    from .runtime.demo import run_demo, table
 
     result = run_demo(args.out, seed=args.seed, duration=args.duration, progress=not args.quiet)
     print(f"\ndemo finished in {result['wall_s']:.0f} s\n{table(result, args.out)}")
@@ -309,14 +309,14 @@ def cmd_demo(args) -> int:
 
 
 def cmd_convert(args) -> int:
-    from .convert import convert
+    from .data.convert import convert
 
     print(convert(args.bag, args.out, args.topics).summary())
     return 0
 
 
 def cmd_study(args) -> int:
-    from .study import run_study
+    from .runtime.study import run_study
 
     return 1 if run_study(args.study, out=args.out, workers=args.workers, threads=args.threads)["failed"] else 0
 

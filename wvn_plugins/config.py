@@ -19,8 +19,8 @@ from typing import Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from .errors import ConfigError, PluginError
-from .interfaces import SLOTS
+from .core.errors import ConfigError, PluginError
+from .plugin.interfaces import SLOTS
 
 DEVICE = re.compile(r"^(auto|cpu|cuda(:\d+)?|mps)$")
 # PyYAML raises these besides YAMLError on bad tagged values: !!float x, !!int x, !!bool x, !!timestamp x
@@ -153,7 +153,7 @@ def presets() -> dict[str, dict]:
 
 def load_config(source: str | Path | dict, overrides: list[str] = (), registry=None) -> Config:
     """Load a preset name, a YAML file or a dict, apply ``key.path=value`` overrides, validate all."""
-    from .plugins import get_registry
+    from .plugin.registry import get_registry
 
     registry = registry or get_registry()
     origins: dict[tuple, str] = {}

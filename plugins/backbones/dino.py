@@ -4,7 +4,7 @@ Features are the patch tokens of the last block after the final LayerNorm, E x h
 with h = H / patch. Weights come from the Hugging Face hub (timm's copy of the official
 DINO weights), from a local file (the official DINO ``.pth`` files, DINO's full
 training checkpoints, or timm's ``.safetensors``/``.bin`` files), or are random
-(``none``, for tests). Files are read without running code (`wvn_plugins.weights`).
+(``none``, for tests). Files are read without running code (`wvn_plugins.plugin.weights`).
 """
 
 from __future__ import annotations
@@ -19,8 +19,8 @@ from pydantic import Field
 from torch import nn
 
 from wvn_plugins import Backbone, Features, Params, hookimpl
-from wvn_plugins.errors import PluginError
-from wvn_plugins.weights import load_weights
+from wvn_plugins.core.errors import PluginError
+from wvn_plugins.plugin.weights import load_weights
 
 ViTModel = Literal[
     "vit_small_patch8_224.dino",

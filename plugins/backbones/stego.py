@@ -12,7 +12,7 @@ PyTorch Lightning ``.ckpt`` that holds both the ViT and the head, in either layo
 
 The code dimension is read from the checkpoint. Other entries (probes, decoder,
 optimiser state, the pickled training config) are ignored; the config is read without
-running code (`wvn_plugins.weights`).
+running code (`wvn_plugins.plugin.weights`).
 """
 
 from __future__ import annotations
@@ -26,8 +26,8 @@ from pydantic import Field
 from torch import nn
 
 from wvn_plugins import Backbone, Features, Params, hookimpl
-from wvn_plugins.errors import PluginError
-from wvn_plugins.weights import load_weights
+from wvn_plugins.core.errors import PluginError
+from wvn_plugins.plugin.weights import load_weights
 
 from .dino import DinoFeatures, ViTModel, build_vit, vit_from_file
 

@@ -12,7 +12,7 @@ import torch
 from pydantic import Field
 
 from wvn_plugins import Params, Subsampler, hookimpl
-from wvn_plugins.errors import InputError
+from wvn_plugins.core.errors import InputError
 
 
 class RandomSubsampler(Subsampler):

@@ -3,8 +3,8 @@
 A plugin class has a registered `name`, a `Params` model that declares its parameters
 (type, default, one-line help, range), and a constructor ``(params, context)``. The
 core validates a config against `Params` before anything is built, and checks what a
-plugin returns at its boundary (`wvn_plugins.features` for backbones and subsamplers,
-`wvn_plugins.pipeline` for inference modes), naming the plugin on error.
+plugin returns at its boundary (`wvn_plugins.pipeline.features` for backbones and subsamplers,
+`wvn_plugins.pipeline.build` for inference modes), naming the plugin on error.
 
     class Sobel(Subsampler):
         '''Segments from thresholded image gradients.'''
@@ -27,10 +27,10 @@ import numpy as np
 import torch
 from pydantic import BaseModel, ConfigDict
 
-from .types import Features, Prediction, RobotState, ScoredState, Segments
+from ..core.types import Features, Prediction, RobotState, ScoredState, Segments
 
 if TYPE_CHECKING:  # the model is core, but importing it here would be circular
-    from .model import TraversabilityModel
+    from ..core.model import TraversabilityModel
 
 
 class Params(BaseModel):
@@ -85,7 +85,7 @@ class Subsampler(Plugin):
     """Resized image (+ features) -> segment map H x W of ids 0..N-1 (-1 = no segment).
 
     The core pools the dense features into one mean embedding per segment
-    (`wvn_plugins.pooling`), so a subsampler only partitions the image.
+    (`wvn_plugins.core.pooling`), so a subsampler only partitions the image.
     """
 
     # False: segment() ignores the features, so the runtime may run it beside the backbone.

@@ -17,13 +17,14 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from . import checkpoint, report
-from .config import Config, validate
-from .errors import CheckpointError, RecordingError, WvnError
-from .evaluate import LabelScore
-from .model import TraversabilityModel
-from .pipeline import build_pipeline
-from .plugins import get_registry
+from ..core import checkpoint
+from ..report import plots as report
+from ..config import Config, validate
+from ..core.errors import CheckpointError, RecordingError, WvnError
+from ..report.evaluate import LabelScore
+from ..core.model import TraversabilityModel
+from ..pipeline.build import build_pipeline
+from ..plugin.registry import get_registry
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 

@@ -34,16 +34,17 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from . import checkpoint, report
-from .config import Config, validate
-from .errors import CheckpointError, PluginError, RecordingError, WvnError
-from .evaluate import score_frame
-from .features import one_torch_thread, torch_threads
-from .learner import Learner, save_model
-from .pipeline import Pipeline, build_pipeline
-from .recording import Recording
+from ..core import checkpoint
+from ..report import plots as report
+from ..config import Config, validate
+from ..core.errors import CheckpointError, PluginError, RecordingError, WvnError
+from ..report.evaluate import score_frame
+from ..pipeline.features import one_torch_thread, torch_threads
+from ..learning.learner import Learner, save_model
+from ..pipeline.build import Pipeline, build_pipeline
+from ..data.recording import Recording
 from .scheduler import CameraScheduler, FramePoser
-from .types import Frame, FrameEvent, RobotState, RunSummary, TrainingStepEvent
+from ..core.types import Frame, FrameEvent, RobotState, RunSummary, TrainingStepEvent
 
 CHECKPOINT = "checkpoint.pt"
 MODEL = "model.pt"
@@ -137,7 +138,7 @@ class Replay:
     def resume(cls, out: str | Path, *, progress: bool = True, stop_at: float | None = None) -> Replay:
         path = Path(out) / CHECKPOINT
         saved = checkpoint.load(path, "wvn-mission")
-        from .plugins import get_registry
+        from ..plugin.registry import get_registry
 
         broken = (KeyError, TypeError, ValueError, IndexError, AttributeError, RuntimeError)
         try:

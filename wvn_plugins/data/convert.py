@@ -25,10 +25,10 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from .errors import ConfigError, InputError, RecordingError
-from .geometry import Pose, check_intrinsics
+from ..core.errors import ConfigError, InputError, RecordingError
+from ..core.geometry import Pose, check_intrinsics
 from .recording import RecordingWriter, RobotInfo
-from .types import CameraInfo, RobotState
+from ..core.types import CameraInfo, RobotState
 
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 CAMERA_INFO_TYPES = ("sensor_msgs/msg/CameraInfo",)

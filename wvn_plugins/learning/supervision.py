@@ -2,7 +2,7 @@
 
 Scored states come in (`ScoredState`: time, base pose, tau); footprints go out: the
 ground quadrilateral between two consecutive track nodes, with a score, ready to be
-reprojected into the mission graph's images (`wvn_plugins.mission`).
+reprojected into the mission graph's images (`wvn_plugins.learning.mission`).
 """
 
 from __future__ import annotations
@@ -13,10 +13,10 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .config import SupervisionConfig
-from .errors import InputError
-from .geometry import Pose
-from .types import ScoredState
+from ..config import SupervisionConfig
+from ..core.errors import InputError
+from ..core.geometry import Pose
+from ..core.types import ScoredState
 
 
 @dataclass(frozen=True, eq=False)

@@ -33,10 +33,10 @@ from collections import Counter, deque
 from pathlib import Path
 from typing import Mapping, Protocol, runtime_checkable
 
-from .errors import InputError, RecordingError
-from .features import as_rgb
+from ..core.errors import InputError, RecordingError
+from ..pipeline.features import as_rgb
 from .recording import Recording, RobotInfo
-from .types import CameraInfo, Frame, RobotState
+from ..core.types import CameraInfo, Frame, RobotState
 
 
 @runtime_checkable

@@ -31,10 +31,10 @@ import cv2
 import numpy as np
 import torch
 
-from .errors import InputError, PluginError, WvnError
-from .interfaces import Backbone, Subsampler
-from .pooling import segment_means
-from .types import Features, Segments
+from ..core.errors import InputError, PluginError, WvnError
+from ..plugin.interfaces import Backbone, Subsampler
+from ..core.pooling import segment_means
+from ..core.types import Features, Segments
 
 EXPECTED_IMAGE = "an RGB image as a uint8 array H x W x 3 (grey H x W or H x W x 1 and RGBA H x W x 4 are converted)"
 
@@ -60,7 +60,7 @@ def plugin_label(slot: str, plugin: object) -> str:
     """How messages name a plugin: "backbone 'dino' (distribution 'wvn-plugins' 0.1.0)".
 
     The distribution is known when the plugin was built from the registry
-    (`wvn_plugins.pipeline.construct` records it); otherwise only the slot and name.
+    (`wvn_plugins.pipeline.build.construct` records it); otherwise only the slot and name.
     """
     origin = getattr(plugin, "_wvn_origin", None)
     return f"{slot} '{getattr(plugin, 'name', type(plugin).__name__)}'" + (f" ({origin})" if origin else "")

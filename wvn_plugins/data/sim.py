@@ -27,10 +27,10 @@ from scipy.ndimage import distance_transform_edt, gaussian_filter
 from scipy.spatial import cKDTree
 from skimage import data as photos
 
-from .errors import InputError
-from .geometry import Pose
+from ..core.errors import InputError
+from ..core.geometry import Pose
 from .recording import LABEL_IGNORE, LABEL_TRAVERSABLE, LABEL_UNTRAVERSABLE, RecordingWriter, RobotInfo
-from .types import CameraInfo, RobotState
+from ..core.types import CameraInfo, RobotState
 
 GRASS, TALL_GRASS, PATH, MUD, TRUNK, BUSH, WALL, SKY = range(8)
 CLASS_NAMES = ("grass", "tall_grass", "path", "mud", "trunk", "bush", "wall", "sky")

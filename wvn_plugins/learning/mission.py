@@ -20,11 +20,11 @@ import numpy as np
 import torch
 from skimage.draw import polygon as fill_polygon
 
-from .config import MissionConfig
-from .errors import InputError
-from .geometry import PinholeCamera, Pose
+from ..config import MissionConfig
+from ..core.errors import InputError
+from ..core.geometry import PinholeCamera, Pose
 from .supervision import Footprint
-from .types import CameraInfo, Segments
+from ..core.types import CameraInfo, Segments
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .errors import InputError
+from ..core.errors import InputError
 
 OUT = Path("demo-output")
 PRESET = "offline"
@@ -43,10 +43,10 @@ def heldout_by_class(predictions: Path, heldout: Path) -> dict[int, np.ndarray]:
 def run_demo(out: str | Path = OUT, *, seed: int = 0, duration: float = 60.0, progress: bool = True,
              echo=print) -> dict:
     """Simulate, learn, predict; returns `results(out)` and writes it to out/demo.json."""
-    from .config import load_config
+    from ..config import load_config
     from .predict import predict_folder
     from .replay import MODEL, run_replay
-    from .sim import simulate
+    from ..data.sim import simulate
 
     out = Path(out)
     _clear(out)
@@ -66,7 +66,7 @@ def run_demo(out: str | Path = OUT, *, seed: int = 0, duration: float = 60.0, pr
 
 def results(out: str | Path) -> dict:
     """The demo's numbers, from the files its steps wrote into `out`."""
-    from .sim import MUD
+    from ..data.sim import MUD
 
     out = Path(out)
     metrics = json.loads((out / "run/metrics.json").read_text())

@@ -18,8 +18,8 @@ from typing import Callable
 
 import torch
 
-from .geometry import Pose, PoseTrack
-from .types import Frame, RobotState
+from ..core.geometry import Pose, PoseTrack
+from ..core.types import Frame, RobotState
 
 
 class CameraScheduler:

@@ -3,7 +3,7 @@
 A plugin is a module (or object) named by an entry point in the group ``wvn_plugins``.
 It implements any of these hooks with ``@hookimpl``. Registration hooks receive a
 `register` callback and call it once per class they provide (classes derive from the
-slot's base class in `wvn_plugins.interfaces`). Observer hooks are called as the
+slot's base class in `wvn_plugins.plugin.interfaces`). Observer hooks are called as the
 pipeline runs; implementing one is all a logger or a dashboard needs::
 
     from wvn_plugins import hookimpl

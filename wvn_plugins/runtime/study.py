@@ -3,7 +3,7 @@
 Everything in the STUDY.yaml is checked before any cell runs: the keys, every cell's
 config (through `load_config`, with the study's overrides and the cell's seed), the
 recordings and the held-out folders. The cells then run in ``workers`` worker processes
-(``python -m wvn_plugins.study THREADS``, torch and the plugins imported once per worker),
+(``python -m wvn_plugins.runtime.study THREADS``, torch and the plugins imported once per worker),
 one cell at a time each: a cell that raises fails alone, a worker that dies (a segfault,
 the OOM killer) fails only the cell it ran and is replaced. Each cell's log is kept in its
 folder. A cell is done when its folder holds a finished metrics.json (and, with
@@ -37,9 +37,9 @@ from typing import Annotated, Any
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from .config import load_config
-from .errors import ConfigError, InputError, RecordingError
-from .recording import Recording
+from ..config import load_config
+from ..core.errors import ConfigError, InputError, RecordingError
+from ..data.recording import Recording
 
 CELL, METRICS, LOG, HELDOUT = "cell.json", "metrics.json", "log.txt", "heldout"
 NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")  # config and recording names are folder names
@@ -196,7 +196,7 @@ def load_study(path: str | Path, out: str | Path | None = None) -> Study:
 
 def simulate_missing(study: Study, echo=print) -> None:
     """Write the {sim: ...} recordings not there yet (whole or not at all) and note where each starts."""
-    from .sim import parse_size, simulate
+    from ..data.sim import parse_size, simulate
 
     for name, sim in study.sims.items():
         folder = study.recordings[name]
@@ -342,7 +342,7 @@ def _run(todo: list[Cell], states: dict, out: Path, workers: int, threads: int, 
                     break
                 cell = pending.popleft()
                 if proc is None:
-                    proc = subprocess.Popen([sys.executable, "-m", "wvn_plugins.study", str(threads)], env=env,
+                    proc = subprocess.Popen([sys.executable, "-m", "wvn_plugins.runtime.study", str(threads)], env=env,
                                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
                                             start_new_session=True)
                     live.add(proc)
@@ -447,9 +447,9 @@ def _work(folder: Path, threads: int) -> int:
 
     torch.set_num_threads(threads)  # a config's runtime.threads, if set, still wins
     cv2.setNumThreads(threads)
-    from .config import validate
-    from .errors import CheckpointError
-    from .plugins import get_registry
+    from ..config import validate
+    from ..core.errors import CheckpointError
+    from ..plugin.registry import get_registry
     from .predict import predict_folder
     from .replay import MODEL, resume_replay, run_replay
 
@@ -629,7 +629,7 @@ def _serve(threads: int) -> None:
     everything a cell prints (tracebacks included) goes to its log.txt."""
     import traceback
 
-    from .errors import WvnError
+    from ..core.errors import WvnError
 
     answers = os.fdopen(os.dup(1), "w")
     quiet = os.open(os.devnull, os.O_WRONLY)
@@ -655,5 +655,5 @@ def _serve(threads: int) -> None:
         answers.flush()
 
 
-if __name__ == "__main__":  # python -m wvn_plugins.study THREADS: a worker of `wvn study`
+if __name__ == "__main__":  # python -m wvn_plugins.runtime.study THREADS: a worker of `wvn study`
     _serve(int(sys.argv[1]))

@@ -11,13 +11,13 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from .config import Config
-from .errors import ConfigError, PluginError, WvnError
+from ..config import Config
+from ..core.errors import ConfigError, PluginError, WvnError
 from .features import Extraction, FeatureExtractor, guarded, plugin_label, torch_threads
-from .interfaces import Backbone, Context, InferenceMode, Score, Subsampler
-from .model import TraversabilityModel
-from .plugins import PluginInfo, PluginRegistry, get_registry
-from .types import Prediction
+from ..plugin.interfaces import Backbone, Context, InferenceMode, Score, Subsampler
+from ..core.model import TraversabilityModel
+from ..plugin.registry import PluginInfo, PluginRegistry, get_registry
+from ..core.types import Prediction
 
 
 def resolve_device(name: str) -> torch.device:

@@ -26,7 +26,7 @@ import pluggy
 from pydantic import BaseModel
 
 from . import hookspecs
-from .errors import PluginError
+from ..core.errors import PluginError
 from .interfaces import SLOTS, Plugin
 
 ENTRY_POINT_GROUP = "wvn_plugins"

@@ -47,16 +47,16 @@ from typing import Callable
 import numpy as np
 import torch
 
-from . import checkpoint
-from .config import Config
-from .errors import PluginError, WvnError
-from .geometry import Pose
-from .learner import CURVE_KEYS, Learner, save_model
-from .model import TraversabilityModel
-from .pipeline import build_pipeline, construct, resolve_device
+from ..core import checkpoint
+from ..config import Config
+from ..core.errors import PluginError, WvnError
+from ..core.geometry import Pose
+from ..learning.learner import CURVE_KEYS, Learner, save_model
+from ..core.model import TraversabilityModel
+from ..pipeline.build import build_pipeline, construct, resolve_device
 from .scheduler import CameraScheduler, FramePoser
-from .sources import Source
-from .types import Frame, FrameEvent, RobotState, RunSummary, Segments, TrainingStepEvent
+from ..data.sources import Source
+from ..core.types import Frame, FrameEvent, RobotState, RunSummary, Segments, TrainingStepEvent
 
 MODEL = "model.pt"  # SPEC section 6: what `wvn run` writes and `wvn predict` loads
 LEARNER_QUEUE = 16  # messages to the learning process (a frame ~0.1 MB; states go in batches)
@@ -95,7 +95,7 @@ class LiveRun:
                  on_prediction: Callable[[FrameEvent], None] | None = None, duration: float | None = None,
                  feature_threads: int | None = None, learner_threads: int = 1, send_images: bool = False):
         if not isinstance(source, Source):
-            raise LiveError(f"source {source!r} does not implement wvn_plugins.sources.Source (name, robot, "
+            raise LiveError(f"source {source!r} does not implement wvn_plugins.data.sources.Source (name, robot, "
                             "cameras, skipped, start, get, finished, close); feed a QueueSource instead")
         if duration is not None and not duration > 0:
             raise LiveError(f"duration = {duration!r}; expected seconds > 0 (or None: until the source ends)")
@@ -292,7 +292,7 @@ class LiveRun:
             error.args = (f"{error}; {self._save_last_weights()}",)
         metrics = self.metrics(finished, error)
         (self.out / "metrics.json").write_text(json.dumps(metrics, indent=1))
-        from . import report  # matplotlib: not imported by the learning process
+        from ..report import plots as report  # matplotlib: not imported by the learning process
 
         report.save_learning_curves(self.out / "learning_curves.png", metrics)
         self.pipeline.registry.notify("on_run_finished", summary=RunSummary(out_dir=str(self.out), metrics=metrics))

@@ -15,8 +15,8 @@ from typing import Protocol, Sequence
 import numpy as np
 import torch
 
-from .config import LearningConfig
-from .model import TraversabilityModel
+from ..config import LearningConfig
+from ..core.model import TraversabilityModel
 
 # Negatives of the ROC: untraversed segments the model is unsure about (paper Sec. 3.5).
 NEGATIVE_CONFIDENCE = 0.5

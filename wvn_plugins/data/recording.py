@@ -25,9 +25,9 @@ import numpy as np
 import yaml
 from PIL import Image
 
-from .errors import InputError, RecordingError
-from .geometry import Pose, check_intrinsics
-from .types import CameraInfo, Frame, RobotState
+from ..core.errors import InputError, RecordingError
+from ..core.geometry import Pose, check_intrinsics
+from ..core.types import CameraInfo, Frame, RobotState
 
 VERSION = 1
 STATE_COLUMNS = ("t", "x", "y", "z", "qx", "qy", "qz", "qw", "vx", "vy", "cmd_vx", "cmd_vy")

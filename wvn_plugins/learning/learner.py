@@ -13,16 +13,16 @@ from collections import Counter, defaultdict
 
 import torch
 
-from . import checkpoint
-from .config import Config
-from .features import guarded, plugin_label
-from .geometry import Pose
-from .interfaces import Score
-from .learning import StepResult, Trainer
+from ..core import checkpoint
+from ..config import Config
+from ..pipeline.features import guarded, plugin_label
+from ..core.geometry import Pose
+from ..plugin.interfaces import Score
+from .trainer import StepResult, Trainer
 from .mission import MissionGraph
-from .recording import RobotInfo
+from ..data.recording import RobotInfo
 from .supervision import SupervisionGraph
-from .types import CameraInfo, RobotState, Segments
+from ..core.types import CameraInfo, RobotState, Segments
 
 CURVE_KEYS = ("step", "t", "loss_total", "loss_trav", "loss_reco", "threshold")
 

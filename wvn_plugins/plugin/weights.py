@@ -18,7 +18,7 @@ from typing import Any
 
 import torch
 
-from .errors import CheckpointError
+from ..core.errors import CheckpointError
 
 BLOCKED_MODULES = {"os", "sys", "posix", "nt"}  # torch's weights-only unpickler refuses these
 
