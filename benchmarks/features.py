@@ -8,7 +8,7 @@ assets/, MIT License, (c) 2022-2024 ETH Zurich, Matias Mattamala, Jonas Frey), r
 to 224 x 224; predictions are made at 299 x 224. All models have random weights (same
 cost as trained ones). Medians over `frames` frames after 3 warm-up frames.
 
-Per preset of registry.yaml: each stage, the whole frame (extraction + inference), and
+Per preset of presets.yaml: each stage, the whole frame (extraction + inference), and
 what lies outside the backbone: frame - backbone, as a share of the backbone's time
 (target <= 15 %) and of the frame; pixel inference alone as a share of the backbone
 (target <= 10 %). A subsampler that needs no features runs beside the backbone, so only

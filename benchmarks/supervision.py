@@ -30,7 +30,7 @@ from wvn_plugins.learning.mission import MissionGraph
 from wvn_plugins.learning.supervision import SupervisionGraph
 from wvn_plugins.core.types import CameraInfo, ScoredState, Segments
 
-IMAGE = Path(__file__).resolve().parent.parent / "tests/data/wvn_assets/mountain_bike_trail_raw.png"  # WVN release assets, MIT
+IMAGE = Path(__file__).resolve().parent.parent / "tests/assets/wvn_assets/mountain_bike_trail_raw.png"  # WVN release assets, MIT
 SIZE = (224, 224)
 EMBEDDING_DIM = 384
 SPEED = 1.0  # m/s

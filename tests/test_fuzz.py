@@ -32,7 +32,7 @@ from wvn_plugins.core.errors import ConfigError, InputError, RecordingError, Wvn
 from wvn_plugins.core.geometry import Pose
 from wvn_plugins.data.recording import Recording, RecordingWriter, RobotInfo
 from wvn_plugins.core.types import CameraInfo, RobotState
-from yaml_checks import assert_not_valid_yaml_anywhere
+from tests.support.yaml_checks import assert_not_valid_yaml_anywhere
 
 PROFILES = {
     "ci": settings(derandomize=True, database=None, deadline=None, max_examples=60,

@@ -1,5 +1,5 @@
 """The README says only what is true: its plugin examples install and run as written,
-its commands exist, and its preset table matches registry.yaml."""
+its commands exist, and its preset table matches presets.yaml."""
 
 import json
 import os
@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from test_plugins import make_distribution
+from tests.support.distributions import make_distribution
 from wvn_plugins.config import load_config
 from wvn_plugins.data.sim import simulate
 
@@ -71,7 +71,7 @@ def test_every_command_the_readme_shows_exists(command):
     assert done.returncode == 0 and "usage: wvn" in done.stdout, done.stderr
 
 
-def test_readme_preset_table_matches_the_registry():
+def test_readme_preset_table_matches_the_presets():
     rows = re.findall(r"^\| `([\w-]+)` \| (\w+)[^|]*\| (\w+)[^|]*\| (\w+) \|", README.read_text(), flags=re.M)
     assert {name for name, *_ in rows} >= {"offline", "paper-stego", "paper-slic", "dino-random"}
     for name, backbone, subsampler, inference in rows:

@@ -48,7 +48,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=cmd_plugins)
 
-    p = sub.add_parser("presets", help="list the named pipelines of registry.yaml")
+    p = sub.add_parser("presets", help="list the named pipelines of presets.yaml")
     p.set_defaults(func=cmd_presets)
 
     config = sub.add_parser("config", help="inspect and validate configs")

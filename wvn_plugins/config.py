@@ -1,7 +1,7 @@
 """One config, validated on load, before any model is built (DESIGN principle 3).
 
 A config is YAML: one plugin per slot (``name`` + ``params``) and the run parameters of
-SPEC sections 2-4. ``extends:`` names a preset from ``registry.yaml`` or another YAML
+SPEC sections 2-4. ``extends:`` names a preset from ``presets.yaml`` or another YAML
 file (relative to the one that extends it); the extending file overrides any key. When
 it names a different plugin for a slot, that slot's params start afresh. Every problem
 found is reported at once with the key path, the value, what was expected and, where
@@ -146,8 +146,8 @@ class Config(Section):
 
 
 def presets() -> dict[str, dict]:
-    """The named pipelines of registry.yaml."""
-    text = resources.files("wvn_plugins").joinpath("registry.yaml").read_text()
+    """The named pipelines of presets.yaml."""
+    text = resources.files("wvn_plugins").joinpath("presets.yaml").read_text()
     return yaml.safe_load(text)["presets"]
 
 

@@ -17,7 +17,7 @@ from wvn_plugins.plugin.interfaces import Params, Score
 from wvn_plugins.plugin.registry import PluginRegistry, get_registry
 from wvn_plugins.core.types import RobotState, ScoredState
 
-from assets import ASSETS
+from tests.support.assets import ASSETS
 RELEASE = dict(filter="per_sample", pairing="nearest")
 POSE = Pose.identity()
 

@@ -8,11 +8,11 @@ import torch.nn.functional as F
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from wvn_builtins.segmenters.slic import SlicSubsampler
+from wvn_builtins.subsamplers.slic import SlicSubsampler
 from wvn_plugins.core.errors import InputError
 from wvn_plugins.core.pooling import segment_means, upsample
 
-from assets import ASSETS
+from tests.support.assets import ASSETS
 
 
 def naive_means(features: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:

@@ -1,4 +1,4 @@
-"""`wvn study` end to end: real worker processes on a recording the test writes (tests/scenes.py).
+"""`wvn study` end to end: real worker processes on a recording the test writes (tests/support/scenes.py).
 
 One study is run three times into one folder: first with two workers, while the test
 kills one worker in the middle of its cell; then again (the killed cell resumes, the
@@ -21,7 +21,7 @@ import psutil
 import pytest
 import yaml
 
-import scenes
+from tests.support import scenes
 import torch
 from wvn_plugins.config import validate
 from wvn_plugins.core.errors import ConfigError

@@ -1,4 +1,4 @@
-"""The replay runtime end to end on a recording the test writes itself (tests/scenes.py)."""
+"""The replay runtime end to end on a recording the test writes itself (tests/support/scenes.py)."""
 
 import json
 import os
@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import torch
 
-import scenes
+from tests.support import scenes
 from wvn_plugins.config import load_config
 from wvn_plugins.pipeline.build import build_pipeline
 from wvn_plugins.runtime.predict import load_model

@@ -1,6 +1,6 @@
 """A long run meets what a field recording holds, and plugins that break.
 
-- A recording (tests/scenes.py) damaged on disk: a corrupt and a truncated image, a file
+- A recording (tests/support/scenes.py) damaged on disk: a corrupt and a truncated image, a file
   that is not an image, a frame whose index row goes back in time, a corrupt label, states
   with NaN poses, a 10 s odometry gap while the camera kept going, and a clock jumping
   back. `wvn run` skips each, counts it by cause in metrics.json and in the printed
@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 import torch
 
-import scenes
+from tests.support import scenes
 from wvn_plugins import Backbone, Features, InferenceMode, Prediction, Score, Subsampler, hookimpl
 from wvn_plugins.cli import main as wvn
 from wvn_plugins.config import load_config
@@ -56,7 +56,7 @@ BACK_AT, BACK_ROWS = 18.0, 25  # after t = 18 s the clock jumps back 1 s for 25 
 
 
 def damage(path: Path) -> dict:
-    """Damage a 12 m walk written by tests/scenes.py; returns what each damage should cost."""
+    """Damage a 12 m walk written by tests/support/scenes.py; returns what each damage should cost."""
     states_path = path / "states.csv"
     images, labels = path / "images" / "front", path / "labels" / "front"
     states, index, label_index = read_csv(states_path), read_csv(images / "index.csv"), read_csv(labels / "index.csv")

@@ -12,6 +12,7 @@ import pytest
 
 from wvn_plugins.core.errors import PluginError
 from wvn_plugins.plugin.interfaces import Subsampler
+from tests.support.distributions import make_distribution
 from wvn_plugins.plugin.registry import PluginRegistry
 
 WVN = str(Path(sys.executable).with_name("wvn"))
@@ -63,29 +64,6 @@ class FakeSlic(Subsampler):
 def register_subsamplers(register):
     register(FakeSlic)
 '''
-
-
-def make_distribution(root: Path, dist: str, module: str, source: str, version: str = "1.2.3") -> Path:
-    """Write a minimal pyproject-based distribution with an entry point in group wvn_plugins."""
-    project = root / "src" / dist
-    (project / module).mkdir(parents=True)
-    (project / module / "__init__.py").write_text(textwrap.dedent(source))
-    (project / "pyproject.toml").write_text(textwrap.dedent(f'''
-        [build-system]
-        requires = ["setuptools>=61"]
-        build-backend = "setuptools.build_meta"
-
-        [project]
-        name = "{dist}"
-        version = "{version}"
-
-        [project.entry-points.wvn_plugins]
-        {module} = "{module}"
-
-        [tool.setuptools]
-        packages = ["{module}"]
-    '''))
-    return project
 
 
 @pytest.fixture(scope="module")

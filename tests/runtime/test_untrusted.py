@@ -22,7 +22,7 @@ import pytest
 import torch
 import yaml
 
-import scenes
+from tests.support import scenes
 from wvn_plugins.core import checkpoint
 from wvn_plugins.config import load_config
 from wvn_plugins.core.errors import CheckpointError, ConfigError, PluginError, WvnError
@@ -31,7 +31,7 @@ from wvn_plugins.plugin.registry import get_registry
 from wvn_plugins.runtime.predict import load_model
 from wvn_plugins.runtime.replay import CHECKPOINT, MODEL, Replay, run_replay
 from wvn_plugins.plugin.weights import load_weights
-from yaml_checks import assert_not_valid_yaml_anywhere
+from tests.support.yaml_checks import assert_not_valid_yaml_anywhere
 
 
 class Call:

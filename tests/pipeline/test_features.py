@@ -9,15 +9,15 @@ import pytest
 import torch
 
 from wvn_builtins.backbones.multiscale import MultiscaleBackbone
-from wvn_builtins.segmenters.slic import SlicSubsampler
-from wvn_builtins.segmenters.stego_knn import StegoKnnSubsampler
+from wvn_builtins.subsamplers.slic import SlicSubsampler
+from wvn_builtins.subsamplers.stego_knn import StegoKnnSubsampler
 from wvn_plugins.core.errors import InputError, PluginError
 from wvn_plugins.pipeline.features import FeatureExtractor
 from wvn_plugins.plugin.interfaces import Backbone, Subsampler
 from wvn_plugins.core.pooling import segment_means
 from wvn_plugins.core.types import Features
 
-from assets import ASSETS
+from tests.support.assets import ASSETS
 SOURCE = str(ASSETS / "forest_clean.png")
 
 

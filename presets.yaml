@@ -32,7 +32,7 @@ presets:
   offline:
     <<: *release
     description: weight-free colour + texture features, SLIC segments, segment inference; needs no download (the embedded default)
-    # chroma 'ratio': colour that a brighter or darker light leaves alone (plugins/backbones/multiscale.py)
+    # chroma 'ratio': colour that a brighter or darker light leaves alone (wvn_builtins/backbones/multiscale.py)
     backbone: {name: multiscale, params: {chroma: ratio}}
     subsampler: {name: slic, params: {n_segments: 100, compactness: 10.0}}
     inference: {name: segment}

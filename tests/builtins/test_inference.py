@@ -11,13 +11,13 @@ from wvn_builtins.backbones.dino import DinoBackbone
 from wvn_builtins.backbones.multiscale import MultiscaleBackbone
 from wvn_builtins.inference.pixel import PixelInference, squared_norm_upsampled
 from wvn_builtins.inference.segment import SegmentInference
-from wvn_builtins.segmenters.random import RandomSubsampler
-from wvn_builtins.segmenters.slic import SlicSubsampler
+from wvn_builtins.subsamplers.random import RandomSubsampler
+from wvn_builtins.subsamplers.slic import SlicSubsampler
 from wvn_plugins.core.model import TraversabilityModel
 from wvn_plugins.core.pooling import segment_means
 from wvn_plugins.core.types import Features, Segments
 
-from assets import ASSETS
+from tests.support.assets import ASSETS
 ORIGINAL = (224, 299)  # the WVN camera images: 299 x 224
 
 

@@ -1,6 +1,6 @@
 """The live runtime: two OS processes on a recording played in wall-clock time; multi-camera in both runtimes.
 
-Recordings are rendered by the tests (tests/scenes.py): the walk along a gravel strip
+Recordings are rendered by the tests (tests/support/scenes.py): the walk along a gravel strip
 with a wall beside it, seen by a front camera (training, weight 2) and a rear camera
 (inference only, weight 1).
 """
@@ -24,7 +24,7 @@ import numpy as np
 import psutil
 import pytest
 
-import scenes
+from tests.support import scenes
 from wvn_plugins import hookimpl
 from wvn_plugins.config import load_config
 from wvn_plugins.core.errors import InputError

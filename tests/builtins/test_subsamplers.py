@@ -8,14 +8,14 @@ import torch
 
 from wvn_builtins.backbones.dino import DinoBackbone
 from wvn_builtins.backbones.multiscale import MultiscaleBackbone
-from wvn_builtins.segmenters.random import RandomSubsampler
-from wvn_builtins.segmenters.slic import SlicSubsampler
-from wvn_builtins.segmenters.stego_knn import StegoKnnSubsampler, fill_empty
+from wvn_builtins.subsamplers.random import RandomSubsampler
+from wvn_builtins.subsamplers.slic import SlicSubsampler
+from wvn_builtins.subsamplers.stego_knn import StegoKnnSubsampler, fill_empty
 from wvn_plugins.core.errors import InputError
 from wvn_plugins.plugin.interfaces import Context
 from wvn_plugins.core.types import Features
 
-from assets import ASSETS
+from tests.support.assets import ASSETS
 NAMES = ["bahnhofstrasse_raw.png", "mountain_bike_trail_raw.png", "mpi_indoor_raw.png", "mpi_outdoor_raw.png",
          "forest_grass.png"]
 

@@ -29,7 +29,7 @@ from pathlib import Path
 import pytest
 import torch
 
-import scenes
+from tests.support import scenes
 from wvn_plugins.core import checkpoint
 from wvn_plugins.config import load_config
 from wvn_plugins.core.errors import CheckpointError

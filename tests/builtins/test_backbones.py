@@ -15,7 +15,7 @@ from wvn_builtins.backbones.multiscale import MultiscaleBackbone
 from wvn_builtins.backbones.stego import RELEASE_URL, StegoBackbone
 from wvn_plugins.core.errors import CheckpointError, PluginError
 
-from assets import ASSETS
+from tests.support.assets import ASSETS
 VIT16 = "vit_small_patch16_224.dino"
 DINO16_URL = "https://dl.fbaipublicfiles.com/dino/dino_deitsmall16_pretrain/dino_deitsmall16_pretrain.pth"
 IMAGENET_MEAN, IMAGENET_STD = (0.485, 0.456, 0.406), (0.229, 0.224, 0.225)
