@@ -25,7 +25,7 @@ import torch
 
 import wvn_plugins  # noqa: F401  (thread policy before torch loads)
 from wvn_plugins.config import load_config
-from wvn_plugins.pipeline.features import resize
+from wvn_plugins.core.images import resize
 from wvn_plugins.pipeline.build import build_pipeline
 from wvn_plugins.data.recording import Recording
 from wvn_plugins.runtime.replay import run_replay

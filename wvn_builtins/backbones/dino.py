@@ -18,9 +18,7 @@ import torch.nn.functional as F
 from pydantic import Field
 from torch import nn
 
-from wvn_plugins import Backbone, Features, Params, hookimpl
-from wvn_plugins.core.errors import PluginError
-from wvn_plugins.plugin.weights import load_weights
+from wvn_plugins import Backbone, Features, Params, PluginError, hookimpl, load_weights
 
 ViTModel = Literal[
     "vit_small_patch8_224.dino",

@@ -25,9 +25,7 @@ import torch
 from pydantic import Field
 from torch import nn
 
-from wvn_plugins import Backbone, Features, Params, hookimpl
-from wvn_plugins.core.errors import PluginError
-from wvn_plugins.plugin.weights import load_weights
+from wvn_plugins import Backbone, Features, Params, PluginError, hookimpl, load_weights
 
 from .dino import DinoFeatures, ViTModel, build_vit, vit_from_file
 

@@ -25,8 +25,7 @@ import torch.nn.functional as F
 from pydantic import Field
 from torch import nn
 
-from wvn_plugins import InferenceMode, Params, Prediction, hookimpl
-from wvn_plugins.core.pooling import bilinear_taps, interpolation_matrix
+from wvn_plugins import InferenceMode, Params, Prediction, bilinear_taps, hookimpl, interpolation_matrix
 
 from .segment import to_prediction
 

@@ -11,11 +11,7 @@ import numpy as np
 from pydantic import Field, model_validator
 from scipy.special import expit
 
-from wvn_plugins import hookimpl
-from wvn_plugins.core.errors import InputError
-from wvn_plugins.core.geometry import Pose
-from wvn_plugins.plugin.interfaces import Params, Score
-from wvn_plugins.core.types import RobotState, ScoredState
+from wvn_plugins import InputError, Params, Pose, RobotState, Score, ScoredState, hookimpl
 
 
 MAX_SCALE = 1e6  # time-aware filter: a longer gap than 1e6 reference periods forgets as much as this one

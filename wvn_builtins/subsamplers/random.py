@@ -11,8 +11,7 @@ import numpy as np
 import torch
 from pydantic import Field
 
-from wvn_plugins import Params, Subsampler, hookimpl
-from wvn_plugins.core.errors import InputError
+from wvn_plugins import InputError, Params, Subsampler, hookimpl
 
 
 class RandomSubsampler(Subsampler):

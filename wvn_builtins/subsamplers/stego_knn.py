@@ -22,9 +22,7 @@ import torch
 import torch.nn.functional as F
 from pydantic import Field
 
-from wvn_plugins import Features, Params, Subsampler, hookimpl
-from wvn_plugins.core.errors import InputError
-from wvn_plugins.core.pooling import upsample
+from wvn_plugins import Features, InputError, Params, Subsampler, hookimpl, upsample
 
 
 def kmeans_pp(points: torch.Tensor, k: int, generator: torch.Generator) -> torch.Tensor:

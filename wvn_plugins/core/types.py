@@ -29,6 +29,15 @@ class CameraInfo:
     weight: int = 1  # weighted round-robin share (paper Sec. 3.2)
 
 
+@dataclass(frozen=True)
+class RobotInfo:
+    """The robot: footprint size (m) and the base frame's height above the ground."""
+
+    footprint_width: float
+    footprint_length: float
+    base_height: float = 0.0  # metres of the base frame above the ground the footprint is drawn on
+
+
 @dataclass(frozen=True, eq=False)
 class Frame:
     """One camera image with the time it was taken and, once known, the base pose then."""

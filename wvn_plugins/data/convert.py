@@ -27,8 +27,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from ..core.errors import ConfigError, InputError, RecordingError
 from ..core.geometry import Pose, check_intrinsics
-from .recording import RecordingWriter, RobotInfo
-from ..core.types import CameraInfo, RobotState
+from .recording import RecordingWriter
+from ..core.types import CameraInfo, RobotInfo, RobotState
 
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 CAMERA_INFO_TYPES = ("sensor_msgs/msg/CameraInfo",)

@@ -27,7 +27,7 @@ from PIL import Image
 
 from ..core.errors import InputError, RecordingError
 from ..core.geometry import Pose, check_intrinsics
-from ..core.types import CameraInfo, Frame, RobotState
+from ..core.types import CameraInfo, Frame, RobotInfo, RobotState
 
 VERSION = 1
 STATE_COLUMNS = ("t", "x", "y", "z", "qx", "qy", "qz", "qw", "vx", "vy", "cmd_vx", "cmd_vy")
@@ -38,15 +38,6 @@ LABEL_TRAVERSABLE, LABEL_UNTRAVERSABLE, LABEL_IGNORE = 255, 0, 127
 ROBOT_KEYS = {"footprint_width", "footprint_length", "base_height"}
 CAMERA_KEYS = {"width", "height", "K", "T_base_camera", "use_for_training", "weight"}
 LABEL_TIME_TOLERANCE = 1e-6  # seconds: a label belongs to the frame at the same time
-
-
-@dataclass(frozen=True)
-class RobotInfo:
-    """The robot of a recording: footprint size (m) and the base frame's height above the ground."""
-
-    footprint_width: float
-    footprint_length: float
-    base_height: float = 0.0  # metres of the base frame above the ground the footprint is drawn on
 
 
 @dataclass(frozen=True)

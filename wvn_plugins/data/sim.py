@@ -29,8 +29,8 @@ from skimage import data as photos
 
 from ..core.errors import InputError
 from ..core.geometry import Pose
-from .recording import LABEL_IGNORE, LABEL_TRAVERSABLE, LABEL_UNTRAVERSABLE, RecordingWriter, RobotInfo
-from ..core.types import CameraInfo, RobotState
+from .recording import LABEL_IGNORE, LABEL_TRAVERSABLE, LABEL_UNTRAVERSABLE, RecordingWriter
+from ..core.types import CameraInfo, RobotInfo, RobotState
 
 GRASS, TALL_GRASS, PATH, MUD, TRUNK, BUSH, WALL, SKY = range(8)
 CLASS_NAMES = ("grass", "tall_grass", "path", "mud", "trunk", "bush", "wall", "sky")

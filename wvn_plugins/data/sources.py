@@ -34,9 +34,9 @@ from pathlib import Path
 from typing import Mapping, Protocol, runtime_checkable
 
 from ..core.errors import InputError, RecordingError
-from ..pipeline.features import as_rgb
-from .recording import Recording, RobotInfo
-from ..core.types import CameraInfo, Frame, RobotState
+from ..core.images import as_rgb
+from .recording import Recording
+from ..core.types import CameraInfo, Frame, RobotInfo, RobotState
 
 
 @runtime_checkable

@@ -15,14 +15,13 @@ import torch
 
 from ..core import checkpoint
 from ..config import Config
-from ..pipeline.features import guarded, plugin_label
+from ..plugin.boundary import guarded, plugin_label
 from ..core.geometry import Pose
 from ..plugin.interfaces import Score
 from .trainer import StepResult, Trainer
 from .mission import MissionGraph
-from ..data.recording import RobotInfo
 from .supervision import SupervisionGraph
-from ..core.types import CameraInfo, RobotState, Segments
+from ..core.types import CameraInfo, RobotInfo, RobotState, Segments
 
 CURVE_KEYS = ("step", "t", "loss_total", "loss_trav", "loss_reco", "threshold")
 

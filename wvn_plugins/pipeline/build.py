@@ -8,12 +8,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
 import torch
 
 from ..config import Config
 from ..core.errors import ConfigError, PluginError, WvnError
-from .features import Extraction, FeatureExtractor, guarded, plugin_label, torch_threads
+from ..core.threads import torch_threads
+from ..plugin.boundary import check_prediction, guarded, plugin_label
+from .features import Extraction, FeatureExtractor
 from ..plugin.interfaces import Backbone, Context, InferenceMode, Score, Subsampler
 from ..core.model import TraversabilityModel
 from ..plugin.registry import PluginInfo, PluginRegistry, get_registry
@@ -55,7 +56,7 @@ class Pipeline:
         threads = 1 if self.device.type == "cpu" else torch.get_num_threads()
         with torch.inference_mode(), torch_threads(threads):
             prediction = guarded(label, self.inference.predict)(model, extraction.features, extraction.segments, size)
-        _check_prediction(label, prediction, size)
+        check_prediction(label, prediction, size)
         return prediction
 
     def close(self) -> None:
@@ -82,31 +83,10 @@ def build_plugin(registry: PluginRegistry, slot: str, config: Config, device: to
 def construct(info: PluginInfo, config: Config, device: torch.device):
     """Build a looked-up plugin with the config's params for its slot (also where no registry is loaded)."""
     slot = info.slot
-    origin = f"distribution '{info.distribution}' {info.version}".rstrip()
     try:
-        plugin = info.build(getattr(config, slot).params, Context(device=device, seed=config.learning.seed))
+        return info.build(getattr(config, slot).params, Context(device=device, seed=config.learning.seed,
+                                                                   origin=info.origin))
     except WvnError:
         raise
     except Exception as exc:  # a plugin's own bug: name it and its distribution
-        raise PluginError(f"{slot} '{info.name}' ({origin}) failed to start: {type(exc).__name__}: {exc}") from exc
-    try:
-        plugin._wvn_origin = origin  # error messages name the distribution too (features.plugin_label)
-    except AttributeError:  # a plugin with __slots__: messages name it without its distribution
-        pass
-    return plugin
-
-
-def _check_prediction(name: str, prediction: object, size: tuple[int, int]) -> None:
-    """`name`: the plugin as messages name it, e.g. "inference 'segment' (distribution ...)"."""
-    expected = f"a Prediction with float32 traversability and confidence arrays of shape {list(size)} in [0, 1]"
-    if not isinstance(prediction, Prediction):
-        raise PluginError(f"{name} returned a {type(prediction).__name__}; expected {expected}")
-    for field in ("traversability", "confidence"):
-        array = getattr(prediction, field)
-        shape = list(getattr(array, "shape", ()))
-        if shape != list(size) or getattr(array, "dtype", None) != "float32":
-            raise PluginError(f"{name} returned {field} of shape {shape} and dtype "
-                              f"{getattr(array, 'dtype', type(array).__name__)}; expected {expected}")
-        if not bool(((array >= 0) & (array <= 1)).all()):  # NaN fails both comparisons
-            raise PluginError(f"{name} returned {field} with values from {np.nanmin(array)} to {np.nanmax(array)}"
-                              f"{' and NaN' if np.isnan(array).any() else ''}; expected {expected}")
+        raise PluginError(f"{slot} '{info.name}' ({info.origin}) failed to start: {type(exc).__name__}: {exc}") from exc

@@ -3,8 +3,9 @@
 A plugin is a module (or object) named by an entry point in the group ``wvn_plugins``.
 It implements any of these hooks with ``@hookimpl``. Registration hooks receive a
 `register` callback and call it once per class they provide (classes derive from the
-slot's base class in `wvn_plugins.plugin.interfaces`). Observer hooks are called as the
-pipeline runs; implementing one is all a logger or a dashboard needs::
+slot's base class: `Backbone`, `Subsampler`, `Score`, `InferenceMode`). Observer hooks
+are called as the pipeline runs with an event (`FrameEvent`, `TrainingStepEvent`,
+`RunSummary`); implementing one is all a logger or a dashboard needs::
 
     from wvn_plugins import hookimpl
 
@@ -13,7 +14,14 @@ pipeline runs; implementing one is all a logger or a dashboard needs::
         print(event.step, event.losses["total"])
 """
 
+from __future__ import annotations
+
+from typing import Callable
+
 import pluggy
+
+from ..core.types import FrameEvent, RunSummary, TrainingStepEvent
+from .interfaces import Backbone, InferenceMode, Score, Subsampler
 
 PROJECT = "wvn_plugins"
 hookspec = pluggy.HookspecMarker(PROJECT)
@@ -21,35 +29,35 @@ hookimpl = pluggy.HookimplMarker(PROJECT)
 
 
 @hookspec
-def register_backbones(register):
+def register_backbones(register: Callable[[type[Backbone]], None]) -> None:
     """Call ``register(cls)`` for each `Backbone` subclass this plugin provides."""
 
 
 @hookspec
-def register_subsamplers(register):
+def register_subsamplers(register: Callable[[type[Subsampler]], None]) -> None:
     """Call ``register(cls)`` for each `Subsampler` subclass this plugin provides."""
 
 
 @hookspec
-def register_scores(register):
+def register_scores(register: Callable[[type[Score]], None]) -> None:
     """Call ``register(cls)`` for each `Score` subclass this plugin provides."""
 
 
 @hookspec
-def register_inference_modes(register):
+def register_inference_modes(register: Callable[[type[InferenceMode]], None]) -> None:
     """Call ``register(cls)`` for each `InferenceMode` subclass this plugin provides."""
 
 
 @hookspec
-def on_frame_processed(event):
-    """A camera frame went through feature extraction (and inference): a `FrameEvent`."""
+def on_frame_processed(event: FrameEvent) -> None:
+    """A camera frame went through feature extraction (and inference)."""
 
 
 @hookspec
-def on_training_step(event):
-    """The trainer made one optimisation step: a `TrainingStepEvent`."""
+def on_training_step(event: TrainingStepEvent) -> None:
+    """The trainer made one optimisation step."""
 
 
 @hookspec
-def on_run_finished(summary):
-    """A run ended and wrote its outputs: a `RunSummary`."""
+def on_run_finished(summary: RunSummary) -> None:
+    """A run ended and wrote its outputs (`summary.metrics` is its metrics.json, docs/metrics.md)."""

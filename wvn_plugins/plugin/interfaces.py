@@ -3,8 +3,7 @@
 A plugin class has a registered `name`, a `Params` model that declares its parameters
 (type, default, one-line help, range), and a constructor ``(params, context)``. The
 core validates a config against `Params` before anything is built, and checks what a
-plugin returns at its boundary (`wvn_plugins.pipeline.features` for backbones and subsamplers,
-`wvn_plugins.pipeline.build` for inference modes), naming the plugin on error.
+plugin returns at its boundary (`wvn_plugins.plugin.boundary`), naming the plugin on error.
 
     class Sobel(Subsampler):
         '''Segments from thresholded image gradients.'''
@@ -21,16 +20,14 @@ from __future__ import annotations
 
 import inspect
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, ClassVar
+from typing import ClassVar
 
 import numpy as np
 import torch
 from pydantic import BaseModel, ConfigDict
 
+from ..core.model import TraversabilityModel
 from ..core.types import Features, Prediction, RobotState, ScoredState, Segments
-
-if TYPE_CHECKING:  # the model is core, but importing it here would be circular
-    from ..core.model import TraversabilityModel
 
 
 class Params(BaseModel):
@@ -45,6 +42,7 @@ class Context:
 
     device: torch.device = field(default_factory=lambda: torch.device("cpu"))
     seed: int = 0
+    origin: str = ""  # the distribution it came from, as error messages name it; "" when built by hand
 
 
 class Plugin:

@@ -53,6 +53,11 @@ class PluginInfo:
     distribution: str
     version: str
 
+    @property
+    def origin(self) -> str:
+        """Where the plugin comes from, as messages name it: "distribution 'wvn-plugins' 0.1.0"."""
+        return f"distribution '{self.distribution}' {self.version}".rstrip()
+
     def build(self, params: dict[str, Any] | None = None, context=None) -> Plugin:
         """Validate `params` against the plugin's declared ones and construct it."""
         return self.cls(self.cls.Params(**(params or {})), context)

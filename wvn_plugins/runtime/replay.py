@@ -31,7 +31,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import torch
 from tqdm import tqdm
 
 from ..core import checkpoint
@@ -39,7 +38,7 @@ from ..report import plots as report
 from ..config import Config, validate
 from ..core.errors import CheckpointError, PluginError, RecordingError, WvnError
 from ..report.evaluate import score_frame
-from ..pipeline.features import one_torch_thread, torch_threads
+from ..core.threads import one_torch_thread, torch_threads
 from ..learning.learner import Learner, save_model
 from ..pipeline.build import Pipeline, build_pipeline
 from ..data.recording import Recording
