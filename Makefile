@@ -1,12 +1,13 @@
 # Two commands on a fresh machine with only Python 3.11+:
 #   make demo   set up .venv and run the demo on the embedded default (no download)
 #   make test   set up .venv and run the test suite
+#   make lint   ruff and mypy
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test bench setup clean
+.PHONY: demo test lint bench setup clean
 
 setup: $(STAMP)
 
@@ -22,6 +23,11 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest
+
+# ruff (config in pyproject.toml) over the code and tests; mypy (config in pyproject.toml) over the package
+lint: $(STAMP)
+	$(BIN)/ruff check wvn_plugins wvn_builtins tests benchmarks
+	$(BIN)/mypy
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run_all.py

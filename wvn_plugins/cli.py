@@ -222,7 +222,9 @@ def cmd_run(args) -> int:
 
     from .config import load_config
     from .core.errors import ConfigError
-    from .runtime.replay import resume_replay, run_replay, summary
+    from .report.metrics import RunMetrics
+    from .report.summary import summary
+    from .runtime.replay import resume_replay, run_replay
 
     if args.resume:
         if args.config or args.recording or args.overrides:
@@ -239,15 +241,17 @@ def cmd_run(args) -> int:
         config = load_config(args.config, args.overrides)
         out = Path(args.out)
         metrics = run_replay(config, args.recording, out, progress=not args.quiet, stop_at=args.stop_at)
-    print(summary(metrics, out))
-    return 130 if metrics.get("interrupted") and args.stop_at is None else 0
+    print(summary(RunMetrics.model_validate(metrics), out))
+    return 130 if metrics["interrupted"] and args.stop_at is None else 0
 
 
 def cmd_live(args) -> int:
     from pathlib import Path
 
     from .config import load_config
-    from .runtime.live import LiveRun, summary
+    from .report.metrics import RunMetrics
+    from .report.summary import summary
+    from .runtime.live import LiveRun
     from .data.sources import RecordingPlayback
 
     config = load_config(args.config, args.overrides)
@@ -257,7 +261,7 @@ def cmd_live(args) -> int:
     print(f"live: feature process pid {os.getpid()} ({live.threads['feature']} threads), learning process pid "
           f"{live.learner_pid} ({live.threads['learner']}); playing {args.recording} at {args.speed:g}x", flush=True)
     metrics = live.run()
-    print(summary(metrics, Path(args.out)))
+    print(summary(RunMetrics.model_validate(metrics), Path(args.out)))
     return 130 if metrics["interrupted"] else 0
 
 

@@ -33,7 +33,8 @@ from tests.support import scenes
 from wvn_plugins.core import checkpoint
 from wvn_plugins.config import load_config
 from wvn_plugins.core.errors import CheckpointError
-from wvn_plugins.runtime.replay import CHECKPOINT, MODEL, Replay, resume_replay, run_replay
+from wvn_plugins.core.files import CHECKPOINT, MODEL
+from wvn_plugins.runtime.replay import Replay, resume_replay, run_replay
 
 WVN = str(Path(sys.executable).with_name("wvn"))
 SETTINGS = ["runtime.overlays=0", "runtime.checkpoint_period=0.2"]

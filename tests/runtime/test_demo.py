@@ -12,7 +12,7 @@ import pytest
 
 from wvn_plugins.runtime.demo import MARKER, run_demo
 from wvn_plugins.core.errors import InputError
-from wvn_plugins.runtime.predict import load_model
+from wvn_plugins.learning.model_file import load_model
 from wvn_plugins.data.sim import MUD
 
 WVN = str(Path(sys.executable).with_name("wvn"))

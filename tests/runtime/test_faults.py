@@ -30,8 +30,10 @@ from wvn_plugins.config import load_config
 from wvn_plugins.core.errors import PluginError
 from wvn_plugins.pipeline.build import build_pipeline
 from wvn_plugins.plugin.registry import get_registry
-from wvn_plugins.runtime.predict import load_model
-from wvn_plugins.runtime.replay import MAX_CONSECUTIVE_PLUGIN_ERRORS, CHECKPOINT, MODEL, Replay, run_replay
+from wvn_plugins.learning.model_file import load_model
+from wvn_plugins.core.files import CHECKPOINT, MODEL
+from wvn_plugins.runtime.replay import Replay, run_replay
+from wvn_plugins.runtime.run import MAX_CONSECUTIVE_PLUGIN_ERRORS
 
 FAST = ["runtime.overlays=0", "runtime.checkpoint_period=1000"]
 

@@ -32,7 +32,7 @@ from wvn_plugins.core.geometry import Pose
 from wvn_plugins.runtime.live import LiveError, LiveRun, run_live
 from wvn_plugins.pipeline.build import build_pipeline
 from wvn_plugins.plugin.registry import get_registry
-from wvn_plugins.runtime.predict import load_model
+from wvn_plugins.learning.model_file import load_model
 from wvn_plugins.data.recording import Recording, RecordingWriter, RobotInfo
 from wvn_plugins.runtime.replay import Replay
 from wvn_plugins.data.sources import QueueSource, RecordingPlayback

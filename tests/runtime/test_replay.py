@@ -15,7 +15,7 @@ import torch
 from tests.support import scenes
 from wvn_plugins.config import load_config
 from wvn_plugins.pipeline.build import build_pipeline
-from wvn_plugins.runtime.predict import load_model
+from wvn_plugins.learning.model_file import load_model
 from wvn_plugins.data.recording import Recording
 from wvn_plugins.runtime.replay import resume_replay, run_replay
 
@@ -57,7 +57,7 @@ def test_learned_model_scores_walked_path_above_threshold_and_wall_below(learned
 def test_outputs_and_metrics(learned):
     out, metrics = learned
     saved = json.loads((out / "metrics.json").read_text())
-    frames = Recording(saved["recording"]).frame_count("front")
+    frames = Recording(saved["source"]).frame_count("front")
     assert saved["finished"] and saved["frames"]["seen"] == saved["frames"]["processed"] == frames
     assert saved["skipped"] == {}
     assert saved["mission"]["nodes"] >= 30 and saved["mission"]["valid_nodes"] >= 0.8 * saved["mission"]["nodes"]
@@ -86,7 +86,7 @@ def test_every_training_step_due_runs_at_its_own_time(learned):
     t = np.asarray(metrics["training"]["t"])
     period = 1.0 / metrics["config"]["learning"]["train_rate"]
     assert np.allclose(np.diff(t), period)  # none skipped or run twice once training began
-    end = metrics["throughput"]["recording_s"] + Recording(metrics["recording"]).time_span()[0]
+    end = metrics["throughput"]["recording_s"] + Recording(metrics["source"]).time_span()[0]
     assert end - period < t[-1] <= end + 1e-9
 
 

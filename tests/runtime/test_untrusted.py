@@ -28,8 +28,9 @@ from wvn_plugins.config import load_config
 from wvn_plugins.core.errors import CheckpointError, ConfigError, PluginError, WvnError
 from wvn_plugins.pipeline.build import build_plugin
 from wvn_plugins.plugin.registry import get_registry
-from wvn_plugins.runtime.predict import load_model
-from wvn_plugins.runtime.replay import CHECKPOINT, MODEL, Replay, run_replay
+from wvn_plugins.learning.model_file import load_model
+from wvn_plugins.core.files import CHECKPOINT, MODEL
+from wvn_plugins.runtime.replay import Replay, run_replay
 from wvn_plugins.plugin.weights import load_weights
 from tests.support.yaml_checks import assert_not_valid_yaml_anywhere
 

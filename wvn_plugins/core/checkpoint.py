@@ -24,12 +24,13 @@ FORMAT_VERSION = 1
 MIN_FREE_BYTES = 50 * 2**20  # refuse to start a run with less free space than this
 
 
-def save_atomic(payload: dict, path: Path, kind: str) -> None:
+def save_atomic(payload: dict, path: Path, kind: str, version: int = FORMAT_VERSION) -> None:
+    """Write `payload` with its `kind` and format `version` to `path`, atomically."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
         with open(tmp, "wb") as f:
-            torch.save({"kind": kind, "version": FORMAT_VERSION, **payload}, f)
+            torch.save({"kind": kind, "version": version, **payload}, f)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
@@ -87,7 +88,8 @@ def _remove_orphans(path: Path) -> None:
             pass
 
 
-def load(path: Path, kind: str) -> dict:
+def load(path: Path, kind: str, versions: tuple[int, ...] = (FORMAT_VERSION,)) -> dict:
+    """The payload of a file of this `kind` in one of the format `versions` this wvn reads."""
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"{kind} '{path}' does not exist")
@@ -103,10 +105,10 @@ def load(path: Path, kind: str) -> dict:
     if not isinstance(payload, dict) or payload.get("kind") != kind:
         found = payload.get("kind") if isinstance(payload, dict) else type(payload).__name__
         raise CheckpointError(f"'{path}' is not a {kind} (found kind {found!r})")
-    if payload.get("version") != FORMAT_VERSION:
-        raise CheckpointError(
-            f"{kind} '{path}' has format version {payload.get('version')!r}; this wvn reads version {FORMAT_VERSION}"
-        )
+    if payload.get("version") not in versions:
+        readable = f"version {versions[0]}" if len(versions) == 1 else \
+            f"versions {', '.join(map(str, versions[:-1]))} and {versions[-1]}"
+        raise CheckpointError(f"{kind} '{path}' has format version {payload.get('version')!r}; this wvn reads {readable}")
     return payload
 
 

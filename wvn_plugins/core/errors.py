@@ -5,9 +5,23 @@ the file, the field and the value that are wrong and says what would be right; t
 prints it as one paragraph without a traceback (``wvn --debug`` shows the traceback).
 """
 
+from __future__ import annotations
+
+from pathlib import Path
+
 
 class WvnError(Exception):
-    """An error caused by input the user controls (a config, a recording, a file)."""
+    """An error caused by input the user controls (a config, a recording, a file).
+
+    Besides its message, for programs: `kind` (which part of the input: for a recording
+    "meta", "states", "images" or "labels"), `path` (the file) and `line` (its line),
+    each None where not known.
+    """
+
+    def __init__(self, message: str = "", *, kind: str | None = None, path: str | Path | None = None,
+                 line: int | None = None):
+        super().__init__(message)
+        self.kind, self.path, self.line = kind, path, line
 
 
 class ConfigError(WvnError):

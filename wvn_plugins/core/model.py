@@ -20,6 +20,10 @@ class TraversabilityModel(nn.Module):
     Linear(h_k, E). The last trunk width is the auto-encoder's bottleneck.
     """
 
+    conf_mu: torch.Tensor  # buffers, registered in __init__
+    conf_sigma: torch.Tensor
+    threshold: torch.Tensor
+
     def __init__(self, dim: int, hidden=(256, 32), confidence: str = "gaussian", k_sigma: float = 2.0):
         super().__init__()
         if confidence not in CONFIDENCE_KINDS:

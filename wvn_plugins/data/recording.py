@@ -148,8 +148,8 @@ class Recording:
         if image is None or image.shape[:2] != (info.height, info.width):
             got = "does not decode" if image is None else f"decodes to {image.shape[1]}x{image.shape[0]}"
             error = RecordingError(
-                f"{ref.file} (named by {ref.where}) {got}; expected a PNG or JPEG image of {info.width}x{info.height}"
-            )
+                f"{ref.file} (named by {ref.where}) {got}; expected a PNG or JPEG image of {info.width}x{info.height}",
+                kind="images", path=ref.file)
             if on_error is None:
                 raise error
             on_error(error)
@@ -180,6 +180,14 @@ class Recording:
 
     # --- validation -----------------------------------------------------------------
 
+    def _problem(self, kind: str, line: int | None = None) -> Callable[[RecordingError], None]:
+        """Where the lenient reader keeps a bad row: in `problems`, with the part of the recording it is in."""
+        def keep(error: RecordingError) -> None:
+            error.kind = error.kind or kind
+            error.line = error.line or line
+            self.problems.append(error)
+        return keep
+
     def _camera_name(self, camera: str) -> str:
         if camera not in self.cameras:
             raise RecordingError(f"{self.path}: no camera '{camera}'; cameras: {', '.join(self.cameras)}")
@@ -194,7 +202,7 @@ class Recording:
                 "must hold index.csv and the files it names"
             )
         times, files, lines = [], [], []
-        for line, row in _csv_rows(path, INDEX_COLUMNS, self.problems.append if self.lenient else None):
+        for line, row in _csv_rows(path, INDEX_COLUMNS, self._problem(kind) if self.lenient else None):
             try:
                 t = _number(row["t"], f"{path} line {line}: column 't'")
                 if times and t < times[-1]:
@@ -212,7 +220,7 @@ class Recording:
             except RecordingError as exc:
                 if not self.lenient:
                     raise
-                self.problems.append(exc)
+                self._problem(kind, line)(exc)
                 continue
             times.append(t)
             files.append(file)
@@ -228,7 +236,7 @@ class Recording:
                 )
                 if not self.lenient:
                     raise error
-                self.problems.append(error)  # e.g. its frame's row was skipped: the label is never asked for
+                self._problem("labels", line)(error)  # e.g. its frame's row was skipped: never asked for
 
     def _state_rows(self, report: bool) -> Iterator[tuple[int, list[float], dict[str, float]]]:
         """(line, the 12 SPEC values, extra columns) per row, each cell checked.
@@ -237,7 +245,7 @@ class Recording:
         going backwards and non-finite velocities pass, for the runtime to count.
         """
         path, last = self._states_path, -math.inf
-        bad_row = (self.problems.append if report else lambda error: None) if self.lenient else None
+        bad_row = (self._problem("states") if report else lambda error: None) if self.lenient else None
         for line, row in _csv_rows(path, STATE_COLUMNS, bad_row):
             try:
                 values = [_number(row[c], f"{path} line {line}: column '{c}'",
@@ -258,7 +266,7 @@ class Recording:
                 if not self.lenient:
                     raise
                 if report:
-                    self.problems.append(exc)
+                    self._problem("states", line)(exc)
                 continue
             last = values[0]
             yield line, values, extra
@@ -272,6 +280,16 @@ class _FrameRef:
     camera: str
     file: Path
     where: str
+
+
+def skipped_row_cause(error: RecordingError) -> str:
+    """The skip cause of a row the lenient reader left out on opening (`Recording.problems`)."""
+    return {"states": "bad_state_row", "labels": "bad_label_row"}.get(error.kind or "", "bad_frame_row")
+
+
+def unreadable_cause(error: RecordingError) -> str:
+    """The skip cause of an event that could not be read while streaming (`events(on_error=...)`)."""
+    return "bad_state" if error.kind == "states" else "corrupt_image"
 
 
 class EventStream:

@@ -35,7 +35,7 @@ from typing import Mapping, Protocol, runtime_checkable
 
 from ..core.errors import InputError, RecordingError
 from ..core.images import as_rgb
-from .recording import Recording
+from .recording import Recording, skipped_row_cause, unreadable_cause
 from ..core.types import CameraInfo, Frame, RobotInfo, RobotState
 
 
@@ -43,10 +43,19 @@ from ..core.types import CameraInfo, Frame, RobotInfo, RobotState
 class Source(Protocol):
     """What the live runtime reads. `get` and `finished` are called from one thread."""
 
-    name: str  # for messages and metrics, e.g. "recording /data/walk" or "ros"
-    robot: RobotInfo
-    cameras: Mapping[str, CameraInfo]
-    skipped: Mapping[str, int]  # events the source itself dropped, by cause
+    @property
+    def name(self) -> str:
+        """For messages and metrics, e.g. "recording /data/walk" or "ros"."""
+
+    @property
+    def robot(self) -> RobotInfo: ...
+
+    @property
+    def cameras(self) -> Mapping[str, CameraInfo]: ...
+
+    @property
+    def skipped(self) -> Mapping[str, int]:
+        """Events the source itself dropped, by cause."""
 
     def start(self) -> None:
         """Begin delivering; called once, when both processes are ready."""
@@ -160,7 +169,7 @@ class RecordingPlayback(QueueSource):
         super().__init__(self.recording.robot, self.recording.cameras,
                          name=f"recording {self.recording.path}", **kwargs)
         for problem in self.recording.problems:  # rows the lenient reader skipped on open
-            self.skipped["bad_state_row" if "states.csv" in str(problem) else "bad_frame_row"] += 1
+            self.skipped[skipped_row_cause(problem)] += 1
         self.error: BaseException | None = None
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._play, name="recording-playback", daemon=True)
@@ -198,7 +207,7 @@ class RecordingPlayback(QueueSource):
             QueueSource.close(self)
 
     def _corrupt(self, error: RecordingError) -> None:
-        self.skipped["bad_state" if "states.csv" in str(error) else "corrupt_image"] += 1
+        self.skipped[unreadable_cause(error)] += 1
 
 
 def _check_time(t, what: str) -> None:

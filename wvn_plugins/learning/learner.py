@@ -13,7 +13,6 @@ from collections import Counter, defaultdict
 
 import torch
 
-from ..core import checkpoint
 from ..config import Config
 from ..plugin.boundary import guarded, plugin_label
 from ..core.geometry import Pose
@@ -50,9 +49,6 @@ class Learner:
 
     def add_state(self, state: RobotState) -> int:
         """Score a state and reproject the footprints it completes; returns the footprints added."""
-        if self.last_state_t is not None and state.t < self.last_state_t:
-            self.skipped["state_time_backwards"] += 1  # e.g. a clock reset: the score needs time order
-            return 0
         self.last_state_t = state.t
         footprints = 0
         for scored in guarded(plugin_label("score", self.score), self.score.update)(state):
@@ -129,19 +125,6 @@ class Learner:
         self.skipped = Counter(state["skipped"])
         self.curves = defaultdict(list, {k: list(v) for k, v in state["curves"].items()})
         self.threshold_kept = int(state["threshold_kept"])
-
-
-def save_model(path, config: Config, model, steps: int, source: str) -> None:
-    """Write the model file `wvn predict` loads (`predict.load_model`): config, architecture, weights.
-
-    `source` names what it learned from (the recording's path, a live source's name).
-    """
-    checkpoint.save_atomic({
-        "config": config.model_dump(),
-        "model": {"describe": model.describe(), "state_dict": model.state_dict()},
-        "steps": steps,
-        "recording": source,
-    }, path, "wvn-model")
 
 
 def _heap_trimmer():

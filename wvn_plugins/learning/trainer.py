@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from ..config import LearningConfig
-from ..core.model import TraversabilityModel
+from .model_file import build_model
 
 # Negatives of the ROC: untraversed segments the model is unsure about (paper Sec. 3.5).
 NEGATIVE_CONFIDENCE = 0.5
@@ -129,7 +129,7 @@ class Trainer:
         # Seed the initialisation without touching the caller's global RNG.
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(config.seed)
-            model = TraversabilityModel(dim, config.hidden, config.confidence, config.k_sigma)
+            model = build_model(dim, config)
         self.model = model.to(self.device)
         # One fused kernel for all parameters: ~0.6 ms of a ~6 ms CPU step saved.
         fused = self.device.type in ("cpu", "cuda")

@@ -12,6 +12,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.colors import LinearSegmentedColormap, TwoSlopeNorm  # noqa: E402
 
+from .metrics import RunMetrics  # noqa: E402
+
 # The paper's colours: TraversableBlue (49, 54, 149) and UntraversableRed (192, 26, 38).
 TRAV_CMAP = LinearSegmentedColormap.from_list(
     "wvn", [(192 / 255, 26 / 255, 38 / 255), (1.0, 1.0, 0.85), (49 / 255, 54 / 255, 149 / 255)]
@@ -52,11 +54,11 @@ def save_overlay(path: Path, image: np.ndarray, traversability: np.ndarray, conf
     plt.close(fig)
 
 
-def save_learning_curves(path: Path, metrics: dict) -> None:
+def save_learning_curves(path: Path, metrics: RunMetrics) -> None:
     """Losses per component, the threshold, mission size and (with labels) AUROC over recording time."""
-    steps = metrics.get("training", {})
-    t = np.asarray(steps.get("t", []))
-    has_labels = bool(metrics.get("evaluation", {}).get("t"))
+    steps = metrics.training.model_dump()
+    t = np.asarray(steps["t"])
+    has_labels = bool(metrics.evaluation and metrics.evaluation.t)
     fig, axes = plt.subplots(2, 2, figsize=(10, 6.5))
     ax = axes[0, 0]
     for key, colour in (("loss_total", "k"), ("loss_trav", "tab:blue"), ("loss_reco", "tab:orange")):
@@ -70,7 +72,7 @@ def save_learning_curves(path: Path, metrics: dict) -> None:
         ax.plot(t, steps["threshold"], "tab:purple", lw=0.8)
     ax.set(title="traversability threshold (self-chosen)", xlabel="recording time [s]", ylim=(0, 1))
     ax = axes[1, 0]
-    graph = metrics.get("mission", {}).get("curve", {})
+    graph = metrics.mission.curve.model_dump()
     if graph.get("t"):
         ax.plot(graph["t"], graph["nodes"], label="mission nodes")
         ax.plot(graph["t"], graph["valid_nodes"], label="valid nodes")
@@ -78,7 +80,7 @@ def save_learning_curves(path: Path, metrics: dict) -> None:
     ax.set(title="mission graph", xlabel="recording time [s]")
     ax = axes[1, 1]
     if has_labels:
-        ev = metrics["evaluation"]
+        ev = metrics.evaluation.model_dump()
         ax.plot(ev["t"], ev["auroc"], ".-", ms=2, lw=0.8, label="AUROC")
         ax.plot(ev["t"], ev["accuracy"], ".-", ms=2, lw=0.8, label="accuracy at threshold")
         ax.legend(fontsize=8)

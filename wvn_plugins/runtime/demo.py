@@ -21,6 +21,8 @@ import cv2
 import numpy as np
 
 from ..core.errors import InputError
+from ..core.files import METRICS, MODEL
+from ..report.metrics import read_metrics
 
 OUT = Path("demo-output")
 PRESET = "offline"
@@ -45,7 +47,7 @@ def run_demo(out: str | Path = OUT, *, seed: int = 0, duration: float = 60.0, pr
     """Simulate, learn, predict; returns `results(out)` and writes it to out/demo.json."""
     from ..config import load_config
     from .predict import predict_folder
-    from .replay import MODEL, run_replay
+    from .replay import run_replay
     from ..data.sim import simulate
 
     out = Path(out)
@@ -69,7 +71,7 @@ def results(out: str | Path) -> dict:
     from ..data.sim import MUD
 
     out = Path(out)
-    metrics = json.loads((out / "run/metrics.json").read_text())
+    metrics = read_metrics(out / "run" / METRICS)
     predicted = json.loads((out / "heldout/predictions.json").read_text())
     mud = heldout_by_class(out / "heldout", out / "recording/heldout").get(MUD, np.zeros(0))
     return {
@@ -78,11 +80,11 @@ def results(out: str | Path) -> dict:
         "threshold": predicted["threshold"],
         "heldout_images": predicted["images"],
         "mud_below_threshold": float(np.mean(mud < predicted["threshold"])) if mud.size else None,
-        "frames": metrics["frames"]["processed"],
-        "frames_per_s": metrics["throughput"]["frames_per_s"],
-        "training_steps": metrics["training"]["steps"],
-        "mission_nodes": metrics["mission"]["nodes"],
-        "valid_nodes": metrics["mission"]["valid_nodes"],
+        "frames": metrics.frames.processed if metrics.frames else 0,
+        "frames_per_s": metrics.throughput.frames_per_s,
+        "training_steps": metrics.training.steps,
+        "mission_nodes": metrics.mission.nodes,
+        "valid_nodes": metrics.mission.valid_nodes,
     }
 
 
@@ -106,7 +108,7 @@ def table(result: dict, out: str | Path) -> str:
         f"  overlays (replay):     {out / 'run/overlays'}/",
         f"  learning curves:       {out / 'run/learning_curves.png'}",
         f"  predictions:           {out / 'heldout'}/*_trav.png, *_conf.png",
-        f"  model, metrics:        {out / 'run/model.pt'}, {out / 'run/metrics.json'}",
+        f"  model, metrics:        {out / 'run' / MODEL}, {out / 'run' / METRICS}",
     ]
     return "\n".join(lines)
 

@@ -19,28 +19,12 @@ from tqdm import tqdm
 
 from ..core import checkpoint
 from ..report import plots as report
-from ..config import Config, validate
-from ..core.errors import CheckpointError, RecordingError, WvnError
+from ..core.errors import RecordingError, WvnError
 from ..report.evaluate import LabelScore
-from ..core.model import TraversabilityModel
+from ..learning.model_file import load_model
 from ..pipeline.build import build_pipeline
-from ..plugin.registry import get_registry
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
-
-
-def load_model(path: str | Path) -> tuple[Config, TraversabilityModel, dict]:
-    payload = checkpoint.load(Path(path), "wvn-model")
-    try:
-        config = validate(payload["config"], f"config saved in {path}", get_registry())
-        spec = payload["model"]["describe"]
-        model = TraversabilityModel(spec["dim"], spec["hidden"], spec["confidence"], spec["k_sigma"])
-        model.load_state_dict(payload["model"]["state_dict"])
-    except (KeyError, TypeError, ValueError, IndexError, AttributeError, RuntimeError) as exc:
-        raise CheckpointError(f"model '{path}' does not hold a complete model of this wvn version "
-                              f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}); "
-                              "expected a model.pt written by `wvn run`") from None
-    return config, model.eval(), payload
 
 
 def predict_folder(model_path: str | Path, images: str | Path, out: str | Path, labels: str | Path | None = None,
@@ -108,3 +92,6 @@ def _label(folder: Path, stem: str, shape: tuple[int, int]) -> np.ndarray | None
         raise RecordingError(f"label '{path}' is not an 8-bit single-channel PNG of {shape[1]}x{shape[0]} "
                              "like its image")
     return label
+
+
+__all__ = ["IMAGE_SUFFIXES", "load_model", "predict_folder"]  # load_model: where wvn 0.1.0 had it

@@ -20,36 +20,32 @@ frames or states going back in time, non-finite velocities, frames a plugin fail
 from __future__ import annotations
 
 import copy
-import json
-import signal
 import statistics
 import time
-from collections import Counter, defaultdict
 from concurrent.futures import ThreadPoolExecutor, wait
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
 from tqdm import tqdm
 
-from ..core import checkpoint
-from ..report import plots as report
 from ..config import Config, validate
-from ..core.errors import CheckpointError, PluginError, RecordingError, WvnError
-from ..report.evaluate import score_frame
+from ..core import checkpoint
+from ..core.errors import CheckpointError, PluginError, RecordingError
+from ..core.files import OVERLAYS
 from ..core.threads import one_torch_thread, torch_threads
-from ..learning.learner import Learner, save_model
-from ..pipeline.build import Pipeline, build_pipeline
+from ..core.types import Frame, FrameEvent, RobotState
 from ..data.recording import Recording
+from ..learning.learner import Learner
+from ..learning.model_file import save_model
+from ..pipeline.build import Pipeline, build_pipeline
+from ..report import metrics as schema
+from ..report import plots as report
+from ..report.evaluate import score_frame
+from .run import Ledger, RunOutputs, StopSignals, failure_message, learner_skips, step_event, training_section
 from .scheduler import CameraScheduler, FramePoser
-from ..core.types import Frame, FrameEvent, RobotState, RunSummary, TrainingStepEvent
 
-CHECKPOINT = "checkpoint.pt"
-MODEL = "model.pt"
-MAX_CONSECUTIVE_PLUGIN_ERRORS = 20  # then the pipeline is broken, not the frame: stop
-MAX_DETAILS = 20  # skip messages kept per cause
 TRAINING_LAG = 0.5  # s of recording: training steps wait at most this long for a frame to run beside
+_LEDGER_KEYS = ("skipped", "details", "timings", "mission_curve")
 
 
 @dataclass
@@ -60,41 +56,40 @@ class ReplayState:
     clock: float | None = None
     next_sync: float | None = None
     next_frame_slot: float | None = None  # with runtime.max_frame_rate
-    next_mission_sample: float | None = None
     next_evaluation: float | None = None
     frames_seen: int = 0
     frames_processed: int = 0
     frames_inferred: int = 0
     frames_added: int = 0
-    consecutive_errors: int = 0  # frames in a row a plugin failed on
-    consecutive_state_errors: int = 0  # states in a row the score failed on
-    skipped: Counter = field(default_factory=Counter)
-    details: dict = field(default_factory=lambda: defaultdict(list))
-    timings: dict = field(default_factory=lambda: defaultdict(list))
-    evaluation: dict = field(default_factory=lambda: defaultdict(list))
-    mission_curve: dict = field(default_factory=lambda: defaultdict(list))
+    evaluation: dict = field(default_factory=lambda: {"t": [], "auroc": [], "accuracy": []})
     overlays_done: int = 0
     wall_s: float = 0.0
     finished: bool = False
-
-    def skip(self, cause: str, message: str) -> None:
-        self.skipped[cause] += 1
-        if len(self.details[cause]) < MAX_DETAILS:
-            self.details[cause].append(message)
+    ledger: Ledger = field(default_factory=Ledger)
 
     def to_state(self) -> dict:
-        state = {k: getattr(self, k) for k in self.__dataclass_fields__}
-        for key in ("skipped", "details", "timings", "evaluation", "mission_curve"):
-            state[key] = {k: (list(v) if isinstance(v, list) else v) for k, v in state[key].items()}
+        """Plain data, in the layout of wvn 0.1.0's checkpoints (which therefore still resume)."""
+        state = {k: getattr(self, k) for k in self.__dataclass_fields__ if k != "ledger"}
+        ledger = self.ledger
+        state.update({"consecutive_errors": ledger.in_a_row["frames"],
+                      "consecutive_state_errors": ledger.in_a_row["states"],
+                      "next_mission_sample": ledger.next_mission_sample})
+        for key in _LEDGER_KEYS:
+            state[key] = {k: (list(v) if isinstance(v, list) else v) for k, v in getattr(ledger, key).items()}
+        state["evaluation"] = {k: list(v) for k, v in self.evaluation.items()}
         return state
 
     @classmethod
     def from_state(cls, state: dict) -> ReplayState:
-        out = cls(**{k: v for k, v in state.items()
-                     if k not in ("skipped", "details", "timings", "evaluation", "mission_curve")})
-        out.skipped = Counter(state["skipped"])
-        for key in ("details", "timings", "evaluation", "mission_curve"):
-            setattr(out, key, defaultdict(list, {k: list(v) for k, v in state[key].items()}))
+        ledger_only = {*_LEDGER_KEYS, "consecutive_errors", "consecutive_state_errors", "next_mission_sample"}
+        out = cls(**{k: v for k, v in state.items() if k not in ledger_only and k != "evaluation"})
+        out.evaluation = {key: list(state["evaluation"].get(key, [])) for key in ("t", "auroc", "accuracy")}
+        ledger = out.ledger
+        ledger.skipped.update(state["skipped"])
+        for key in ("details", "timings", "mission_curve"):
+            getattr(ledger, key).update({k: list(v) for k, v in state[key].items()})
+        ledger.in_a_row.update(frames=state["consecutive_errors"], states=state["consecutive_state_errors"])
+        ledger.next_mission_sample = state["next_mission_sample"]
         return out
 
 
@@ -102,15 +97,14 @@ class Replay:
     def __init__(self, config: Config, recording: str | Path, out: str | Path, *, progress: bool = True,
                  stop_at: float | None = None):
         self.config = config
-        self.out = Path(out)
-        checkpoint.check_writable(self.out)
+        self.outputs = RunOutputs(out)
+        self.out = self.outputs.path
         self.recording = Recording(recording, lenient=True)
         self.progress = progress
         self.stop_at = stop_at  # recording time at which to stop early (checkpoint kept, resumable)
         # The subsampler (if it needs no features) runs beside the backbone even when torch
         # has every core: it fills the cores the backbone leaves idle between its parallel
-        # regions. Measured on 2 cores, 6 alternating runs each: paper-slic 0.93x and
-        # offline 0.88x the ms per frame of running it after the backbone (docs/features.md).
+        # regions (docs/features.md has the measurement).
         self.pipeline: Pipeline = build_pipeline(config, parallel=True)
         rec = self.recording
         self.learner = Learner(config, rec.robot, rec.cameras, self.pipeline.backbone.dim,
@@ -119,12 +113,9 @@ class Replay:
         self._lane = ThreadPoolExecutor(1, thread_name_prefix="frame", initializer=one_torch_thread)
         self.scheduler = CameraScheduler({name: cam.weight for name, cam in rec.cameras.items()})
         self.state = ReplayState()
-        self.framer = FramePoser(lambda cause, message: self.state.skip(cause, message))
+        self.framer = FramePoser(lambda cause, message: self.state.ledger.skip(cause, message))
         for problem in self.recording.problems:  # rows the lenient reader skipped on open
-            text = str(problem)
-            cause = ("bad_state_row" if text.startswith(str(self.recording.path / "states.csv"))
-                     else "bad_label_row" if text.startswith(str(self.recording.path / "labels")) else "bad_frame_row")
-            self.state.skip(cause, text)
+            self.state.ledger.recording_problem(problem)
         self.labels = any(rec.has_labels(name) for name in rec.cameras)
         self.t0, self.t1 = rec.time_span()
         n = config.runtime.overlays
@@ -135,7 +126,7 @@ class Replay:
 
     @classmethod
     def resume(cls, out: str | Path, *, progress: bool = True, stop_at: float | None = None) -> Replay:
-        path = Path(out) / CHECKPOINT
+        path = RunOutputs(out).checkpoint
         saved = checkpoint.load(path, "wvn-mission")
         from ..plugin.registry import get_registry
 
@@ -172,12 +163,13 @@ class Replay:
             "subsampler": self.pipeline.subsampler.state_dict(),
             "replay": self.state.to_state(),
         }
-        checkpoint.save_atomic(payload, self.out / CHECKPOINT, "wvn-mission")
+        checkpoint.save_atomic(payload, self.outputs.checkpoint, "wvn-mission")
         self._last_checkpoint = time.monotonic()
 
     # --- the loop ---------------------------------------------------------------------------
 
     def run(self) -> dict:
+        """Replay to the end (or `stop_at`, or a signal); returns what it wrote to metrics.json."""
         st, cfg = self.state, self.config
         started = time.monotonic()
         wall_before = st.wall_s
@@ -186,10 +178,10 @@ class Replay:
                               "[{elapsed}<{remaining}{postfix}]", leave=False)
         interrupted, stopped = False, None
         try:
-            with _stop_between_events() as stop:
-                events = self.recording.events(on_error=self._on_recording_error, start=st.events_done)
+            with StopSignals() as signals:
+                events = self.recording.events(on_error=st.ledger.unreadable, start=st.events_done)
                 for event in events:
-                    if stop.requested or (self.stop_at is not None and event.t > self.stop_at):
+                    if signals.requested or (self.stop_at is not None and event.t > self.stop_at):
                         interrupted = True
                         break
                     self._handle(event)
@@ -216,19 +208,18 @@ class Replay:
             self._lane.shutdown()
             self.pipeline.close()
         # outputs first: killed in between, the last periodic checkpoint (not finished) resumes and rewrites them
-        metrics = self.write_outputs()
+        metrics = self.write_outputs(interrupted)
         self.save_checkpoint()
-        metrics["interrupted"] = interrupted
         if stopped is not None:
             raise stopped
-        return metrics
+        return metrics.model_dump()
 
     def _periodic_checkpoint(self) -> None:
         """A checkpoint during the run; when it cannot be written (disk full) the run stops, the last one kept."""
         try:
             self.save_checkpoint()
         except CheckpointError as exc:
-            kept = (self.out / CHECKPOINT).is_file()
+            kept = self.outputs.checkpoint.is_file()
             raise CheckpointError(
                 f"{exc}. The run stopped at t = {self.state.clock} s of the recording"
                 + (f"; make room, then continue it with: wvn run --resume {self.out}" if kept
@@ -237,17 +228,15 @@ class Replay:
     def _handle(self, event) -> None:
         st = self.state
         if isinstance(event, RobotState):
-            last = self.learner.last_state_t
-            if last is not None and event.t < last:  # e.g. a clock reset: the score needs time order
-                st.skip("state_time_backwards", f"{self.recording.path / 'states.csv'}: state at t = {event.t} s "
-                                                f"is before the previous state at t = {last} s; skipped")
+            if st.ledger.admit(event, self.learner.last_state_t, str(self.recording.path / "states.csv")):
+                try:
+                    self.learner.add_state(event)
+                    st.ledger.succeeded("states")
+                except Exception as exc:  # the score plugin (named by the learner) failed on this state
+                    self._plugin_failed(event, exc)
+                posed = self.framer.add_state(event)
+            else:
                 return
-            try:
-                self.learner.add_state(event)
-                st.consecutive_state_errors = 0
-            except Exception as exc:  # the score plugin (named by the learner) failed on this state
-                self._plugin_failed(event, exc)
-            posed = self.framer.add_state(event)
         else:
             st.frames_seen += 1
             posed = self.framer.add_frame(event)
@@ -276,13 +265,7 @@ class Replay:
             self._train()  # the weights handed over hold every step due by now
             self.inference_model.load_state_dict(self.learner.model.state_dict())
             st.next_sync = t + cfg.runtime.weight_sync_period
-        if st.next_mission_sample is None or t >= st.next_mission_sample:
-            self.learner.release_memory()  # once a second of recording
-            mission = self.learner.mission
-            st.mission_curve["t"].append(t)
-            st.mission_curve["nodes"].append(len(mission))
-            st.mission_curve["valid_nodes"].append(len(mission.valid_ids))
-            st.next_mission_sample = t + 1.0
+        st.ledger.sample_mission(t, self.learner)
 
     def _train(self) -> None:
         """The training steps due by the clock (the last tick whose frames are done)."""
@@ -291,14 +274,11 @@ class Replay:
             return
         begin = time.perf_counter()
         # A step's small matrix products run faster on one thread than on two whose
-        # OpenMP workers sleep between regions (OMP_WAIT_POLICY=PASSIVE): 6.9 vs 10.3 ms.
+        # OpenMP workers sleep between regions (OMP_WAIT_POLICY=PASSIVE; docs/learning.md).
         with torch_threads(1):
             for result in self.learner.train_until(st.clock):
-                problems = self.pipeline.registry.notify("on_training_step", event=TrainingStepEvent(
-                    step=result.step, t=result.t, threshold=result.threshold,
-                    losses={"total": result.loss_total, "trav": result.loss_trav, "reco": result.loss_reco}))
-                self._observer_problems(problems)
-                st.timings["training_step"].append((time.perf_counter() - begin) * 1000)
+                st.ledger.observed(self.pipeline.registry.notify("on_training_step", event=step_event(result)))
+                st.ledger.timings["training_step"].append((time.perf_counter() - begin) * 1000)
                 begin = time.perf_counter()
 
     def _drain(self) -> None:
@@ -327,25 +307,26 @@ class Replay:
             wait([rest])
         try:
             extraction = rest.result()
+            assert frame.T_world_base is not None  # the FramePoser posed it
             added = self.learner.add_frame(frame.t, frame.camera, frame.T_world_base, extraction.image,
                                            extraction.segments)
             prediction = None
             if st.frames_processed % cfg.runtime.infer_every == 0:
                 begin = time.perf_counter()
                 prediction = self.pipeline.predict(self.inference_model, extraction, frame.image.shape[:2])
-                st.timings["inference"].append((time.perf_counter() - begin) * 1000)
+                st.ledger.timings["inference"].append((time.perf_counter() - begin) * 1000)
         except Exception as exc:  # WvnError: a bad frame; anything else: a plugin's own bug on it
             self._plugin_failed(frame, exc)
             return
-        st.consecutive_errors = 0
+        st.ledger.succeeded("frames")
         st.frames_processed += 1
         st.frames_added += added
         for stage, ms in extraction.timings_ms.items():
-            st.timings[stage].append(ms)
+            st.ledger.timings[stage].append(ms)
         if prediction is not None:
             st.frames_inferred += 1
             self._evaluate(frame, prediction)
-        self._observer_problems(self.pipeline.registry.notify("on_frame_processed", event=FrameEvent(
+        st.ledger.observed(self.pipeline.registry.notify("on_frame_processed", event=FrameEvent(
             frame=frame, segments=extraction.segments.count, prediction=prediction, added_to_mission=added,
             timings_ms=dict(extraction.timings_ms))))
 
@@ -359,7 +340,7 @@ class Replay:
             try:
                 label = self.recording.label_for(frame.camera, frame.t)
             except RecordingError as exc:  # the frame was used; only its evaluation is lost
-                st.skip("corrupt_label", str(exc))
+                st.ledger.skip("corrupt_label", str(exc))
         if label is not None and evaluation_due:
             st.next_evaluation = frame.t + self.config.runtime.eval_period
             scores = score_frame(prediction.traversability, label, threshold)
@@ -368,7 +349,7 @@ class Replay:
                 st.evaluation["auroc"].append(scores["auroc"])
                 st.evaluation["accuracy"].append(scores["accuracy"])
         if overlay_due:
-            folder = self.out / "overlays"
+            folder = self.out / OVERLAYS
             folder.mkdir(exist_ok=True)
             report.save_overlay(folder / f"overlay_{st.overlays_done:02d}_{frame.camera}_{frame.t:08.2f}s.png",
                                 frame.image, prediction.traversability, prediction.confidence, threshold,
@@ -377,29 +358,14 @@ class Replay:
             st.overlays_done += 1
 
     def _plugin_failed(self, item: Frame | RobotState, exc: BaseException) -> None:
-        st = self.state
-        cause = "plugin_error" if isinstance(exc, PluginError) or not isinstance(exc, WvnError) else "bad_frame"
         where = (f"{item.source or item.camera}" if isinstance(item, Frame)
                  else f"state of {self.recording.path / 'states.csv'}")
-        message = f"{where} at t = {item.t} s: {type(exc).__name__}: {exc}"
-        st.skip(cause, message)
-        counter = "consecutive_errors" if isinstance(item, Frame) else "consecutive_state_errors"
-        setattr(st, counter, getattr(st, counter) + 1)
-        in_a_row = getattr(st, counter)
-        if self.config.runtime.on_plugin_error == "stop" or in_a_row >= MAX_CONSECUTIVE_PLUGIN_ERRORS:
-            why = ("runtime.on_plugin_error is 'stop'" if self.config.runtime.on_plugin_error == "stop"
-                   else f"{in_a_row} {'frames' if isinstance(item, Frame) else 'states'} in a row failed")
+        message = failure_message(where, item.t, exc)
+        why = self.state.ledger.failed("frames" if isinstance(item, Frame) else "states", message, exc,
+                                       self.config.runtime.on_plugin_error)
+        if why is not None:
             raise PluginError(f"stopping the run ({why}); what was learned is in '{self.out}' (fix the cause, "
                               f"then continue with: wvn run --resume {self.out}). Last failure: {message}") from exc
-
-    def _on_recording_error(self, error: RecordingError) -> None:
-        text = str(error)
-        cause = "bad_state" if "states.csv" in text else "corrupt_image"
-        self.state.skip(cause, text)
-
-    def _observer_problems(self, problems: list[str]) -> None:
-        for problem in problems:
-            self.state.skip("observer_error", problem)
 
     def _postfix(self) -> str:
         mission = self.learner.mission
@@ -409,48 +375,39 @@ class Replay:
 
     # --- outputs ----------------------------------------------------------------------------
 
-    def write_outputs(self) -> dict:
-        metrics = self.metrics()
-        model = self.learner.model
-        save_model(self.out / MODEL, self.config, model, self.learner.trainer.steps,
+    def write_outputs(self, interrupted: bool = False) -> schema.RunMetrics:
+        metrics = self.metrics(interrupted)
+        save_model(self.outputs.model, self.config, self.learner.model, self.learner.trainer.steps,
                    str(self.recording.path.resolve()))
-        checkpoint.write_text_atomic(self.out / "metrics.json", json.dumps(metrics, indent=1))
-        try:
-            report.save_learning_curves(self.out / "learning_curves.png", metrics)
-        except OSError as exc:
-            raise CheckpointError(f"cannot write '{self.out / 'learning_curves.png'}': {exc.strerror or exc}; "
-                                  f"{self.out / MODEL} and metrics.json are written") from exc
-        self.pipeline.registry.notify("on_run_finished", summary=RunSummary(out_dir=str(self.out), metrics=metrics))
+        self.outputs.write_metrics(metrics)
+        self.outputs.write_report(metrics, self.pipeline.registry)
         return metrics
 
-    def metrics(self) -> dict:
+    def metrics(self, interrupted: bool = False) -> schema.RunMetrics:
         st, learner = self.state, self.learner
-        curves = {k: list(v) for k, v in learner.curves.items()}
-        skipped = Counter(st.skipped)
-        skipped.update(learner.skipped)
-        for cause, n in getattr(learner.score, "skipped", {}).items():
-            if n:
-                skipped[f"score_{cause}"] += n
+        skipped = st.ledger.skipped + learner_skips(learner)
         mission = learner.mission
-        frames_per_s = st.frames_processed / st.wall_s if st.wall_s > 0 else None
-        ev = dict(st.evaluation)
-        last = {k: statistics.fmean(v[-10:]) for k, v in ev.items() if k != "t" and v}
-        return {
-            "recording": str(self.recording.path.resolve()),
-            "config": self.config.model_dump(),
-            "frames": {"seen": st.frames_seen, "processed": st.frames_processed, "inferred": st.frames_inferred,
-                       "added_to_mission": st.frames_added, "superseded": self.scheduler.superseded},
-            "skipped": dict(skipped),
-            "skip_details": {k: list(v) for k, v in st.details.items()},
-            "mission": {"nodes": len(mission), "valid_nodes": len(mission.valid_ids), "curve": dict(st.mission_curve)},
-            "training": {**curves, "steps": learner.trainer.steps, "threshold_kept": learner.threshold_kept},
-            "threshold": float(learner.model.threshold),
-            "evaluation": {**ev, "last10": last} if ev else {},
-            "timings_ms": {stage: _stats(values) for stage, values in st.timings.items()},
-            "throughput": {"wall_s": st.wall_s, "frames_per_s": frames_per_s,
-                           "recording_s": (st.clock - self.t0) if st.clock is not None else 0.0},
-            "finished": st.finished,
-        }
+        ev = st.evaluation
+        evaluation = None
+        if ev["t"]:
+            last = {k: statistics.fmean(v[-10:]) for k, v in ev.items() if k != "t" and v}
+            evaluation = schema.Evaluation(**ev, last10=last)
+        return schema.RunMetrics(
+            **schema.header(), runtime="replay", source=str(self.recording.path.resolve()),
+            config=self.config.model_dump(), finished=st.finished, interrupted=interrupted,
+            frames=schema.Frames(seen=st.frames_seen, processed=st.frames_processed, inferred=st.frames_inferred,
+                                 added_to_mission=st.frames_added, superseded=self.scheduler.superseded),
+            skipped=dict(skipped), skip_details=st.ledger.details_dict(),
+            mission=schema.Mission(nodes=len(mission), valid_nodes=len(mission.valid_ids),
+                                   curve=schema.MissionCurve(**st.ledger.mission_curve)),
+            training=training_section(learner),
+            threshold=float(learner.model.threshold),
+            evaluation=evaluation,
+            timings_ms=st.ledger.timing_stats(),
+            throughput=schema.Throughput(
+                wall_s=st.wall_s, frames_per_s=st.frames_processed / st.wall_s if st.wall_s > 0 else None,
+                recording_s=(st.clock - self.t0) if st.clock is not None else 0.0),
+        )
 
 
 def _not_a_mission(path: Path, exc: BaseException) -> CheckpointError:
@@ -464,69 +421,3 @@ def run_replay(config: Config, recording, out, *, progress: bool = True, stop_at
 
 def resume_replay(out, *, progress: bool = True, stop_at: float | None = None) -> dict:
     return Replay.resume(out, progress=progress, stop_at=stop_at).run()
-
-
-def summary(metrics: dict, out: Path) -> str:
-    """The few lines printed at the end of a run."""
-    f, m, tr = metrics["frames"], metrics["mission"], metrics["training"]
-    skipped = metrics["skipped"]
-    lines = [f"{'interrupted' if metrics.get('interrupted') else 'finished'}: {f['seen']} frames seen, "
-             f"{f['processed']} processed, {f['inferred']} inferred"
-             + (f"; skipped {', '.join(f'{n} {k}' for k, n in sorted(skipped.items()))}" if skipped else "")]
-    lines.append(f"mission: {m['nodes']} nodes, {m['valid_nodes']} valid; {tr['steps']} training steps; "
-                 f"threshold {metrics['threshold']:.3f}"
-                 + (f" (kept on {tr['threshold_kept']} one-class batches)" if tr.get("threshold_kept") else ""))
-    if tr.get("loss_total"):
-        tail = slice(-50, None)
-        lines.append("loss (mean of last 50 steps): " + ", ".join(
-            f"{k.removeprefix('loss_')} {statistics.fmean(tr[k][tail]):.4g}" for k in ("loss_total", "loss_trav", "loss_reco")))
-    if metrics["evaluation"]:
-        last = metrics["evaluation"]["last10"]
-        lines.append(f"against labels (last 10 labelled frames): AUROC {last['auroc']:.3f}, "
-                     f"accuracy at threshold {last['accuracy']:.3f}")
-    t = metrics["timings_ms"]
-    stages = ", ".join(f"{k} {t[k]['median']:.1f}" for k in ("backbone", "subsampler", "pooling", "inference",
-                                                            "training_step") if k in t)
-    fps = metrics["throughput"]["frames_per_s"]
-    lines.append(f"speed: {fps:.2f} frames/s over {metrics['throughput']['wall_s']:.1f} s; median ms: {stages}"
-                 if fps else "speed: no frame processed")
-    lines.append(f"wrote: {out / MODEL}, {out / 'metrics.json'}, {out / 'learning_curves.png'}"
-                 + (f", {out / 'overlays'}/" if (out / "overlays").is_dir() else ""))
-    if not metrics["finished"]:
-        lines.append(f"resume with: wvn run --resume {out}")
-    return "\n".join(lines)
-
-
-def _stats(values: list[float]) -> dict:
-    if not values:
-        return {}
-    a = np.asarray(values)
-    return {"median": float(np.median(a)), "mean": float(a.mean()), "p90": float(np.percentile(a, 90)),
-            "count": len(a)}
-
-
-class _StopRequest:
-    requested = False
-
-
-@contextmanager
-def _stop_between_events():
-    """SIGINT and SIGTERM ask the loop to stop after the event in hand, so the checkpoint
-    holds whole events and a resumed run continues exactly; a second signal interrupts at once."""
-    stop = _StopRequest()
-
-    def handler(signum, frame):
-        if stop.requested:
-            raise KeyboardInterrupt
-        stop.requested = True
-
-    try:
-        previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
-    except ValueError:  # not the main thread: leave signals alone
-        yield stop
-        return
-    try:
-        yield stop
-    finally:
-        for sig, old in previous.items():
-            signal.signal(sig, old)

@@ -38,10 +38,13 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from ..config import load_config
-from ..core.errors import ConfigError, InputError, RecordingError
+from ..core.errors import CheckpointError, ConfigError, InputError, RecordingError
+from ..core.files import CHECKPOINT, METRICS, MODEL
+from ..report.metrics import RunMetrics, read_metrics
+from .run import StopSignals
 from ..data.recording import Recording
 
-CELL, METRICS, LOG, HELDOUT = "cell.json", "metrics.json", "log.txt", "heldout"
+CELL, LOG, HELDOUT = "cell.json", "log.txt", "heldout"
 NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")  # config and recording names are folder names
 
 
@@ -278,7 +281,7 @@ def cell_state(cell: Cell, out: Path) -> str:
                               "of the study now asks for; remove that folder or choose another --out")
     if finished_metrics(folder) is not None:
         return "done" if cell.heldout is None or heldout_result(folder, cell.heldout) else "heldout"
-    return "resume" if (folder / "checkpoint.pt").is_file() else "new"
+    return "resume" if (folder / CHECKPOINT).is_file() else "new"
 
 
 def heldout_result(folder: Path, heldout: str) -> dict | None:
@@ -290,12 +293,13 @@ def heldout_result(folder: Path, heldout: str) -> dict | None:
     return result if result.get("heldout") == heldout else None
 
 
-def finished_metrics(folder: Path) -> dict | None:
+def finished_metrics(folder: Path) -> RunMetrics | None:
+    """The cell's metrics.json, read through its schema, if its run finished."""
     try:
-        metrics = json.loads((folder / METRICS).read_text())
-    except (OSError, ValueError):
+        metrics = read_metrics(folder / METRICS)
+    except CheckpointError:
         return None
-    return metrics if metrics.get("finished") else None
+    return metrics if metrics.finished else None
 
 
 def run_study(path: str | Path, out: str | Path | None = None, workers: int = 1, threads: int | None = None,
@@ -373,32 +377,23 @@ def _run(todo: list[Cell], states: dict, out: Path, workers: int, threads: int, 
             with lock:
                 live.discard(proc)
 
-    def interrupt(signum, frame):
-        raise KeyboardInterrupt
-
     failed = {}
     servers = [threading.Thread(target=serve, daemon=True) for _ in range(min(workers, len(todo)))]
     for server in servers:
         server.start()
-    here = threading.current_thread() is threading.main_thread()  # signals can only be caught there
-    previous = signal.signal(signal.SIGTERM, interrupt) if here else None
     try:
-        for k in range(1, len(todo) + 1):
-            while True:
-                try:
-                    cell, rc, seconds = done.get(timeout=0.5)
-                    break
-                except queue.Empty:
-                    if not any(server.is_alive() for server in servers):
-                        raise RuntimeError("every study worker thread stopped") from None
-            folder = cell.folder(out)
-            how = {"new": "done", "resume": "resumed, done", "heldout": "held-out views predicted"}[states[cell.name]]
-            if rc == 0:
-                echo(f"[{k}/{len(todo)}] {cell.name}: {how} in {seconds:.1f} s{_brief(folder)}")
-            else:
-                why = rc if isinstance(rc, str) else f"exit status {rc}"
-                failed[cell.name] = f"{why}: {_last_line(folder / LOG)} (log: {folder / LOG})"
-                echo(f"[{k}/{len(todo)}] {cell.name}: FAILED after {seconds:.1f} s, {failed[cell.name]}")
+        with StopSignals() as signals:  # SIGTERM stops the study like Ctrl-C
+            for k in range(1, len(todo) + 1):
+                cell, rc, seconds = _next_done(done, servers, signals)
+                folder = cell.folder(out)
+                how = {"new": "done", "resume": "resumed, done", "heldout": "held-out views predicted"}[
+                    states[cell.name]]
+                if rc == 0:
+                    echo(f"[{k}/{len(todo)}] {cell.name}: {how} in {seconds:.1f} s{_brief(folder)}")
+                else:
+                    why = rc if isinstance(rc, str) else f"exit status {rc}"
+                    failed[cell.name] = f"{why}: {_last_line(folder / LOG)} (log: {folder / LOG})"
+                    echo(f"[{k}/{len(todo)}] {cell.name}: FAILED after {seconds:.1f} s, {failed[cell.name]}")
     except KeyboardInterrupt:
         with lock:
             stopping.set()
@@ -407,12 +402,21 @@ def _run(todo: list[Cell], states: dict, out: Path, workers: int, threads: int, 
         for server in servers:
             server.join()
         raise
-    finally:
-        if here:
-            signal.signal(signal.SIGTERM, previous)
     for server in servers:
         server.join()
     return failed
+
+
+def _next_done(done: queue.Queue, servers: list[threading.Thread], signals: StopSignals):
+    """The next (cell, exit status or reason, seconds) a worker thread reports."""
+    while True:
+        try:
+            return done.get(timeout=0.5)
+        except queue.Empty:
+            if signals.requested:
+                raise KeyboardInterrupt from None
+            if not any(server.is_alive() for server in servers):
+                raise RuntimeError("every study worker thread stopped") from None
 
 
 def _exit(rc: int) -> str:
@@ -425,9 +429,11 @@ def _exit(rc: int) -> str:
 
 
 def _brief(folder: Path) -> str:
-    metrics = finished_metrics(folder) or {}
-    ev = metrics.get("evaluation", {}).get("auroc")
-    return f" ({metrics['training']['steps']} steps" + (f", last AUROC {ev[-1]:.3f})" if ev else ")") if metrics else ""
+    metrics = finished_metrics(folder)
+    if metrics is None:
+        return ""
+    ev = metrics.evaluation.auroc if metrics.evaluation else []
+    return f" ({metrics.training.steps} steps" + (f", last AUROC {ev[-1]:.3f})" if ev else ")")
 
 
 def _last_line(log: Path) -> str:
@@ -451,12 +457,12 @@ def _work(folder: Path, threads: int) -> int:
     from ..core.errors import CheckpointError
     from ..plugin.registry import get_registry
     from .predict import predict_folder
-    from .replay import MODEL, resume_replay, run_replay
+    from .replay import resume_replay, run_replay
 
     cell = json.loads((folder / CELL).read_text())
     if finished_metrics(folder) is None:
         metrics = None
-        if (folder / "checkpoint.pt").is_file():
+        if (folder / CHECKPOINT).is_file():
             try:
                 metrics = resume_replay(folder, progress=False)
             except CheckpointError as exc:
@@ -480,24 +486,26 @@ def _work(folder: Path, threads: int) -> int:
 # --- results -----------------------------------------------------------------------------
 
 
-def cell_values(metrics: dict, t0: float, report: ReportSpec, heldout: dict | None = None) -> dict[str, float | None]:
+def cell_values(metrics: RunMetrics, t0: float, report: ReportSpec,
+                heldout: dict | None = None) -> dict[str, float | None]:
     """One cell's numbers, each None where its run has none (docs/studies.md defines them)."""
-    tr, ev = metrics["training"], metrics.get("evaluation") or {}
-    steps, loss = tr.get("step", []), tr.get("loss_total", [])
-    auroc, accuracy = ev.get("auroc", []), [a for a in ev.get("accuracy", []) if a is not None]
+    tr, ev = metrics.training, metrics.evaluation
+    steps, loss = tr.step, tr.loss_total
+    auroc = ev.auroc if ev else []
+    accuracy = [a for a in (ev.accuracy if ev else []) if a is not None]
     values = {"auroc": _mean(auroc[-report.final:]), "accuracy": _mean(accuracy[-report.final:]),
               "bootstrap_s": None}
     for i in range(len(auroc) - report.bootstrap_hold):
         if all(a >= report.bootstrap_auroc for a in auroc[i:i + report.bootstrap_hold + 1]):
-            values["bootstrap_s"] = ev["t"][i] - t0
+            values["bootstrap_s"] = ev.t[i] - t0 if ev else None
             break
     for s in report.loss_steps:
         i = bisect_right(steps, s)
         values[f"loss_{s}"] = _mean(loss[max(0, i - report.loss_window):i]) if i and steps[i - 1] == s else None
     values["loss_final"] = _mean(loss[-report.loss_window:])
-    values["steps"] = float(tr["steps"])
-    frames = metrics["frames"]["processed"]
-    values["ms_per_frame"] = 1000 * metrics["throughput"]["wall_s"] / frames if frames else None
+    values["steps"] = float(tr.steps)
+    frames = metrics.frames.processed if metrics.frames else 0
+    values["ms_per_frame"] = 1000 * metrics.throughput.wall_s / frames if frames else None
     values["heldout_auroc"] = heldout.get("auroc") if heldout else None
     values["heldout_accuracy"] = heldout.get("accuracy") if heldout else None
     return values
@@ -525,10 +533,10 @@ def write_results(study: Study, out: Path) -> dict:
         metrics = finished_metrics(folder)
         heldout = heldout_result(folder, cell.heldout) if cell.heldout else None
         ok = metrics is not None and (cell.heldout is None or heldout is not None)
-        values = cell_values(metrics, study.starts[cell.recording], report, heldout) if ok else {}
+        values = cell_values(metrics, study.starts[cell.recording], report, heldout) if metrics and ok else {}
         rows.append((cell, ok, values))
-        if ok and metrics["training"].get("loss_total"):
-            curves.setdefault(cell.recording, {}).setdefault(cell.config, []).append(metrics["training"]["loss_total"])
+        if metrics and ok and metrics.training.loss_total:
+            curves.setdefault(cell.recording, {}).setdefault(cell.config, []).append(metrics.training.loss_total)
     columns = [c for c in _columns(report) if any(v.get(c[0]) is not None for _, _, v in rows)]
     with open(out / "cells.csv", "w", newline="") as f:
         writer = csv.writer(f)
