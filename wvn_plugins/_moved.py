@@ -27,7 +27,7 @@ MOVED: dict[str, tuple[str, ...]] = {
     "plugins": ("plugin.registry",),
     "weights": ("plugin.weights",),
     "features": ("pipeline.features", "core.images", "core.threads", "plugin.boundary"),
-    "learner": ("learning.learner",),
+    "learner": ("learning.learner", "learning.model_file"),
     "mission": ("learning.mission",),
     "supervision": ("learning.supervision",),
     "recording": ("data.recording", "core.types"),
@@ -36,10 +36,10 @@ MOVED: dict[str, tuple[str, ...]] = {
     "sim": ("data.sim",),
     "evaluate": ("report.evaluate",),
     "scheduler": ("runtime.scheduler",),
-    "replay": ("runtime.replay",),
-    "live": ("runtime.live",),
+    "replay": ("runtime.replay", "runtime.run", "core.files", "report.summary"),
+    "live": ("runtime.live", "runtime.live.feature", "runtime.run", "core.files", "report.summary"),
     "study": ("runtime.study",),
-    "predict": ("runtime.predict",),
+    "predict": ("runtime.predict", "learning.model_file"),
     "demo": ("runtime.demo",),
 }
 
