@@ -12,12 +12,14 @@ from __future__ import annotations
 
 import copy
 import re
+from collections.abc import Sequence
 from importlib import resources
 from pathlib import Path
 from typing import Any, Literal
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic_core import ErrorDetails
 
 from .core.errors import ConfigError, PluginError
 from .plugin.interfaces import SLOTS
@@ -151,7 +153,7 @@ def presets() -> dict[str, dict]:
     return yaml.safe_load(text)["presets"]
 
 
-def load_config(source: str | Path | dict, overrides: list[str] = (), registry=None) -> Config:
+def load_config(source: str | Path | dict, overrides: Sequence[str] = (), registry=None) -> Config:
     """Load a preset name, a YAML file or a dict, apply ``key.path=value`` overrides, validate all."""
     from .plugin.registry import get_registry
 
@@ -215,6 +217,7 @@ def validate(raw: Any, label: str, registry, origins: dict[tuple, str] | None = 
     if problems:
         head = f"{label}: {len(problems)} problems: " if len(problems) > 1 else f"{label}: "
         raise ConfigError(head + " ".join(f"({i}) {p}" if len(problems) > 1 else p for i, p in enumerate(problems, 1)))
+    assert config is not None  # a Config that failed to validate left its problems above
     return config
 
 
@@ -356,7 +359,7 @@ def _show(value) -> str:
     return f"{value!r} ({type(value).__name__})"
 
 
-def _describe(err: dict, model: type[BaseModel], raw: Any, origins: dict, prefix: tuple = (), plugin: str | None = None) -> str:
+def _describe(err: ErrorDetails, model: type[BaseModel], raw: Any, origins: dict, prefix: tuple = (), plugin: str | None = None) -> str:
     loc = tuple(str(p) for p in err["loc"])
     path = prefix + loc
     where = _at(origins, path)

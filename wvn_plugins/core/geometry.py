@@ -7,7 +7,7 @@ Conventions: ``T_a_b`` maps points expressed in frame b into frame a, so
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -174,6 +174,7 @@ class PinholeCamera:
     K: np.ndarray
     shape: tuple[int, int]
     T_world_camera: Pose
+    _T_camera_world: Pose = field(init=False, repr=False)  # the inverse, computed once
 
     def __post_init__(self):
         object.__setattr__(self, "K", check_intrinsics(self.K))
@@ -181,7 +182,8 @@ class PinholeCamera:
 
     def resized(self, shape: tuple[int, int]) -> PinholeCamera:
         """The same camera seeing its image resized to `shape` (height, width)."""
-        return PinholeCamera(rescale_intrinsics(self.K, self.shape, shape), tuple(shape), self.T_world_camera)
+        height, width = shape  # also a torch.Size or a list
+        return PinholeCamera(rescale_intrinsics(self.K, self.shape, shape), (height, width), self.T_world_camera)
 
     def to_camera(self, points_world: np.ndarray) -> np.ndarray:
         return self._T_camera_world.apply(points_world)

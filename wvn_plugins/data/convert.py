@@ -156,7 +156,8 @@ def _bag_path(path: Path) -> Path:
 
 def _connections(reader, spec: Topics, label: str, bag: Path) -> dict[str, list]:
     """Connections per topic, after checking that each named topic exists with a usable type."""
-    wanted = {("odometry",): (spec.odometry, ODOMETRY_TYPES), ("command",): (spec.command, COMMAND_TYPES)}
+    wanted: dict[tuple[str, ...], tuple[str, tuple[str, ...]]] = {
+        ("odometry",): (spec.odometry, ODOMETRY_TYPES), ("command",): (spec.command, COMMAND_TYPES)}
     for name, cam in spec.cameras.items():
         wanted[("cameras", name, "image")] = (cam.image, IMAGE_TYPES)
         wanted[("cameras", name, "camera_info")] = (cam.camera_info, CAMERA_INFO_TYPES)
@@ -247,6 +248,7 @@ def _second_pass(reader, conns, spec: Topics, first: _FirstPass, T_child_base: P
             continue
         camera = cameras[conn.topic]
         head = bytes(msg.data[:8])
+        image: bytes | np.ndarray
         if hasattr(msg, "format") and (head[:3] == b"\xff\xd8\xff" or head == b"\x89PNG\r\n\x1a\n"):
             image = bytes(msg.data)  # already a JPEG or PNG: stored as is, without re-encoding
         else:

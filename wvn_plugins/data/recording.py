@@ -134,7 +134,8 @@ class Recording:
         `start` skips that many merged events without decoding their images; the stream's
         `position` says how many it has consumed, so a checkpoint can resume exactly there.
         """
-        merged = heapq.merge(self.states(), *(self._frame_refs(name) for name in self.cameras), key=lambda e: e.t)
+        merged: Iterator[RobotState | _FrameRef] = heapq.merge(
+            self.states(), *(self._frame_refs(name) for name in self.cameras), key=lambda e: e.t)
         return EventStream(self, merged, on_error, start)
 
     def _frame_refs(self, camera: str) -> Iterator[_FrameRef]:
@@ -166,7 +167,7 @@ class Recording:
         """The ground-truth label image (H x W uint8) of the camera's frame at time t, or None."""
         index = self._labels.get(self._camera_name(camera))
         i = None if index is None else _at_time(index.times, t)
-        if i is None:
+        if index is None or i is None:
             return None
         info, file = self.cameras[camera], index.files[i]
         label = _imread(file, cv2.IMREAD_UNCHANGED)
@@ -201,7 +202,9 @@ class Recording:
                 f"{folder} is missing; recording.yaml lists camera '{camera.name}', so {kind}/{camera.name}/ "
                 "must hold index.csv and the files it names"
             )
-        times, files, lines = [], [], []
+        times: list[float] = []
+        files: list[Path] = []
+        lines: list[int] = []
         for line, row in _csv_rows(path, INDEX_COLUMNS, self._problem(kind) if self.lenient else None):
             try:
                 t = _number(row["t"], f"{path} line {line}: column 't'")
@@ -500,14 +503,12 @@ class RecordingWriter:
         self.extra_columns = tuple(extra_columns)
         if set(self.extra_columns) & set(STATE_COLUMNS) or len(set(self.extra_columns)) != len(self.extra_columns):
             raise RecordingError(f"extra_columns {list(self.extra_columns)} repeat a column of {STATE_COLUMNS}")
-        meta = {
-            "version": VERSION,
-            "robot": {"footprint_width": float(robot.footprint_width), "footprint_length": float(robot.footprint_length),
-                      "base_height": float(robot.base_height)},
-            "cameras": {name: _camera_yaml(camera) for name, camera in self.cameras.items()},
-        }
-        _robot(meta["robot"], self.path / "recording.yaml")  # the writer never writes what the reader refuses
-        for name, spec in meta["cameras"].items():
+        robot_yaml = {"footprint_width": float(robot.footprint_width), "footprint_length": float(robot.footprint_length),
+                      "base_height": float(robot.base_height)}
+        cameras_yaml = {name: _camera_yaml(camera) for name, camera in self.cameras.items()}
+        meta = {"version": VERSION, "robot": robot_yaml, "cameras": cameras_yaml}
+        _robot(robot_yaml, self.path / "recording.yaml")  # the writer never writes what the reader refuses
+        for name, spec in cameras_yaml.items():
             _camera(name, spec, self.path / "recording.yaml")
         self.path.mkdir(parents=True, exist_ok=True)
         (self.path / "recording.yaml").write_text(yaml.safe_dump(meta, sort_keys=False, default_flow_style=None))

@@ -229,7 +229,7 @@ def materials() -> dict[int, Material]:
     smooth = _normalised(gaussian_filter(gravel, 5.0, mode="wrap"))
     puddles = gaussian_filter(np.random.default_rng(7).standard_normal((512, 512)), 30.0, mode="wrap")
     wet = np.clip((puddles / puddles.std() - 0.9) / 0.6, 0.0, 1.0)[..., None]
-    mud = _colour(smooth, (96, 78, 60), 0.5) * (1 - 0.6 * wet) + np.float32(0.6) * wet * np.float32([122, 120, 118])
+    mud = _colour(smooth, (96, 78, 60), 0.5) * (1 - 0.6 * wet) + np.float32(0.6) * wet * np.array([122, 120, 118], np.float32)
     return {
         GRASS: _material(_colour(grass, (82, 124, 58), 1.0), 0.45),
         TALL_GRASS: _material(_colour(grass.T, (120, 128, 66), 1.5), 1.0),
@@ -324,7 +324,7 @@ def render(world: World, camera: CameraInfo, T_world_camera: Pose, rng: np.rando
     o = T_world_camera.translation
     n = h * w
     depth = np.full(n, np.inf)
-    cls = np.full(n, SKY, np.int8)
+    cls: np.ndarray = np.full(n, SKY, np.int8)
     tex_u, tex_v = np.zeros(n), np.zeros(n)
     shade, incidence = np.ones(n), np.ones(n)  # brightness; |cos| of the angle between ray and surface normal
 

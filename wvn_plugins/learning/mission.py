@@ -14,7 +14,7 @@ from __future__ import annotations
 import zlib
 from collections import deque
 from dataclasses import dataclass
-from typing import Iterable
+from typing import Iterable, overload
 
 import numpy as np
 import torch
@@ -50,6 +50,10 @@ class Packed:
         return cls(state["zlib"].numpy().tobytes(), state["dtype"], tuple(state["shape"]))
 
 
+@overload
+def _unpacked(array: np.ndarray | Packed) -> np.ndarray: ...
+@overload
+def _unpacked(array: None) -> None: ...
 def _unpacked(array: np.ndarray | Packed | None) -> np.ndarray | None:
     return array.unpack() if isinstance(array, Packed) else array
 
@@ -91,9 +95,9 @@ class MissionNode:
     def release_image(self) -> None:
         """Free the image and compress the maps: features, segments and labels stay."""
         self.image = None
-        if not self.packed:
+        if not isinstance(self._segments, Packed):
             self._segments = Packed.of(self._segments)
-            if self._supervision is not None:
+            if isinstance(self._supervision, np.ndarray):
                 self._supervision = Packed.of(self._supervision)
 
     def paint(self, footprint: Footprint, near: float) -> bool:
@@ -181,7 +185,8 @@ class GridIndex:
         self._n = 0
 
     def _key(self, point: np.ndarray) -> tuple[int, int, int]:
-        return tuple(int(c) for c in np.floor(point / self.cell))
+        x, y, z = np.floor(point / self.cell)
+        return int(x), int(y), int(z)
 
     def add(self, point: np.ndarray) -> int:
         """Index a point; returns its id (0, 1, 2, ... in order of addition)."""
@@ -199,9 +204,9 @@ class GridIndex:
                for i in self._cells.get((kx + dx, ky + dy, kz + dz), ())]
         if not ids:
             return []
-        ids = np.sort(np.array(ids))
-        near = np.linalg.norm(self._xyz[ids] - point, axis=1) <= radius
-        return ids[near].tolist()
+        found = np.sort(np.array(ids))
+        near = np.linalg.norm(self._xyz[found] - point, axis=1) <= radius
+        return found[near].tolist()
 
 
 class MissionGraph:

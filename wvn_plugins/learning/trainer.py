@@ -164,7 +164,8 @@ class Trainer:
         loss = cfg.w_trav * loss_trav + cfg.w_reco * loss_reco
 
         self.roc_window.append(roc_segments(pred, traversed, confidence))
-        threshold, reason = roc_threshold(*map(np.concatenate, zip(*self.roc_window)), cfg.target_fpr)
+        scores, positive = map(np.concatenate, zip(*self.roc_window))
+        threshold, reason = roc_threshold(scores, positive, cfg.target_fpr)
         if threshold is not None:
             model.threshold.fill_(threshold)
 

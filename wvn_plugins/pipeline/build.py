@@ -72,7 +72,8 @@ def build_pipeline(config: Config, registry: PluginRegistry | None = None, *, pa
     backbone = build_plugin(registry, "backbone", config, device)
     subsampler = build_plugin(registry, "subsampler", config, device)
     inference = build_plugin(registry, "inference", config, device)
-    extractor = FeatureExtractor(backbone, subsampler, tuple(config.image_size), parallel)
+    height, width = config.image_size
+    extractor = FeatureExtractor(backbone, subsampler, (height, width), parallel)
     return Pipeline(config, device, backbone, subsampler, inference, extractor, registry)
 
 

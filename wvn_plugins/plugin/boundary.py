@@ -58,7 +58,7 @@ def check_features(plugin: str, backbone: Backbone, features: object) -> None:
         raise PluginError(f"{plugin} returned stride {features.stride!r}; expected a positive number of pixels")
     for key, extra in features.extras.items():
         if not isinstance(extra, torch.Tensor) or extra.ndim != 3 or extra.shape[1:] != dense.shape[1:]:
-            seen = list(extra.shape) if isinstance(extra, torch.Tensor) else type(extra).__name__
+            seen = str(list(extra.shape)) if isinstance(extra, torch.Tensor) else type(extra).__name__
             raise PluginError(f"{plugin} returned extras['{key}'] of shape {seen}; "
                               f"expected a C x {dense.shape[1]} x {dense.shape[2]} tensor like the features")
 

@@ -45,13 +45,16 @@ class Context:
     origin: str = ""  # the distribution it came from, as error messages name it; "" when built by hand
 
 
+_Params = Params  # inside Plugin the class attribute `Params` hides the base model's name
+
+
 class Plugin:
     """Base of every plugin class."""
 
     name: ClassVar[str]
     Params: ClassVar[type[Params]] = Params
 
-    def __init__(self, params: Params | None = None, context: Context | None = None):
+    def __init__(self, params: _Params | None = None, context: Context | None = None):
         self.params = params if params is not None else type(self).Params()
         self.context = context if context is not None else Context()
 

@@ -95,13 +95,12 @@ class PluginRegistry:
         name = name or f"{distribution}:{getattr(plugin, '__name__', id(plugin))}"
         try:
             self.manager.register(plugin, name=name)
-            found: list[tuple[str, type]] = []
+            found: list[tuple[str, object]] = []
             for slot, hook_name in REGISTER_HOOKS.items():
                 for impl in getattr(self.manager.hook, hook_name).get_hookimpls():
                     if impl.plugin is plugin:
                         impl.function(register=lambda cls, slot=slot: found.append((slot, cls)))
-            for slot, cls in found:
-                _check_class(slot, cls)
+            classes = [(slot, _check_class(slot, cls)) for slot, cls in found]
         except PluginError:
             self.manager.unregister(plugin)
             raise
@@ -110,7 +109,7 @@ class PluginRegistry:
                 self.manager.unregister(plugin)
             self.failures.append(_failure(distribution, version, name, exc))
             return
-        new = [PluginInfo(slot, cls.name, cls, distribution, version) for slot, cls in found]
+        new = [PluginInfo(slot, cls.name, cls, distribution, version) for slot, cls in classes]
         for i, info in enumerate(new):
             known = self.plugins[info.slot].get(info.name) or next(
                 (other for other in new[:i] if (other.slot, other.name) == (info.slot, info.name)), None)
@@ -177,7 +176,8 @@ class PluginRegistry:
         return problems
 
 
-def _check_class(slot: str, cls: object) -> None:
+def _check_class(slot: str, cls: object) -> type[Plugin]:
+    """`cls` itself, once it is known to be a plugin class of that slot."""
     base = SLOTS[slot]
     if not (isinstance(cls, type) and issubclass(cls, base)):
         raise TypeError(f"registered {cls!r} as a {slot}, but it is not a subclass of {base.__module__}.{base.__name__}")
@@ -186,6 +186,7 @@ def _check_class(slot: str, cls: object) -> None:
         raise TypeError(f"{cls.__name__}.name = {name!r}; expected a lower-case identifier like 'my_plugin'")
     if not (isinstance(cls.Params, type) and issubclass(cls.Params, BaseModel)):
         raise TypeError(f"{cls.__name__}.Params must derive from wvn_plugins.Params")
+    return cls
 
 
 def _failure(dist: str, version: str, entry_point: str, exc: BaseException) -> LoadFailure:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import pickle
 import zipfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -65,7 +66,8 @@ def load_weights(path: str | Path) -> Any:
             f"weights file '{path}' is not loaded: its pickle names {', '.join(blocked)}, "
             "which could run code; a weights file holds tensors and plain data only"
         )
-    stand_ins = [(type(name, (Inert,), {"stands_for": name}), name) for name in names]
+    stand_ins: list[Callable[..., Any] | tuple[Callable[..., Any], str]] = [
+        (type(name, (Inert,), {"stands_for": name}), name) for name in names]
     try:
         with torch.serialization.safe_globals(stand_ins):
             return torch.load(path, map_location="cpu", weights_only=True)

@@ -12,13 +12,13 @@ import datetime
 import json
 import platform
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Final, Literal
 
 from pydantic import BaseModel, ConfigDict, ValidationError
 
 from ..core.errors import CheckpointError
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION: Final = 2
 
 
 class _Section(BaseModel):

@@ -58,7 +58,7 @@ def save_learning_curves(path: Path, metrics: RunMetrics) -> None:
     """Losses per component, the threshold, mission size and (with labels) AUROC over recording time."""
     steps = metrics.training.model_dump()
     t = np.asarray(steps["t"])
-    has_labels = bool(metrics.evaluation and metrics.evaluation.t)
+    evaluation = metrics.evaluation if metrics.evaluation and metrics.evaluation.t else None  # None: no labels
     fig, axes = plt.subplots(2, 2, figsize=(10, 6.5))
     ax = axes[0, 0]
     for key, colour in (("loss_total", "k"), ("loss_trav", "tab:blue"), ("loss_reco", "tab:orange")):
@@ -79,13 +79,13 @@ def save_learning_curves(path: Path, metrics: RunMetrics) -> None:
         ax.legend(fontsize=8)
     ax.set(title="mission graph", xlabel="recording time [s]")
     ax = axes[1, 1]
-    if has_labels:
-        ev = metrics.evaluation.model_dump()
+    if evaluation is not None:
+        ev = evaluation.model_dump()
         ax.plot(ev["t"], ev["auroc"], ".-", ms=2, lw=0.8, label="AUROC")
         ax.plot(ev["t"], ev["accuracy"], ".-", ms=2, lw=0.8, label="accuracy at threshold")
         ax.legend(fontsize=8)
         ax.set(ylim=(0, 1.02))
-    ax.set(title="against ground-truth labels" if has_labels else "no labels in this recording",
+    ax.set(title="against ground-truth labels" if evaluation is not None else "no labels in this recording",
            xlabel="recording time [s]")
     fig.tight_layout()
     fig.savefig(path, dpi=110)

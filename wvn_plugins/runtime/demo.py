@@ -34,6 +34,8 @@ def heldout_by_class(predictions: Path, heldout: Path) -> dict[int, np.ndarray]:
     values: dict[int, list[np.ndarray]] = {}
     for path in sorted((Path(heldout) / "classes").glob("*.png")):
         cls = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        if cls is None:
+            raise InputError(f"{path} does not decode; expected a class map (8-bit PNG of class ids) as `wvn sim` writes")
         trav = cv2.imread(str(Path(predictions) / f"{path.stem}_trav.png"), cv2.IMREAD_UNCHANGED)
         if trav is None:
             continue  # an image predict could not use

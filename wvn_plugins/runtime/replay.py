@@ -283,8 +283,8 @@ class Replay:
 
     def _drain(self) -> None:
         """End of the recording: frames still waiting for odometry get what there is."""
-        for frame in self.framer.flush():
-            self.scheduler.offer(frame)
+        for waiting in self.framer.flush():
+            self.scheduler.offer(waiting)
         while (frame := self.scheduler.next()) is not None:
             self._process(frame)
         self._train()

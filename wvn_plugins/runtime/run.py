@@ -155,7 +155,7 @@ class StopSignals:
     def __enter__(self) -> StopSignals:
         if threading.current_thread() is threading.main_thread():
             for name in SIGNALS:
-                self._previous[name] = signal.signal(getattr(signal, name), lambda s, f, name=name: self._stop(name))
+                self._previous[name] = signal.signal(getattr(signal, name), self._handle)
         return self
 
     def __exit__(self, *exc) -> None:
@@ -163,10 +163,10 @@ class StopSignals:
             signal.signal(getattr(signal, name), previous)
         self._previous = {}
 
-    def _stop(self, name: str) -> None:
+    def _handle(self, signum: int, frame: object) -> None:
         if self.requested is not None:
             raise KeyboardInterrupt
-        self.requested = name
+        self.requested = signal.Signals(signum).name
 
 
 class RunOutputs:

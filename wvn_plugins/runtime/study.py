@@ -36,6 +36,7 @@ from typing import Annotated, Any
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic_core import ErrorDetails
 
 from ..config import load_config
 from ..core.errors import CheckpointError, ConfigError, InputError, RecordingError
@@ -247,9 +248,10 @@ def _validated(model: type[BaseModel], data, path: Path, prefix: tuple = ()):
         raise ConfigError(f"{path}: " + " ".join(problems)) from None
 
 
-def _describe(err: dict, model: type[BaseModel], prefix: tuple) -> str:
+def _describe(err: ErrorDetails, model: type[BaseModel], prefix: tuple) -> str:
     loc = tuple(str(p) for p in err["loc"])
-    owner, field = model, None
+    owner: type[BaseModel] | None = model
+    field = None
     for key in loc:  # the innermost field named by the location, and the model that holds it
         found = owner.model_fields.get(key) if owner is not None else None
         if found is None:
@@ -334,7 +336,8 @@ def _run(todo: list[Cell], states: dict, out: Path, workers: int, threads: int, 
     resumes)."""
     env = {**os.environ, "PYTHONUNBUFFERED": "1",
            **{k: str(threads) for k in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")}}
-    pending, done = deque(todo), queue.Queue()
+    pending = deque(todo)
+    done: queue.Queue[tuple[Cell, int | str, float]] = queue.Queue()  # (cell, exit status or reason, seconds)
     live: set[subprocess.Popen] = set()
     lock, stopping = threading.Lock(), threading.Event()
 
@@ -350,6 +353,7 @@ def _run(todo: list[Cell], states: dict, out: Path, workers: int, threads: int, 
                                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
                                             start_new_session=True)
                     live.add(proc)
+            assert proc.stdin is not None and proc.stdout is not None  # both are pipes
             begin = time.monotonic()
             try:
                 folder = cell.folder(out)
@@ -362,6 +366,7 @@ def _run(todo: list[Cell], states: dict, out: Path, workers: int, threads: int, 
                 answer = proc.stdout.readline().strip()
             except OSError as exc:  # a full disk, or the worker gone before it read the cell
                 answer = "" if proc.poll() is not None else f"cannot prepare its folder: {exc}"
+            rc: int | str
             if answer.lstrip("-").isdigit():
                 rc = int(answer)
             elif answer:
@@ -369,9 +374,11 @@ def _run(todo: list[Cell], states: dict, out: Path, workers: int, threads: int, 
             else:  # the worker died with the cell
                 with lock:
                     live.discard(proc)
-                proc, rc = None, f"its worker process died ({_exit(proc.wait())})"
+                rc = f"its worker process died ({_exit(proc.wait())})"
+                proc = None
             done.put((cell, rc, time.monotonic() - begin))
         if proc is not None:
+            assert proc.stdin is not None
             proc.stdin.close()
             proc.wait()
             with lock:
@@ -527,7 +534,8 @@ def write_results(study: Study, out: Path) -> dict:
     """study.csv and study.md (a row per config), cells.csv (a row per cell), loss_curves.png."""
     out.mkdir(parents=True, exist_ok=True)
     report = study.spec.report
-    rows, curves = [], {}
+    rows = []
+    curves: dict[str, dict[str, list[list[float]]]] = {}  # recording -> config -> loss per step of each seed
     for cell in study.cells:
         folder = cell.folder(out)
         metrics = finished_metrics(folder)
@@ -545,7 +553,7 @@ def write_results(study: Study, out: Path) -> dict:
             writer.writerow([cell.config, cell.recording, cell.seed, "ok" if ok else "failed",
                              cell.folder(out).relative_to(out), *(_csv(values.get(k)) for k, _, _ in columns)])
     header = ["config", "cells ok"] + [h for _, h, _ in columns]
-    table = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     with open(out / "study.csv", "w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(["config", "cells", "ok", *(f"{k}_{s}" for k, _, _ in columns for s in ("mean", "std")),
@@ -553,14 +561,14 @@ def write_results(study: Study, out: Path) -> dict:
         for name in study.spec.configs:
             mine = [values for cell, ok, values in rows if cell.config == name and ok]
             total = sum(cell.config == name for cell, _, _ in rows)
-            stats = {k: _stats([v[k] for v in mine if v[k] is not None]) for k, _, _ in columns}
+            stats = {k: _stats([x for v in mine if (x := v[k]) is not None]) for k, _, _ in columns}
             labelled = sum(v["auroc"] is not None for v in mine)
             reached = sum(v["bootstrap_s"] is not None for v in mine)
             writer.writerow([name, total, len(mine), *(_csv(x) for k, _, _ in columns for x in stats[k]), reached])
             cells = [_cell(stats[k], fmt) + (f" ({reached}/{labelled})" if k == "bootstrap_s" and labelled else "")
                      for k, _, fmt in columns]
-            table.append("| " + " | ".join([name, f"{len(mine)}/{total}", *cells]) + " |")
-    table = "\n".join(table)
+            lines.append("| " + " | ".join([name, f"{len(mine)}/{total}", *cells]) + " |")
+    table = "\n".join(lines)
     caption = (f"Mean ± std (n-1) over seeds and recordings of the cells that finished. AUROC, accuracy: mean of "
                f"the last {report.final} evaluations against the recording's labels; bootstrap: recording seconds "
                f"until the AUROC reached {report.bootstrap_auroc} and stayed there for {report.bootstrap_hold} more "
@@ -613,15 +621,15 @@ def save_loss_curves(path: Path, curves: dict[str, dict[str, list]], window: int
         lowest = math.inf
         for k, (config, runs) in enumerate(curves.get(recording, {}).items()):
             n = min(map(len, runs))  # steps every seed reached
-            runs = np.stack([smooth(r, window)[:n] for r in runs])
-            mean, x = runs.mean(0), np.arange(1, n + 1)
+            smoothed = np.stack([smooth(r, window)[:n] for r in runs])
+            mean, x = smoothed.mean(0), np.arange(1, n + 1)
             colour = f"C{k}"
             ax.plot(x, mean, colour, lw=1.2, label=f"{config} ({len(runs)} runs)")
             if len(runs) > 1:
-                sigma = runs.std(0, ddof=1)
+                sigma = smoothed.std(0, ddof=1)
                 ax.fill_between(x, np.maximum(mean - 2 * sigma, 1e-12), mean + 2 * sigma, color=colour, alpha=0.2,
                                 lw=0)
-            lowest = min(lowest, float(runs.min()))
+            lowest = min(lowest, float(smoothed.min()))
         if math.isfinite(lowest) and lowest > 0:
             ax.set_ylim(bottom=lowest / 2)
             ax.legend(fontsize=8)
