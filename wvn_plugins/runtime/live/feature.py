@@ -7,7 +7,8 @@ whenever it is free (newest frame per camera, weighted round-robin), runs the
 `on_frame_processed` and to an optional callback. The **learning process** is a child
 started with the 'spawn' context (`learning_process.py`): it runs the `Learner` (score,
 supervision and mission graphs, trainer) at `learning.train_rate` steps per wall-clock
-second. What they send each other is typed (`messages.py`).
+second; the feature process supervises it through `supervisor.py` (every wait bounded,
+every death named). What they send each other is typed (`messages.py`).
 
     feature process  --[states, extracted frames]-->  learning process
                      <--[weights every weight_sync_period s, training steps, report]--
@@ -32,10 +33,7 @@ and ``metrics.json`` itself, says so on stderr and exits with status 1.
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import os
-import queue
-import signal
 import time
 from collections import Counter, defaultdict
 from pathlib import Path
@@ -53,26 +51,11 @@ from ...pipeline.build import build_pipeline
 from ...report import metrics as schema
 from ..run import SIGNALS, Ledger, RunOutputs, StopSignals, failure_message, step_event
 from ..scheduler import CameraScheduler, FramePoser
-from . import learning_process
 from . import messages as msg
-from .learning_process import POLL, STOP_TIMEOUT
+from .learning_process import POLL
+from .supervisor import LEARNER_QUEUE, LiveError, Supervisor
 
-LEARNER_QUEUE = 16  # messages to the learning process (a frame ~0.1 MB; states go in batches)
-RESULT_QUEUE = 8  # messages back (weights, training steps, the final report)
-START_TIMEOUT = 180.0  # s for the learning process to import torch and build the learner
-STATE_TIMEOUT = 30.0  # s a batch of states may wait for room before the learner counts as stuck
 WAITING_FRAMES = 50  # frames waiting for odometry at or after their time, at most
-
-
-class LiveError(WvnError):
-    """A process of the live runtime died, hung or raised; the message names which and how."""
-
-
-class RemoteTraceback(Exception):
-    """The traceback of an exception raised in the learning process (shown with ``wvn --debug``)."""
-
-    def __str__(self) -> str:
-        return "\n" + self.args[0]
 
 
 class LiveRun:
@@ -111,69 +94,36 @@ class LiveRun:
         self.ledger = Ledger()
         self.framer = FramePoser(self.ledger.skip, max_waiting=WAITING_FRAMES)
         self.model = build_model(self.pipeline.backbone.dim, config.learning).to(self.pipeline.device).eval()
-        self.process: mp.process.BaseProcess | None = None
-        self._context = mp.get_context("spawn")
-        self._to_learner: mp.queues.Queue | None = None
-        self._from_learner: mp.queues.Queue | None = None
         self._states: list[RobotState] = []  # to send with the next batch
         self._stop: str | None = None  # why the loop ends early: "SIGINT", "SIGTERM", "duration", ...
         self._signals = StopSignals()
-        self._ready = False
-        self.learner_report: msg.LearnerReport | None = None
         self.steps_synced = 0  # trainer steps of the weights in self.model
         self.counts: Counter[str] = Counter()
         self.per_camera: dict[str, Counter] = defaultdict(Counter)
         self.training: dict[str, list] = defaultdict(list)  # curves from the forwarded steps
         self.wall_s = 0.0
+        score = self.pipeline.registry.get("score", config.score.name)
+        self.learning_process = Supervisor((config, score, source.robot, self.cameras, self.pipeline.backbone.dim,
+                                             str(self.out), source.name, self.threads["learner"]), self._handle)
 
     @property
     def learner_pid(self) -> int | None:
-        return self.process.pid if self.process is not None else None
+        return self.learning_process.pid
+
+    @property
+    def learner_report(self) -> msg.LearnerReport | None:
+        return self.learning_process.report
 
     # --- the learning process -------------------------------------------------------------
 
     def start(self) -> None:
-        if self.process is not None:
+        if self.learning_process.started:
             return
-        ctx = self._context
-        self._to_learner, self._from_learner = ctx.Queue(LEARNER_QUEUE), ctx.Queue(RESULT_QUEUE)
-        score = self.pipeline.registry.get("score", self.config.score.name)
-        self.process = ctx.Process(target=learning_process.main, name="wvn-learner", daemon=True, args=(
-            self.config, score, self.source.robot, self.cameras, self.pipeline.backbone.dim, str(self.out),
-            self.source.name, self.threads["learner"], self._to_learner, self._from_learner))
-        try:
-            self.process.start()
-            ready = self._receive(msg.Ready, START_TIMEOUT)
-        except BaseException:
-            self._end_process()
-            raise
-        assert isinstance(ready, msg.Ready)
+        ready = self.learning_process.start()
         self.model.load_state_dict(msg.tensors(ready.weights))  # the learner's seeded initial weights
-        self._ready = True
-
-    def _receive(self, kind: type, timeout: float) -> msg.FromLearner:
-        """Wait for a message of `kind`, handling the others; LiveError when the process dies or times out."""
-        deadline = time.monotonic() + timeout
-        while True:
-            message = self._get(POLL)
-            if isinstance(message, kind):
-                return message
-            if message is None and time.monotonic() > deadline:
-                raise LiveError(f"the learning process (pid {self.learner_pid}) sent no '{kind.__name__.lower()}' within "
-                                f"{timeout:.0f} s although it is alive; it was stopped")
-
-    def _get(self, timeout: float) -> msg.FromLearner | None:
-        """One message from the learning process, handled; None when none came. Checks that it lives."""
-        try:
-            message = self._from_learner.get(timeout=timeout) if timeout > 0 else self._from_learner.get_nowait()
-        except queue.Empty:
-            if not (self.process.is_alive() or self.learner_report is not None):
-                self._died()
-            return None
-        self._handle(message)
-        return message
 
     def _handle(self, message: msg.FromLearner) -> None:
+        """Keep what the learning process sent: weights to infer with, training steps, why it stopped."""
         if isinstance(message, msg.Weights):
             self.steps_synced = message.steps
             self.model.load_state_dict(msg.tensors(message.weights))
@@ -184,72 +134,20 @@ class LiveRun:
                     self.training[key].append(getattr(step, key))
                 self._observers("on_training_step", event=step_event(step))
         elif isinstance(message, msg.Done):
-            self.learner_report = message.report
             if message.report.stopped_by != "request" and self._stop is None:
                 self._stop = f"the learning process received {message.report.stopped_by}"
-        elif isinstance(message, msg.Failed):
-            raise LiveError(f"the learning process (pid {self.learner_pid}) failed: {message.error}") \
-                from RemoteTraceback(message.traceback)
-
-    def _died(self) -> None:
-        """The learning process ended: fine if it reported, else a LiveError saying how it ended."""
-        self.process.join(timeout=1.0)
-        while self.learner_report is None:  # its last words may have reached the pipe just before it ended
-            try:
-                self._handle(self._from_learner.get_nowait())
-            except queue.Empty:
-                break
-        if self.learner_report is not None:
-            return
-        code = self.process.exitcode
-        how = (f"was killed by {signal.Signals(-code).name}" if code is not None and code < 0
-               else f"exited with status {code}" if code is not None else "is gone")
-        hint = "" if self._ready else (
-            " before it was ready (its own error is printed above; a script that starts a live run must do so "
-            "under `if __name__ == '__main__':`, as multiprocessing's spawn requires)")
-        raise LiveError(f"the learning process (pid {self.process.pid}) {how}{hint}")
 
     def _send_states(self) -> None:
         if not self._states:
             return
         batch, self._states = self._states, []
-        deadline = time.monotonic() + STATE_TIMEOUT
-        while self.learner_report is None:  # else it stopped on its own (SIGTERM) and reads no more
-            try:
-                self._to_learner.put(msg.States(batch), timeout=POLL)
-                return
-            except queue.Full:
-                self._get(0)  # also: raises if it died
-                if time.monotonic() > deadline:
-                    raise LiveError(f"the learning process (pid {self.process.pid}) took no message for "
-                                    f"{STATE_TIMEOUT:.0f} s although it is alive; it was stopped") from None
+        self.learning_process.send(msg.States(batch))
 
     def _stop_learner(self) -> None:
         """Ask the learning process to finish, write model.pt and report; wait for the report."""
         if self.learner_report is None:
             self._send_states()
-            try:
-                self._to_learner.put(msg.Stop(), timeout=STATE_TIMEOUT)
-            except queue.Full:
-                self._get(0)
-                raise LiveError(f"the learning process (pid {self.process.pid}) took no stop request for "
-                                f"{STATE_TIMEOUT:.0f} s; it was stopped") from None
-            self._receive(msg.Done, STOP_TIMEOUT)
-        self.process.join(timeout=10.0)
-
-    def _end_process(self) -> None:
-        """Make sure the learning process is gone and no queue thread can block this process's exit."""
-        if self.process is not None and self.process.pid is not None:
-            if self.process.is_alive():
-                self.process.terminate()
-                self.process.join(timeout=5.0)
-            if self.process.is_alive():
-                self.process.kill()
-                self.process.join(timeout=5.0)
-        for q in (self._to_learner, self._from_learner):
-            if q is not None:
-                q.cancel_join_thread()
-                q.close()
+        self.learning_process.stop()
 
     # --- the feature process ----------------------------------------------------------------
 
@@ -266,7 +164,7 @@ class LiveRun:
                 self._stop_learner()
         except BaseException as exc:
             error = exc
-            if self._ready and not isinstance(exc, (LiveError, KeyboardInterrupt)):
+            if self.learning_process.ready and not isinstance(exc, (LiveError, KeyboardInterrupt)):
                 try:  # this process failed: the learning process still saves its model
                     self._stop_learner()
                 except (WvnError, OSError):
@@ -276,7 +174,7 @@ class LiveRun:
             self.wall_s = self.wall_s or time.monotonic() - started
             self.source.close()
             self.pipeline.close()
-            self._end_process()
+            self.learning_process.end()
             torch.set_num_threads(self._threads_before)
         if isinstance(error, LiveError) and self.learner_report is None:
             error.args = (f"{error}; {self._save_last_weights()}",)
@@ -293,7 +191,7 @@ class LiveRun:
         next_slot = started
         while True:
             self._receive_events(0.0)
-            while self._get(0) is not None:  # weights, steps; raises if the learner died
+            while self.learning_process.poll(0) is not None:  # weights, steps; raises if the learner died
                 pass
             now = time.monotonic()
             self._stop = self._stop or self._signals.requested
@@ -373,9 +271,7 @@ class LiveRun:
                                      segments.map.detach().cpu().numpy().astype(np.int16),
                                      segments.embeddings.detach().to("cpu", torch.float32).numpy(),
                                      extraction.image if self.send_images else None)
-        try:
-            self._to_learner.put_nowait(message)
-        except queue.Full:
+        if not self.learning_process.offer(message):
             self.ledger.skip("learner_busy", f"{frame.source or frame.camera} at t = {frame.t} s: the learning "
                                        f"process had {LEARNER_QUEUE} messages waiting")
             return False
@@ -431,7 +327,7 @@ class LiveRun:
                 training_steps_per_s=report.steps_per_s if report else None),
             processes={"feature": schema.Process(pid=os.getpid(), threads=self.threads["feature"]),
                        "learner": schema.Process(pid=self.learner_pid, threads=self.threads["learner"],
-                                                 exitcode=self.process.exitcode if self.process else None)},
+                                                 exitcode=self.learning_process.exitcode)},
         )
 
 
