@@ -266,13 +266,20 @@ def test_cli_sigint_stops_both_processes_and_keeps_the_model(walk, tmp_path):
 def test_sigkill_of_the_feature_process_stops_the_learner_which_saves_its_model(walk, tmp_path):
     out = tmp_path / "out"
     proc, learner, _ = start_cli(walk, out, "--set", "runtime.weight_sync_period=0.5")
+    said: list[tuple[float, str]] = []  # (when, line) of what reaches stderr
+    reader = threading.Thread(target=lambda: said.extend((time.monotonic(), line) for line in proc.stderr))
+    reader.start()
     time.sleep(2.0)
     proc.kill()
-    took = wait_gone(learner, 10.0)
-    assert took < 5.0
-    _, stderr = proc.communicate(timeout=30)  # the learner held the pipes too: they close with it
+    killed = time.monotonic()
+    wait_gone(learner, 30.0)  # how long its interpreter then takes to exit is the machine's, not a promise
+    reader.join(timeout=30)  # the learner held the pipes too: they close with it
+    proc.communicate(timeout=30)
+    stderr = "".join(line for _, line in said)
     assert f"the feature process (pid {proc.pid}) is gone" in stderr
     assert f"the learning process (pid {learner}) wrote {out / 'model.pt'}" in stderr
+    # docs/live.md: it notices within 50 ms, then saves and says so
+    assert next(when for when, line in said if "is gone" in line) - killed < 5.0
     load_model(out / "model.pt")
     assert "is gone" in json.loads((out / "metrics.json").read_text())["error"]
 
