@@ -15,7 +15,7 @@ import re
 from collections.abc import Sequence
 from importlib import resources
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal, get_args, get_origin
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
@@ -27,8 +27,8 @@ from .plugin.interfaces import SLOTS
 DEVICE = re.compile(r"^(auto|cpu|cuda(:\d+)?|mps)$")
 # PyYAML raises these besides YAMLError on bad tagged values: !!float x, !!int x, !!bool x, !!timestamp x
 YAML_ERRORS = (yaml.YAMLError, ValueError, LookupError, TypeError, AttributeError)
-MAX_CONFIG_BYTES = 1 << 20  # a config file larger than this is refused unread
-MAX_CONFIG_NODES = 100_000  # values a config may expand to, aliases counted each time they are used
+MAX_CONFIG_BYTES = 1 << 20  # a config (or study) file larger than this is refused unread
+MAX_CONFIG_NODES = 100_000  # values a config (or study) may expand to, aliases counted each time they are used
 
 
 class Section(BaseModel):
@@ -190,7 +190,7 @@ def validate(raw: Any, label: str, registry, origins: dict[tuple, str] | None = 
     try:
         config = Config.model_validate(raw)
     except ValidationError as exc:
-        problems += [_describe(err, Config, raw, origins) for err in exc.errors()]
+        problems += [describe(err, Config, origins) for err in exc.errors()]
         config = None
     for slot in SLOTS:
         entry = raw.get(slot)
@@ -208,15 +208,14 @@ def validate(raw: Any, label: str, registry, origins: dict[tuple, str] | None = 
             validated = info.cls.Params.model_validate(params).model_dump()  # keys may be any YAML scalar
         except ValidationError as exc:
             problems += [
-                _describe(err, info.cls.Params, params, origins, prefix=(slot, "params"), plugin=info.name)
+                describe(err, info.cls.Params, origins, prefix=(slot, "params"), plugin=info.name)
                 for err in exc.errors()
             ]
             continue
         if config is not None:
             getattr(config, slot).params = validated
     if problems:
-        head = f"{label}: {len(problems)} problems: " if len(problems) > 1 else f"{label}: "
-        raise ConfigError(head + " ".join(f"({i}) {p}" if len(problems) > 1 else p for i, p in enumerate(problems, 1)))
+        raise problems_error(label, problems)
     assert config is not None  # a Config that failed to validate left its problems above
     return config
 
@@ -229,30 +228,40 @@ def _is_file(source) -> bool:
 def _load_file(path: Path, origins: dict, chain: tuple) -> dict:
     if path.resolve() in chain:
         raise ConfigError(f"config '{path}': 'extends' forms a cycle: {' -> '.join(map(str, chain + (path,)))}")
-    try:
-        if path.exists() and not path.is_file():  # a device (/dev/zero), a pipe or a folder
-            raise ConfigError(f"config '{path}' is not a regular file; expected a YAML file")
-        if path.exists() and path.stat().st_size > MAX_CONFIG_BYTES:
-            raise ConfigError(f"config '{path}' has {path.stat().st_size} bytes; a config has at most "
-                              f"{MAX_CONFIG_BYTES} (is it the right file?)")
-        text = path.read_text()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"config '{path}' cannot be read: {getattr(exc, 'strerror', None) or exc}") from None
-    try:
-        node = yaml.compose(text)
-        _check_expansion(node, path)  # before anything is built from the nodes
-        data = yaml.safe_load(text)
-        lines = _key_lines(node)
-    except YAML_ERRORS as exc:
-        raise ConfigError(f"config '{path}' is not valid YAML (safe subset, no Python tags): {exc}") from None
-    except RecursionError:
-        raise ConfigError(f"config '{path}' nests too deeply to be a config") from None
+    data, file_origins = read_yaml(path)
     if data is None:
         data = {}
     if not isinstance(data, dict):
         raise ConfigError(f"config '{path}': expected a mapping of keys at the top, got {_show(data)}")
-    file_origins = {key: f"{path}:{line}" for key, line in lines.items()}
     return _resolve(data, str(path), path, origins, chain + (path.resolve(),), file_origins)
+
+
+def read_yaml(path: Path, what: str = "config") -> tuple[Any, dict[tuple, str]]:
+    """The plain data of a YAML file, and where each key of its mappings is set ("FILE:LINE").
+
+    Only YAML's safe subset is read (no Python tags); a file over MAX_CONFIG_BYTES, or one
+    whose aliases expand past MAX_CONFIG_NODES values, is refused. Every problem is a
+    `ConfigError` naming what the file is (`what`: "config", "study") and the file.
+    """
+    try:
+        if path.exists() and not path.is_file():  # a device (/dev/zero), a pipe or a folder
+            raise ConfigError(f"{what} '{path}' is not a regular file; expected a YAML file")
+        if path.exists() and path.stat().st_size > MAX_CONFIG_BYTES:
+            raise ConfigError(f"{what} '{path}' has {path.stat().st_size} bytes; a {what} has at most "
+                              f"{MAX_CONFIG_BYTES} (is it the right file?)")
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{what} '{path}' cannot be read: {getattr(exc, 'strerror', None) or exc}") from None
+    try:
+        node = yaml.compose(text)
+        _check_expansion(node, path, what)  # before anything is built from the nodes
+        data = yaml.safe_load(text)
+        lines = _key_lines(node)
+    except YAML_ERRORS as exc:
+        raise ConfigError(f"{what} '{path}' is not valid YAML (safe subset, no Python tags): {exc}") from None
+    except RecursionError:
+        raise ConfigError(f"{what} '{path}' nests too deeply to be a {what}") from None
+    return data, {key: f"{path}:{line}" for key, line in lines.items()}
 
 
 def _resolve(data: dict, label: str, path: Path | None, origins: dict, chain: tuple, own_origins=None) -> dict:
@@ -295,7 +304,7 @@ def _merge(base: dict, override: dict) -> dict:
     return out
 
 
-def _check_expansion(node, path: Path) -> None:
+def _check_expansion(node, path: Path, what: str) -> None:
     """Refuse aliases that refer to themselves or expand to more than MAX_CONFIG_NODES nodes."""
     sizes: dict[int, int] = {}
     open_: set[int] = set()
@@ -304,7 +313,7 @@ def _check_expansion(node, path: Path) -> None:
         if id(n) in sizes:
             return sizes[id(n)]
         if id(n) in open_:
-            raise ConfigError(f"config '{path}' line {n.start_mark.line + 1}: an alias refers to the node "
+            raise ConfigError(f"{what} '{path}' line {n.start_mark.line + 1}: an alias refers to the node "
                               "that contains it (a recursive structure); expected plain data")
         open_.add(id(n))
         children = n.value if isinstance(n, yaml.SequenceNode) else \
@@ -312,8 +321,8 @@ def _check_expansion(node, path: Path) -> None:
         total = 1 + sum(size(c) for c in children)
         open_.discard(id(n))
         if total > MAX_CONFIG_NODES:
-            raise ConfigError(f"config '{path}': its aliases expand to more than {MAX_CONFIG_NODES} values "
-                              "(an alias bomb?); expected a config of plain keys and values")
+            raise ConfigError(f"{what} '{path}': its aliases expand to more than {MAX_CONFIG_NODES} values "
+                              f"(an alias bomb?); expected a {what} of plain keys and values")
         sizes[id(n)] = total
         return total
 
@@ -359,7 +368,16 @@ def _show(value) -> str:
     return f"{value!r} ({type(value).__name__})"
 
 
-def _describe(err: ErrorDetails, model: type[BaseModel], raw: Any, origins: dict, prefix: tuple = (), plugin: str | None = None) -> str:
+def problems_error(label: str, problems: list[str]) -> ConfigError:
+    """One error for every problem found: "LABEL: PROBLEM" or "LABEL: N problems: (1) ... (2) ..."."""
+    if len(problems) == 1:
+        return ConfigError(f"{label}: {problems[0]}")
+    return ConfigError(f"{label}: {len(problems)} problems: " + " ".join(f"({i}) {p}" for i, p in enumerate(problems, 1)))
+
+
+def describe(err: ErrorDetails, model: type[BaseModel], origins: dict, prefix: tuple = (), plugin: str | None = None) -> str:
+    """One pydantic error of validating `model` as a sentence: the key path (under `prefix`), where it was
+    set (`origins`: key path -> "FILE:LINE"), the value, what is wrong and what was expected."""
     loc = tuple(str(p) for p in err["loc"])
     path = prefix + loc
     where = _at(origins, path)
@@ -370,14 +388,11 @@ def _describe(err: ErrorDetails, model: type[BaseModel], raw: Any, origins: dict
         valid = ", ".join(owner.model_fields) if owner is not None else "?"
         scope = f"plugin '{plugin}'" if plugin and len(loc) == 1 else f"'{'.'.join(prefix + loc[:-1]) or 'the top level'}'"
         return f"unknown key '{dotted}'{where}; valid keys of {scope}: {valid}."
-    if kind == "missing":
-        return f"missing key '{dotted}'{where}; it is required."
     field = _field_at(model, loc)
-    expected = ""
-    if field is not None:
-        expected = f"; expected {_type_name(field.annotation)}"
-        if field.description:
-            expected += f" ({field.description})"
+    about = f" ({field.description})" if field is not None and field.description else ""
+    if kind == "missing":
+        return f"missing key '{dotted}'{where}; it is required{about}."
+    expected = f"; expected {_type_name(field.annotation)}{about}" if field is not None else ""
     return f"{dotted}{where} = {_show(err.get('input'))}: {err['msg'][0].lower() + err['msg'][1:]}{expected}."
 
 
@@ -399,5 +414,16 @@ def _field_at(model: type[BaseModel], loc: tuple):
 
 
 def _type_name(annotation) -> str:
+    annotation = _unconstrained(annotation)
     text = getattr(annotation, "__name__", None) if isinstance(annotation, type) else None
     return text or str(annotation).replace("typing.", "")
+
+
+def _unconstrained(annotation):
+    """The annotation without pydantic's Annotated constraints: list[Annotated[int, Ge]] -> list[int]."""
+    if get_origin(annotation) is Annotated:
+        return _unconstrained(get_args(annotation)[0])
+    origin, args = get_origin(annotation), get_args(annotation)
+    if origin in (list, dict, set, tuple) and args:
+        return origin[tuple(_unconstrained(a) for a in args)]
+    return annotation
