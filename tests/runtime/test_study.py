@@ -226,7 +226,7 @@ def test_loss_curves_picture(scene, third):
 @pytest.mark.parametrize("change, words", [
     ({"seeds": [0, "one"]}, ["seeds.1", "'one'", "integers >= 0"]),
     ({"seeds": [1, 1]}, ["seeds", "[1, 1]", "seeds repeat"]),
-    ({"sedes": [0]}, ["unknown key 'sedes'", "valid keys: configs, seeds, recordings"]),
+    ({"sedes": [0]}, ["unknown key 'sedes'", "valid keys of 'the top level': configs, seeds, recordings"]),
     ({"configs": {"slic": {"extends": "offline", "learning": {"lr": "fast"}}}}, ["configs.slic", "learning.lr", "'fast'"]),
     ({"configs": {"slic": "ofline"}}, ["configs.slic", "'ofline'", "presets:"]),
     ({"configs": {"a/b": "offline"}}, ["configs: name 'a/b'", "names a folder"]),
@@ -272,5 +272,6 @@ def test_simulated_recordings_are_written_once_whole_and_bring_their_heldout_vie
     with pytest.raises(ConfigError, match=r"recordings\.park\.sim = .*'seed': 2.* was simulated with .*remove it"):
         load_study(path, out=tmp_path / "out")
     path.write_text(yaml.safe_dump({"configs": {"slic": "offline"}, "recordings": {"park": {"sim": {"secs": 3}}}}))
-    with pytest.raises(ConfigError, match=r"unknown key 'recordings\.park\.sim\.secs'; valid keys: seed, duration"):
+    with pytest.raises(ConfigError, match=r"unknown key 'recordings\.park\.sim\.secs' \(.*sim\.yaml:\d+\); "
+                                          r"valid keys of 'recordings\.park\.sim': seed, duration"):
         load_study(path, out=tmp_path / "out")

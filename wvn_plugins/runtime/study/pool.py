@@ -1,0 +1,157 @@
+"""The process backend of `wvn study`: cells to worker processes on this machine, one cell at a time each.
+
+A worker is ``python -m wvn_plugins.runtime.study THREADS`` (`serve`): torch and the
+plugins are imported once per worker, not once per cell. Cell folders go in on its
+stdin, one exit status per cell comes back on its stdout; everything a cell prints
+(tracebacks included) goes to the cell's log.txt. A cell that raises fails alone; a
+worker that dies (a segfault, the OOM killer) fails only the cell it ran and the next
+cell gets a fresh one.
+"""
+
+from __future__ import annotations
+
+import os
+import queue
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections import deque
+from pathlib import Path
+from typing import Callable
+
+from ..run import StopSignals
+from .cells import LOG, Cell, Status, prepare
+from .worker import run_cell
+
+
+class ProcessPool:
+    """`workers` worker processes of `threads` torch threads each (`OMP_NUM_THREADS` and the like too).
+
+    Workers live in sessions of their own: Ctrl-C (or SIGTERM) reaches the study, which
+    stops each running cell once with SIGTERM (the replay checkpoints: the next
+    invocation resumes).
+    """
+
+    def __init__(self, workers: int, threads: int):
+        self.workers, self.threads = workers, threads
+
+    def run(self, cells: list[Cell], states: dict[str, str], out: Path,
+            done: Callable[[Cell, Status, float], None]) -> None:
+        env = {**os.environ, "PYTHONUNBUFFERED": "1",
+               **{k: str(self.threads) for k in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")}}
+        pending = deque(cells)
+        finished: queue.Queue[tuple[Cell, Status, float]] = queue.Queue()
+        live: set[subprocess.Popen] = set()
+        lock, stopping = threading.Lock(), threading.Event()
+
+        def feed() -> None:
+            """One worker's thread: the next cell to it, its answer back; a fresh worker after one died."""
+            proc = None
+            while True:
+                with lock:
+                    if stopping.is_set() or not pending:
+                        break
+                    cell = pending.popleft()
+                    if proc is None:
+                        proc = subprocess.Popen([sys.executable, "-m", "wvn_plugins.runtime.study", str(self.threads)],
+                                                env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                                                start_new_session=True)
+                        live.add(proc)
+                assert proc.stdin is not None and proc.stdout is not None  # both are pipes
+                begin = time.monotonic()
+                try:
+                    folder = prepare(cell, out, states[cell.name])
+                    proc.stdin.write(f"{folder}\n")
+                    proc.stdin.flush()
+                    answer = proc.stdout.readline().strip()
+                except OSError as exc:  # a full disk, or the worker gone before it read the cell
+                    answer = "" if proc.poll() is not None else f"cannot prepare its folder: {exc}"
+                rc: Status
+                if answer.lstrip("-").isdigit():
+                    rc = int(answer)
+                elif answer:
+                    rc = answer
+                else:  # the worker died with the cell
+                    with lock:
+                        live.discard(proc)
+                    rc = f"its worker process died ({_exit(proc.wait())})"
+                    proc = None
+                finished.put((cell, rc, time.monotonic() - begin))
+            if proc is not None:
+                assert proc.stdin is not None
+                proc.stdin.close()
+                proc.wait()
+                with lock:
+                    live.discard(proc)
+
+        feeders = [threading.Thread(target=feed, daemon=True) for _ in range(min(self.workers, len(cells)))]
+        for feeder in feeders:
+            feeder.start()
+        try:
+            with StopSignals() as signals:  # SIGTERM stops the study like Ctrl-C
+                for _ in range(len(cells)):
+                    done(*_next_done(finished, feeders, signals))
+        except KeyboardInterrupt:
+            with lock:
+                stopping.set()
+                for proc in live:
+                    proc.terminate()
+            for feeder in feeders:
+                feeder.join()
+            raise
+        for feeder in feeders:
+            feeder.join()
+
+
+def _next_done(finished: queue.Queue, feeders: list[threading.Thread], signals: StopSignals):
+    """The next (cell, status, seconds) a feeder thread reports."""
+    while True:
+        try:
+            return finished.get(timeout=0.5)
+        except queue.Empty:
+            if signals.requested:
+                raise KeyboardInterrupt from None
+            if not any(feeder.is_alive() for feeder in feeders):
+                raise RuntimeError("every study worker thread stopped") from None
+
+
+def _exit(rc: int) -> str:
+    if rc < 0:
+        try:
+            return f"signal {signal.Signals(-rc).name}"
+        except ValueError:
+            return f"signal {-rc}"
+    return f"exit status {rc}"
+
+
+def serve(threads: int) -> None:
+    """A worker process: cell folders come in on stdin, one exit status per cell goes out on stdout;
+    everything a cell prints (tracebacks included) goes to its log.txt."""
+    import traceback
+
+    from ...core.errors import WvnError
+
+    answers = os.fdopen(os.dup(1), "w")
+    quiet = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(quiet, 1)  # nothing else may write into the answers
+    for line in sys.stdin:
+        folder = Path(line.strip())
+        with open(folder / LOG, "a") as log:
+            os.dup2(log.fileno(), 1)
+            os.dup2(log.fileno(), 2)
+            try:
+                rc = run_cell(folder, threads)
+            except WvnError as exc:
+                print(f"error: {exc}")
+                rc = 2
+            except Exception:  # noqa: BLE001  (any bug fails this cell only; the traceback is in its log)
+                traceback.print_exc()
+                rc = 1
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os.dup2(quiet, 1)
+            os.dup2(quiet, 2)
+        answers.write(f"{rc}\n")
+        answers.flush()

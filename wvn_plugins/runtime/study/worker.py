@@ -1,0 +1,51 @@
+"""One cell of a study, run in a process of its own by whichever backend runs the study.
+
+`run_cell(folder, threads)` reads the cell's identity from its folder (cell.json), runs
+its replay (continuing from its checkpoint where there is one: `resume_replay`, bit for
+bit the uninterrupted run), then predicts its held-out views; it returns the exit status.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from ...core.files import CHECKPOINT, MODEL
+from .cells import CELL, HELDOUT, finished_metrics
+
+
+def run_cell(folder: Path, threads: int) -> int:
+    """0 when done; 130 when the replay was interrupted (the next invocation resumes it)."""
+    import cv2
+    import torch
+
+    torch.set_num_threads(threads)  # a config's runtime.threads, if set, still wins
+    cv2.setNumThreads(threads)
+    from ...config import validate
+    from ...core.errors import CheckpointError
+    from ...plugin.registry import get_registry
+    from ..predict import predict_folder
+    from ..replay import resume_replay, run_replay
+
+    cell = json.loads((folder / CELL).read_text())
+    if finished_metrics(folder) is None:
+        metrics = None
+        if (folder / CHECKPOINT).is_file():
+            try:
+                metrics = resume_replay(folder, progress=False)
+            except CheckpointError as exc:
+                print(f"cannot resume ({exc}); starting afresh")
+        if metrics is None:
+            config = validate(cell["config"], str(folder / CELL), get_registry())
+            metrics = run_replay(config, cell["recording"], folder, progress=False)
+        if not metrics["finished"]:
+            print("interrupted; the next invocation resumes from the checkpoint")
+            return 130
+    if cell["heldout"]:
+        heldout = Path(cell["heldout"])
+        result = predict_folder(folder / MODEL, heldout / "images", folder / HELDOUT, labels=heldout / "labels",
+                                progress=False)
+        keep = {k: result[k] for k in ("images", "auroc", "accuracy", "labelled_pixels")}
+        (folder / "heldout.json").write_text(json.dumps({"heldout": cell["heldout"], **keep}, indent=1))
+        print(f"held-out: {result['images']} images, AUROC {result['auroc']}, accuracy {result['accuracy']}")
+    return 0
