@@ -1,42 +1,31 @@
-"""Recordings (SPEC section 5): a validating, streaming reader and an incremental writer.
+"""The recording reader (SPEC section 5): validating on open, streaming on demand.
 
 `Recording(path)` checks the whole folder when it opens (recording.yaml, every index
 row, every image header, every states.csv row) without decoding images, then streams:
 `states()`, `frames(camera)` and the merged, time-ordered `events()` read row by row.
 Images decode while streaming; a file that fails to decode raises `RecordingError`, or
 goes to an `on_error` callback so that a runtime can skip and count it.
-
-`RecordingWriter` writes the same layout incrementally; the simulator and the bag
-converter use it, and what it writes reads back unchanged.
 """
 
 from __future__ import annotations
 
 import csv
 import heapq
-import io
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterable, Iterator, Sequence
+from typing import Callable, Iterator, Sequence
 
 import cv2
 import numpy as np
 import yaml
 from PIL import Image
 
-from ..core.errors import InputError, RecordingError
-from ..core.geometry import Pose, check_intrinsics
-from ..core.types import CameraInfo, Frame, RobotInfo, RobotState
+from ...core.errors import InputError, RecordingError
+from ...core.geometry import Pose
+from ...core.types import CameraInfo, Frame, RobotState
+from .schema import IMAGE_SUFFIXES, INDEX_COLUMNS, STATE_COLUMNS, VELOCITY_COLUMNS, parse_recording_yaml
 
-VERSION = 1
-STATE_COLUMNS = ("t", "x", "y", "z", "qx", "qy", "qz", "qw", "vx", "vy", "cmd_vx", "cmd_vy")
-VELOCITY_COLUMNS = {"vx", "vy", "cmd_vx", "cmd_vy"}
-INDEX_COLUMNS = ("t", "file")
-IMAGE_SUFFIXES = {"PNG": ".png", "JPEG": ".jpg"}
-LABEL_TRAVERSABLE, LABEL_UNTRAVERSABLE, LABEL_IGNORE = 255, 0, 127
-ROBOT_KEYS = {"footprint_width", "footprint_length", "base_height"}
-CAMERA_KEYS = {"width", "height", "K", "T_base_camera", "use_for_training", "weight"}
 LABEL_TIME_TOLERANCE = 1e-6  # seconds: a label belongs to the frame at the same time
 
 
@@ -67,21 +56,7 @@ class Recording:
             raise RecordingError(
                 f"{meta_path} is missing; a recording folder holds recording.yaml, states.csv and images/ (SPEC section 5)"
             )
-        meta = _load_yaml(meta_path)
-        version = meta.get("version")
-        if version != VERSION or isinstance(version, bool):
-            raise RecordingError(f"{meta_path}: version = {version!r}; expected {VERSION}")
-        unknown = set(meta) - {"version", "robot", "cameras"}
-        if unknown:
-            raise RecordingError(
-                f"{meta_path}: unknown key(s) {sorted(unknown, key=repr)}; valid keys: version, robot, cameras")
-        self.robot = _robot(meta.get("robot"), meta_path)
-        cameras = meta.get("cameras")
-        if not isinstance(cameras, dict) or not cameras:
-            raise RecordingError(f"{meta_path}: cameras = {cameras!r}; expected a mapping of camera names to cameras")
-        self.cameras: dict[str, CameraInfo] = {
-            str(name): _camera(str(name), spec, meta_path) for name, spec in cameras.items()
-        }
+        self.robot, self.cameras = parse_recording_yaml(_load_yaml(meta_path), meta_path)
         self._images = {name: self._index("images", cam) for name, cam in self.cameras.items()}
         self._labels = {
             name: self._index("labels", cam)
@@ -354,68 +329,6 @@ def _load_yaml(path: Path) -> dict:
     return data
 
 
-def _robot(spec, path: Path) -> RobotInfo:
-    if not isinstance(spec, dict):
-        raise RecordingError(f"{path}: robot = {spec!r}; expected a mapping with footprint_width and footprint_length")
-    unknown = set(spec) - ROBOT_KEYS
-    if unknown:
-        raise RecordingError(f"{path}: unknown key(s) robot.{sorted(unknown, key=repr)}; "
-                             f"valid keys: {', '.join(sorted(ROBOT_KEYS))}")
-    values = {}
-    for key in ("footprint_width", "footprint_length", "base_height"):
-        if key not in spec and key != "base_height":
-            raise RecordingError(f"{path}: robot.{key} is missing; expected a length in metres > 0")
-        value = spec.get(key, 0.0)
-        number = value if _is_number(value) else None
-        if number is None or not math.isfinite(number) or (key != "base_height" and number <= 0):
-            raise RecordingError(
-                f"{path}: robot.{key} = {value!r}; expected a finite number of metres"
-                + (" > 0" if key != "base_height" else "")
-            )
-        values[key] = float(number)
-    return RobotInfo(**values)
-
-
-def _camera(name: str, spec, path: Path) -> CameraInfo:
-    where = f"{path}: cameras.{name}"
-    if not isinstance(spec, dict):
-        raise RecordingError(f"{where} = {spec!r}; expected a mapping with {', '.join(sorted(CAMERA_KEYS))}")
-    unknown = set(spec) - CAMERA_KEYS
-    missing = {"width", "height", "K", "T_base_camera"} - set(spec)
-    if unknown or missing:
-        what = f"unknown key(s) {sorted(unknown, key=repr)}" if unknown else f"missing key(s) {sorted(missing)}"
-        raise RecordingError(f"{where}: {what}; valid keys: {', '.join(sorted(CAMERA_KEYS))}")
-    if not name or "/" in name or name in (".", ".."):
-        raise RecordingError(f"{where}: camera name '{name}' cannot name a folder; expected e.g. 'front'")
-    size = {}
-    for key in ("width", "height"):
-        value = spec[key]
-        if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
-            raise RecordingError(f"{where}.{key} = {value!r}; expected a whole number of pixels > 0")
-        size[key] = value
-    use, weight = spec.get("use_for_training", True), spec.get("weight", 1)
-    if not isinstance(use, bool):
-        raise RecordingError(f"{where}.use_for_training = {use!r}; expected true or false")
-    if not isinstance(weight, int) or isinstance(weight, bool) or weight < 1:
-        raise RecordingError(f"{where}.weight = {weight!r}; expected a whole number >= 1")
-    K, T = spec["K"], spec["T_base_camera"]
-    try:
-        if not (isinstance(K, list) and all(_is_number(k) for k in K)):
-            raise InputError(f"{where}.K = {K!r}: expected a list of 9 numbers [fx, 0, cx, 0, fy, cy, 0, 0, 1]")
-        K = check_intrinsics(K, what=f"{where}.K")
-        if not (isinstance(T, list) and all(_is_number(v) for v in T)):
-            raise InputError(f"{where}.T_base_camera = {T!r}: expected 7 numbers [x, y, z, qx, qy, qz, qw]")
-        T = Pose.from_list(T, what=f"{where}.T_base_camera")
-    except InputError as exc:
-        raise RecordingError(str(exc)) from None
-    return CameraInfo(name=name, K=K, T_base_camera=T, use_for_training=use, weight=weight, **size)
-
-
-def _is_number(value) -> bool:
-    """An int or float that converts to a float (10**400 would raise OverflowError); not a bool."""
-    return isinstance(value, float) or (isinstance(value, int) and not isinstance(value, bool) and abs(value) < 2**1023)
-
-
 def _csv_rows(path: Path, required: Sequence[str],
               bad_row: Callable[[RecordingError], None] | None = None) -> Iterator[tuple[int, dict[str, str]]]:
     """(line number, {column: cell}) per data row, after checking the header and row lengths.
@@ -484,151 +397,3 @@ def _check_header(file: Path, camera: CameraInfo, *, label: bool, where: str) ->
     if not ok or size != (camera.width, camera.height):
         raise RecordingError(f"{where}: {file} is a {fmt} image of {size[0]}x{size[1]} ({mode}); expected {expected}")
 
-
-class RecordingWriter:
-    """Writes a recording folder incrementally; use as a context manager or call close().
-
-    ``RecordingWriter(path, robot=RobotInfo(...), cameras=[CameraInfo(...)], extra_columns=("wz",))``
-    then `add_state`, `add_frame` and `add_label` in time order per stream.
-    """
-
-    def __init__(self, path: str | Path, *, robot: RobotInfo, cameras: Iterable[CameraInfo],
-                 extra_columns: Sequence[str] = ()):
-        self.path = Path(path)
-        if self.path.exists() and (not self.path.is_dir() or any(self.path.iterdir())):
-            raise RecordingError(f"{self.path} exists and is not an empty folder; choose a new output folder")
-        self.cameras = {camera.name: camera for camera in cameras}
-        if not self.cameras:
-            raise RecordingError(f"{self.path}: a recording needs at least one camera")
-        self.extra_columns = tuple(extra_columns)
-        if set(self.extra_columns) & set(STATE_COLUMNS) or len(set(self.extra_columns)) != len(self.extra_columns):
-            raise RecordingError(f"extra_columns {list(self.extra_columns)} repeat a column of {STATE_COLUMNS}")
-        robot_yaml = {"footprint_width": float(robot.footprint_width), "footprint_length": float(robot.footprint_length),
-                      "base_height": float(robot.base_height)}
-        cameras_yaml = {name: _camera_yaml(camera) for name, camera in self.cameras.items()}
-        meta = {"version": VERSION, "robot": robot_yaml, "cameras": cameras_yaml}
-        _robot(robot_yaml, self.path / "recording.yaml")  # the writer never writes what the reader refuses
-        for name, spec in cameras_yaml.items():
-            _camera(name, spec, self.path / "recording.yaml")
-        self.path.mkdir(parents=True, exist_ok=True)
-        (self.path / "recording.yaml").write_text(yaml.safe_dump(meta, sort_keys=False, default_flow_style=None))
-        self._states = _CsvFile(self.path / "states.csv", STATE_COLUMNS + self.extra_columns)
-        self._images: dict[str, _CsvFile] = {}
-        self._labels: dict[str, _CsvFile] = {}
-        self._stems: dict[str, dict[float, str]] = {name: {} for name in self.cameras}
-
-    def add_state(self, state: RobotState) -> None:
-        if state.T_world_base is None or state.v is None or state.cmd is None:
-            raise RecordingError(f"{self._states.path}: state at t = {state.t} lacks a pose, v or cmd; all are required")
-        if set(state.extra) != set(self.extra_columns):
-            raise RecordingError(
-                f"{self._states.path}: state at t = {state.t} has extra values {sorted(state.extra)}; "
-                f"expected exactly {list(self.extra_columns)}"
-            )
-        self._states.write(state.t, [*state.T_world_base.to_list(), *state.v, *state.cmd,
-                                     *(state.extra[c] for c in self.extra_columns)])
-
-    def add_frame(self, camera: str, t: float, image: np.ndarray | bytes) -> Path:
-        """An RGB uint8 image (written as PNG) or an encoded PNG/JPEG (written as is)."""
-        info = self._camera(camera)
-        stem = f"{len(self._stems[camera]):06d}"
-        if isinstance(image, (bytes, bytearray, memoryview)):
-            data = bytes(image)
-            try:
-                with Image.open(io.BytesIO(data)) as decoded:
-                    fmt, size = decoded.format, decoded.size
-            except Exception as exc:  # whatever Pillow raises, the bytes are what is wrong
-                raise RecordingError(f"frame of camera '{camera}' at t = {t}: not a PNG or JPEG ({exc})") from None
-            if fmt not in IMAGE_SUFFIXES or size != (info.width, info.height):
-                raise RecordingError(
-                    f"frame of camera '{camera}' at t = {t} is a {fmt} of {size[0]}x{size[1]}; "
-                    f"expected a PNG or JPEG of {info.width}x{info.height}"
-                )
-            suffix = IMAGE_SUFFIXES[fmt]
-        else:
-            if image.dtype != np.uint8 or image.shape != (info.height, info.width, 3):
-                raise RecordingError(
-                    f"frame of camera '{camera}' at t = {t}: {image.dtype} array of shape {image.shape}; "
-                    f"expected uint8 of shape ({info.height}, {info.width}, 3), RGB"
-                )
-            data, suffix = _png(cv2.cvtColor(image, cv2.COLOR_RGB2BGR)), ".png"
-        stream = self._stream(self._images, "images", camera)
-        stream.write(t, [stem + suffix])
-        (stream.path.parent / (stem + suffix)).write_bytes(data)
-        self._stems[camera][float(t)] = stem
-        return stream.path.parent / (stem + suffix)
-
-    def add_label(self, camera: str, t: float, label: np.ndarray) -> Path:
-        """A ground-truth label (H x W uint8: 255 traversable, 0 untraversable, other = ignore) of the frame at t."""
-        info = self._camera(camera)
-        stem = self._stems[camera].get(float(t))
-        if stem is None:
-            raise RecordingError(f"label of camera '{camera}' at t = {t}: no frame was added at that time")
-        if label.dtype != np.uint8 or label.shape != (info.height, info.width):
-            raise RecordingError(
-                f"label of camera '{camera}' at t = {t}: {label.dtype} array of shape {label.shape}; "
-                f"expected uint8 of shape ({info.height}, {info.width})"
-            )
-        stream = self._stream(self._labels, "labels", camera)
-        stream.write(t, [stem + ".png"])
-        (stream.path.parent / (stem + ".png")).write_bytes(_png(label))
-        return stream.path.parent / (stem + ".png")
-
-    def close(self) -> None:
-        for stream in [self._states, *self._images.values(), *self._labels.values()]:
-            stream.close()
-
-    def __enter__(self) -> RecordingWriter:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-    def _camera(self, camera: str) -> CameraInfo:
-        if camera not in self.cameras:
-            raise RecordingError(f"{self.path}: no camera '{camera}'; cameras: {', '.join(self.cameras)}")
-        return self.cameras[camera]
-
-    def _stream(self, streams: dict[str, _CsvFile], kind: str, camera: str) -> _CsvFile:
-        if camera not in streams:
-            folder = self.path / kind / camera
-            folder.mkdir(parents=True, exist_ok=True)
-            streams[camera] = _CsvFile(folder / "index.csv", INDEX_COLUMNS)
-        return streams[camera]
-
-
-class _CsvFile:
-    """One CSV written row by row; rows must come in time order (first column t)."""
-
-    def __init__(self, path: Path, header: Sequence[str]):
-        self.path, self.last = path, -math.inf
-        path.parent.mkdir(parents=True, exist_ok=True)
-        self._handle = path.open("w", newline="", encoding="utf-8")
-        self._writer = csv.writer(self._handle, lineterminator="\n")
-        self._writer.writerow(header)
-
-    def write(self, t: float, values: Sequence) -> None:
-        t = float(t)
-        if not math.isfinite(t) or t < self.last:
-            raise RecordingError(f"{self.path}: t = {t!r} after t = {self.last!r}; rows must be in time order")
-        self.last = t
-        self._writer.writerow([repr(t), *(v if isinstance(v, str) else repr(float(v)) for v in values)])
-
-    def close(self) -> None:
-        self._handle.close()
-
-
-def _camera_yaml(camera: CameraInfo) -> dict:
-    return {
-        "width": int(camera.width), "height": int(camera.height),
-        "K": [float(k) for k in np.asarray(camera.K).ravel()],
-        "T_base_camera": camera.T_base_camera.to_list(),
-        "use_for_training": bool(camera.use_for_training), "weight": int(camera.weight),
-    }
-
-
-def _png(image: np.ndarray) -> bytes:
-    ok, data = cv2.imencode(".png", image)
-    if not ok:
-        raise RecordingError(f"cannot encode an image of shape {image.shape} as PNG")
-    return data.tobytes()
