@@ -1,10 +1,10 @@
 """SLIC superpixels (scikit-image; Achanta et al. 2012): about `n_segments` segments per image.
 
-Clustering runs in CIE Lab (converted by OpenCV: the same Lab as scikit-image's, three
-times faster) on the image shrunk by `downscale` (default 2); labels are then upsampled (nearest) and
-renumbered 0..N-1. Half resolution is 3x faster and, on scenes of the simulator's
-terrains, no less pure (segments fall within one terrain as often: 0.79 vs 0.77);
-boundaries land within 2 pixels of 224, finer than any backbone's feature stride.
+Clustering runs in CIE Lab (converted by OpenCV: the same Lab as scikit-image's, and
+faster) on the image shrunk by `downscale` (default 2); labels are then upsampled (nearest) and
+renumbered 0..N-1. Half resolution is faster and, on scenes of the simulator's terrains,
+no less pure (docs/features.md has the measurements); boundaries land within 2 pixels
+of 224, finer than any backbone's feature stride.
 It ignores the features, so the runtime may run it beside the backbone.
 """
 

@@ -51,8 +51,8 @@ class Pipeline:
         """Inference on an extracted frame; the result is checked at the plugin's boundary."""
         label = plugin_label("inference", self.inference)
         # Inference is many small ops (pixel mode: a few per band of rows), and with
-        # OMP_WAIT_POLICY=PASSIVE every op on two threads wakes the second: ViT-S/8 pixel
-        # inference took 69 ms a frame on two threads and 33 on one (replay, two cores).
+        # OMP_WAIT_POLICY=PASSIVE every op on two threads wakes the second, which costs
+        # more than the second thread brings (README, "Performance", has the measurement).
         threads = 1 if self.device.type == "cpu" else torch.get_num_threads()
         with torch.inference_mode(), torch_threads(threads):
             prediction = guarded(label, self.inference.predict)(model, extraction.features, extraction.segments, size)

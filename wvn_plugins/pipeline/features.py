@@ -8,9 +8,8 @@ A subsampler that does not need the features (SLIC, random) can run in a worker 
 beside the backbone: torch, OpenCV and scikit-image's SLIC release the GIL, so its time
 hides behind the backbone's - if a core is free for it. By default it runs beside a
 backbone on an accelerator, or when torch leaves a CPU core unused (``runtime.threads``
-below the core count). Measured on two cores: beside ViT-S/16 on one torch thread, SLIC
-costs the frame nothing (83 ms vs 112 ms in turn); beside two torch threads, the
-threads fight over the cores and the ViT slows several-fold.
+below the core count): otherwise its thread and torch's fight over the cores
+(docs/features.md has the measurements).
 
 Image conversions: grey (H x W or H x W x 1) becomes RGB by repeating the channel;
 RGBA (H x W x 4) drops the alpha channel. Anything else that is not H x W x 3 uint8
