@@ -20,8 +20,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from wvn_plugins import sim
-from wvn_plugins.worlds import FAMILIES
+from wvn_plugins.data import sim
+from wvn_plugins.data.worlds import FAMILIES
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -13,7 +13,7 @@ import json
 import os
 import sys
 
-from .errors import WvnError
+from .core.errors import WvnError
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -48,7 +48,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=cmd_plugins)
 
-    p = sub.add_parser("presets", help="list the named pipelines of registry.yaml")
+    p = sub.add_parser("presets", help="list the named pipelines of presets.yaml")
     p.set_defaults(func=cmd_presets)
 
     config = sub.add_parser("config", help="inspect and validate configs")
@@ -105,7 +105,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("folder")
     p.set_defaults(func=cmd_recording_check)
 
-    from .worlds import FAMILIES  # pure data: the renderer stays unloaded
+    from .data.worlds import FAMILIES  # pure data: the renderer stays unloaded
 
     p = sub.add_parser("sim", help="write a simulated demonstration recording with ground-truth labels",
                        formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -165,7 +165,7 @@ def add_overrides(parser: argparse.ArgumentParser) -> None:
 
 
 def cmd_plugins(args) -> int:
-    from .plugins import get_registry
+    from .plugin.registry import get_registry
 
     registry = get_registry()
     if args.json:
@@ -234,8 +234,10 @@ def cmd_run(args) -> int:
     from pathlib import Path
 
     from .config import load_config
-    from .errors import ConfigError
-    from .replay import resume_replay, run_replay, summary
+    from .core.errors import ConfigError
+    from .report.metrics import RunMetrics
+    from .report.summary import summary
+    from .runtime.replay import resume_replay, run_replay
 
     if args.resume:
         if args.config or args.recording or args.overrides:
@@ -252,16 +254,18 @@ def cmd_run(args) -> int:
         config = load_config(args.config, args.overrides)
         out = Path(args.out)
         metrics = run_replay(config, args.recording, out, progress=not args.quiet, stop_at=args.stop_at)
-    print(summary(metrics, out))
-    return 130 if metrics.get("interrupted") and args.stop_at is None else 0
+    print(summary(RunMetrics.model_validate(metrics), out))
+    return 130 if metrics["interrupted"] and args.stop_at is None else 0
 
 
 def cmd_live(args) -> int:
     from pathlib import Path
 
     from .config import load_config
-    from .live import LiveRun, summary
-    from .sources import RecordingPlayback
+    from .report.metrics import RunMetrics
+    from .report.summary import summary
+    from .runtime.live import LiveRun
+    from .data.sources import RecordingPlayback
 
     config = load_config(args.config, args.overrides)
     live = LiveRun(config, RecordingPlayback(args.recording, args.speed), args.out, duration=args.duration,
@@ -270,12 +274,12 @@ def cmd_live(args) -> int:
     print(f"live: feature process pid {os.getpid()} ({live.threads['feature']} threads), learning process pid "
           f"{live.learner_pid} ({live.threads['learner']}); playing {args.recording} at {args.speed:g}x", flush=True)
     metrics = live.run()
-    print(summary(metrics, Path(args.out)))
+    print(summary(RunMetrics.model_validate(metrics), Path(args.out)))
     return 130 if metrics["interrupted"] else 0
 
 
 def cmd_predict(args) -> int:
-    from .predict import predict_folder
+    from .runtime.predict import predict_folder
 
     result = predict_folder(args.model, args.images, args.out, labels=args.labels, overlays=args.overlays,
                             progress=not args.quiet)
@@ -290,7 +294,7 @@ def cmd_predict(args) -> int:
 
 
 def cmd_recording_check(args) -> int:
-    from .recording import Recording
+    from .data.recording import Recording
 
     rec = Recording(args.folder)
     t0, t1 = rec.time_span()
@@ -302,8 +306,8 @@ def cmd_recording_check(args) -> int:
 
 
 def cmd_sim(args) -> int:
-    from .recording import Recording
-    from .sim import parse_focal, parse_size, simulate
+    from .data.recording import Recording
+    from .data.sim import parse_focal, parse_size, simulate
 
     out = simulate(args.out, world=args.world, seed=args.seed, duration=args.duration, size=parse_size(args.size),
                    focal=None if args.focal is None else parse_focal(args.focal), camera_height=args.camera_height,
@@ -317,7 +321,7 @@ def cmd_sim(args) -> int:
 
 
 def cmd_demo(args) -> int:
-    from .demo import run_demo, table
+    from .runtime.demo import run_demo, table
 
     result = run_demo(args.out, seed=args.seed, duration=args.duration, progress=not args.quiet)
     print(f"\ndemo finished in {result['wall_s']:.0f} s\n{table(result, args.out)}")
@@ -325,14 +329,14 @@ def cmd_demo(args) -> int:
 
 
 def cmd_convert(args) -> int:
-    from .convert import convert
+    from .data.convert import convert
 
     print(convert(args.bag, args.out, args.topics).summary())
     return 0
 
 
 def cmd_study(args) -> int:
-    from .study import run_study
+    from .runtime.study import run_study
 
     return 1 if run_study(args.study, out=args.out, workers=args.workers, threads=args.threads)["failed"] else 0
 

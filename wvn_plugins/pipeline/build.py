@@ -1,0 +1,93 @@
+"""Building the stages of a validated config, and running one frame through them.
+
+`build_pipeline` is the only place plugins are constructed: by registered name, from
+the config, never from an import path. Both runtimes and `wvn predict` use it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from ..config import Config
+from ..core.errors import ConfigError, PluginError, WvnError
+from ..core.threads import torch_threads
+from ..plugin.boundary import check_prediction, guarded, plugin_label
+from .features import Extraction, FeatureExtractor
+from ..plugin.interfaces import Backbone, Context, InferenceMode, Score, Subsampler
+from ..core.model import TraversabilityModel
+from ..plugin.registry import PluginInfo, PluginRegistry, get_registry
+from ..core.types import Prediction
+
+
+def resolve_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    device = torch.device(name)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ConfigError(f"runtime.device = '{name}' but CUDA is not available here; use 'auto' or 'cpu'")
+    if device.type == "mps" and not torch.backends.mps.is_available():
+        raise ConfigError(f"runtime.device = '{name}' but MPS is not available here; use 'auto' or 'cpu'")
+    return device
+
+
+@dataclass
+class Pipeline:
+    """The per-frame stages of one config: feature extraction and inference."""
+
+    config: Config
+    device: torch.device
+    backbone: Backbone
+    subsampler: Subsampler
+    inference: InferenceMode
+    extractor: FeatureExtractor
+    registry: PluginRegistry
+
+    def new_score(self) -> Score:
+        return build_plugin(self.registry, "score", self.config, self.device)
+
+    def predict(self, model: TraversabilityModel, extraction: Extraction, size: tuple[int, int]) -> Prediction:
+        """Inference on an extracted frame; the result is checked at the plugin's boundary."""
+        label = plugin_label("inference", self.inference)
+        # Inference is many small ops (pixel mode: a few per band of rows), and with
+        # OMP_WAIT_POLICY=PASSIVE every op on two threads wakes the second, which costs
+        # more than the second thread brings (README, "Performance", has the measurement).
+        threads = 1 if self.device.type == "cpu" else torch.get_num_threads()
+        with torch.inference_mode(), torch_threads(threads):
+            prediction = guarded(label, self.inference.predict)(model, extraction.features, extraction.segments, size)
+        check_prediction(label, prediction, size)
+        return prediction
+
+    def close(self) -> None:
+        self.extractor.close()
+
+
+def build_pipeline(config: Config, registry: PluginRegistry | None = None, *, parallel: bool | None = None) -> Pipeline:
+    """`parallel`: run a subsampler that needs no features beside the backbone (see `FeatureExtractor`)."""
+    registry = registry or get_registry()
+    device = resolve_device(config.runtime.device)
+    if config.runtime.threads:
+        torch.set_num_threads(config.runtime.threads)
+    backbone = build_plugin(registry, "backbone", config, device)
+    subsampler = build_plugin(registry, "subsampler", config, device)
+    inference = build_plugin(registry, "inference", config, device)
+    height, width = config.image_size
+    extractor = FeatureExtractor(backbone, subsampler, (height, width), parallel)
+    return Pipeline(config, device, backbone, subsampler, inference, extractor, registry)
+
+
+def build_plugin(registry: PluginRegistry, slot: str, config: Config, device: torch.device):
+    return construct(registry.get(slot, getattr(config, slot).name), config, device)
+
+
+def construct(info: PluginInfo, config: Config, device: torch.device):
+    """Build a looked-up plugin with the config's params for its slot (also where no registry is loaded)."""
+    slot = info.slot
+    try:
+        return info.build(getattr(config, slot).params, Context(device=device, seed=config.learning.seed,
+                                                                   origin=info.origin))
+    except WvnError:
+        raise
+    except Exception as exc:  # a plugin's own bug: name it and its distribution
+        raise PluginError(f"{slot} '{info.name}' ({info.origin}) failed to start: {type(exc).__name__}: {exc}") from exc
