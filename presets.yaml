@@ -51,6 +51,7 @@ presets:
     backbone: {name: stego, params: {model: vit_base_patch8_224.dino, weights: hub}}
     subsampler: {name: stego_knn, params: {k: 20}}
     inference: {name: pixel}
+    image_resize: crop
 
   paper-slic:
     <<: *release
@@ -58,6 +59,7 @@ presets:
     backbone: {name: dino, params: {model: vit_small_patch16_224.dino, weights: hub}}
     subsampler: {name: slic, params: {n_segments: 100, compactness: 10.0}}
     inference: {name: segment}
+    image_resize: crop
 
   dino-random:
     <<: *release
@@ -65,3 +67,4 @@ presets:
     backbone: {name: dino, params: {model: vit_small_patch8_224.dino, weights: hub}}
     subsampler: {name: random, params: {n: 100}}
     inference: {name: pixel}
+    image_resize: crop

@@ -128,6 +128,10 @@ class Config(Section):
     score: SlotConfig = Field(default_factory=lambda: SlotConfig(name="traction"))
     inference: SlotConfig = Field(default_factory=lambda: SlotConfig(name="segment"))
     image_size: list[int] = Field([224, 224], min_length=2, max_length=2, description="(height, width) the backbone sees")
+    image_resize: Literal["squash", "crop"] = Field(
+        "squash", description="'squash': the whole image to image_size; 'crop': its centred box of image_size's "
+        "aspect ratio (release: shortest side to 224, centre crop; the border gets no prediction)"
+    )
     supervision: SupervisionConfig = Field(default_factory=SupervisionConfig)
     mission: MissionConfig = Field(default_factory=MissionConfig)
     learning: LearningConfig = Field(default_factory=LearningConfig)

@@ -8,12 +8,15 @@ import pytest
 import torch
 
 from wvn_builtins.scores.traction import TractionScore
-from wvn_plugins.config import MissionConfig, SupervisionConfig
+from wvn_plugins.config import MissionConfig, SupervisionConfig, load_config
 from wvn_plugins.core.errors import InputError
 from wvn_plugins.core.geometry import Pose
 from wvn_plugins.learning.mission import GridIndex, MissionGraph
 from wvn_plugins.learning.supervision import Footprint, SupervisionGraph
-from wvn_plugins.core.types import CameraInfo, RobotState, ScoredState, Segments
+from wvn_plugins.core.types import CameraInfo, RobotInfo, RobotState, ScoredState, Segments
+from wvn_plugins.learning.learner import Learner
+
+from tests.support import scenes
 
 WIDTH = 0.3
 MAP = (120, 160)  # segment map resolution (height, width): the native 240 x 320 halved
@@ -371,3 +374,32 @@ def test_bad_scored_states_are_rejected():
         SupervisionGraph(SupervisionConfig(), 0.0)
     with pytest.raises(InputError, match="zero norm"):
         base_at(0.0) @ Pose.from_xyz_quat([0, 0, 0], [0, 0, 0, 0], what="states.csv row 4")
+
+
+def painted_strip(image_resize: str):
+    """Walk 6 m along the scene's strip (4:3 camera, 48 x 48 maps): mean painted row, column and row width."""
+    cam = scenes.camera()
+    config = load_config("offline", [f"image_resize={image_resize}", "image_size=[48, 48]"])
+    learner = Learner(config, RobotInfo(0.6, 0.8), {"front": cam}, 4, TractionScore())
+    one_segment = Segments(torch.zeros((48, 48), dtype=torch.int64), torch.zeros(1, 4))
+    for i in range(120):
+        pose = base_at(0.05 * i)
+        learner.add_state(RobotState(0.05 * i, pose, v=(1.0, 0.0), cmd=(1.0, 0.0)))
+        if i % 4 == 0:
+            learner.add_frame(0.05 * i, "front", pose, None, one_segment)
+    rows, cols, widths = [], [], []
+    for node in learner.mission.nodes:
+        painted = ~np.isnan(node.supervision)
+        if painted.any():
+            r, c = np.nonzero(painted)
+            rows.append(r.mean()), cols.append(c.mean()), widths.append(painted[painted.any(1)].sum(1).mean())
+    return np.mean(rows), np.mean(cols), np.mean(widths)
+
+
+def test_a_cropped_view_keeps_the_footprints_where_the_camera_sees_them():
+    """The walked strip is centred in the 128 x 96 view; the crop keeps its middle 96 x 96 and so widens it by 4/3."""
+    row_squash, col_squash, width_squash = painted_strip("squash")
+    row_crop, col_crop, width_crop = painted_strip("crop")
+    assert abs(col_squash - 23.5) < 0.5 and abs(col_crop - 23.5) < 0.5
+    assert abs(row_crop - row_squash) < 0.2  # both halve the rows
+    assert width_crop / width_squash == pytest.approx(128 / 96, rel=0.03)

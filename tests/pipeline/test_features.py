@@ -11,7 +11,11 @@ import torch
 from wvn_builtins.backbones.multiscale import MultiscaleBackbone
 from wvn_builtins.subsamplers.slic import SlicSubsampler
 from wvn_builtins.subsamplers.stego_knn import StegoKnnSubsampler
-from wvn_plugins.core.errors import InputError, PluginError
+from wvn_plugins.config import load_config
+from wvn_plugins.core.errors import ConfigError, InputError, PluginError
+from wvn_plugins.core.images import centre_box, resize
+from wvn_plugins.core.model import TraversabilityModel
+from wvn_plugins.pipeline.build import build_pipeline
 from wvn_plugins.pipeline.features import FeatureExtractor
 from wvn_plugins.plugin.interfaces import Backbone, Subsampler
 from wvn_plugins.core.pooling import segment_means
@@ -33,7 +37,7 @@ def extractor():
 
 
 def test_a_real_frame_gives_resized_image_features_segments_and_timings(extractor, photo):
-    resized, features, segments, timings = extractor(photo, SOURCE)
+    resized, features, segments, timings, _ = extractor(photo, SOURCE)
     assert resized.shape == (224, 224, 3) and resized.dtype == np.uint8
     assert features.dense.shape == (14, 56, 56)
     assert segments.map.shape == (224, 224) and 50 <= segments.count <= 150
@@ -44,7 +48,7 @@ def test_a_real_frame_gives_resized_image_features_segments_and_timings(extracto
 
 def test_a_non_square_image_size_is_height_by_width(photo):
     with FeatureExtractor(MultiscaleBackbone(), SlicSubsampler(), image_size=(160, 240)) as fx:
-        resized, features, segments, _ = fx(photo)
+        resized, features, segments, _, _ = fx(photo)
     assert resized.shape == (160, 240, 3) and features.dense.shape == (14, 40, 60)
     assert segments.map.shape == (160, 240)
 
@@ -74,6 +78,56 @@ def test_bad_images_are_input_errors_naming_the_source_and_what_is_expected(extr
     assert f"image '{SOURCE}'" in message and seen in message
     assert "expected an RGB image as a uint8 array H x W x 3" in message
 
+
+
+# --- image_resize: squash | crop ---------------------------------------------------------
+
+
+@pytest.mark.parametrize("shape, size, box", [
+    ((480, 640), (224, 224), (0, 80, 480, 480)),     # 4:3 landscape: the middle 480 columns
+    ((224, 299), (224, 224), (0, 38, 224, 224)),     # the WVN images: 37.5 columns cut each side
+    ((1080, 1440), (160, 240), (60, 0, 960, 1440)),  # a wider target than the image: rows cut
+    ((640, 480), (224, 224), (80, 0, 480, 480)),     # portrait
+    ((224, 224), (224, 224), (0, 0, 224, 224)),
+])
+def test_the_crop_is_the_largest_centred_box_of_the_target_aspect(shape, size, box):
+    assert tuple(centre_box(shape, size)) == box
+
+
+def test_crop_resizes_the_centre_box_and_says_which_part_of_the_image_it_saw(photo):
+    with FeatureExtractor(MultiscaleBackbone(), SlicSubsampler(), (224, 224), image_resize="crop") as crop, \
+            FeatureExtractor(MultiscaleBackbone(), SlicSubsampler(), (224, 224)) as squash:
+        cropped, squashed = crop(photo), squash(photo)
+    assert tuple(cropped.region) == (0, 180, 1080, 1080) and tuple(squashed.region) == (0, 0, 1080, 1440)
+    np.testing.assert_array_equal(cropped.image, resize(np.ascontiguousarray(photo[:, 180:1260]), (224, 224)))
+    assert not np.array_equal(cropped.image, squashed.image)
+
+
+def test_crop_predicts_the_seen_region_and_leaves_the_border_unknown(photo):
+    config = load_config("offline", ["image_resize=crop"])
+    squash_pipeline = build_pipeline(load_config("offline"))
+    pipeline = build_pipeline(config)
+    model = TraversabilityModel(pipeline.backbone.dim)
+    try:
+        extraction = pipeline.extractor(photo)
+        prediction = pipeline.predict(model, extraction, photo.shape[:2])
+        seen = pipeline.inference.predict(model, extraction.features, extraction.segments, (1080, 1080))
+        assert squash_pipeline.predict(model, squash_pipeline.extractor(photo), photo.shape[:2]).confidence.min() > 0
+    finally:
+        pipeline.close()
+        squash_pipeline.close()
+    for field in ("traversability", "confidence"):
+        full = getattr(prediction, field)
+        assert full.shape == photo.shape[:2] and full.dtype == np.float32
+        np.testing.assert_array_equal(full[:, 180:1260], getattr(seen, field))
+        assert not full[:, :180].any() and not full[:, 1260:].any()  # never seen: 0, and confidence 0
+    assert prediction.confidence[:, 180:1260].min() > 0
+
+
+def test_an_unknown_image_resize_is_a_config_error_naming_the_choices():
+    with pytest.raises(ConfigError) as err:
+        load_config("offline", ["image_resize=fit"])
+    assert "image_resize" in str(err.value) and "'fit'" in str(err.value) and "'squash' or 'crop'" in str(err.value)
 
 # --- plugin boundary checks -----------------------------------------------------------
 

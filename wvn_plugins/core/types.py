@@ -7,7 +7,7 @@ Images are numpy arrays (H x W x 3, uint8, RGB); learned quantities are torch te
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Mapping
 
 import numpy as np
@@ -27,6 +27,13 @@ class CameraInfo:
     T_base_camera: Pose  # optical frame (z forward, x right, y down) in the base frame
     use_for_training: bool = True
     weight: int = 1  # weighted round-robin share (paper Sec. 3.2)
+
+    def cropped(self, top: int, left: int, height: int, width: int) -> CameraInfo:
+        """The same camera seeing only the sub-image of rows top.. and columns left.. of its image."""
+        K = np.array(self.K, dtype=np.float64)
+        K[0, 2] -= left
+        K[1, 2] -= top
+        return replace(self, width=int(width), height=int(height), K=K)
 
 
 @dataclass(frozen=True)

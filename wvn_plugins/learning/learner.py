@@ -16,6 +16,7 @@ import torch
 from ..config import Config
 from ..plugin.boundary import guarded, plugin_label
 from ..core.geometry import Pose
+from ..core.images import centre_box
 from ..plugin.interfaces import Score
 from .trainer import StepResult, Trainer
 from .mission import MissionGraph
@@ -73,6 +74,9 @@ class Learner:
         info = self.cameras[camera]
         if not info.use_for_training:
             return False
+        if self.config.image_resize == "crop":  # the node's camera sees what the backbone saw
+            height, width = self.config.image_size
+            info = info.cropped(*centre_box((info.height, info.width), (height, width)))
         node = self.mission.add(t, info, T_world_base, image, segments, track=self.supervision.footprints)
         return node is not None
 

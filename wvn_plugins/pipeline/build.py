@@ -8,10 +8,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 
 from ..config import Config
 from ..core.errors import ConfigError, PluginError, WvnError
+from ..core.images import Box, whole
 from ..core.threads import torch_threads
 from ..plugin.boundary import check_prediction, guarded, plugin_label
 from .features import Extraction, FeatureExtractor
@@ -48,16 +50,23 @@ class Pipeline:
         return build_plugin(self.registry, "score", self.config, self.device)
 
     def predict(self, model: TraversabilityModel, extraction: Extraction, size: tuple[int, int]) -> Prediction:
-        """Inference on an extracted frame; the result is checked at the plugin's boundary."""
+        """Inference on an extracted frame; the result is checked at the plugin's boundary.
+
+        With ``image_resize: crop`` the inference mode predicts the region the backbone saw;
+        the border it never saw gets traversability 0 and confidence 0 (unknown, so nothing
+        there reads as traversable at any threshold).
+        """
         label = plugin_label("inference", self.inference)
+        region = extraction.region or whole(size)
+        seen = region.shape
         # Inference is many small ops (pixel mode: a few per band of rows), and with
         # OMP_WAIT_POLICY=PASSIVE every op on two threads wakes the second, which costs
         # more than the second thread brings (README, "Performance", has the measurement).
         threads = 1 if self.device.type == "cpu" else torch.get_num_threads()
         with torch.inference_mode(), torch_threads(threads):
-            prediction = guarded(label, self.inference.predict)(model, extraction.features, extraction.segments, size)
-        check_prediction(label, prediction, size)
-        return prediction
+            prediction = guarded(label, self.inference.predict)(model, extraction.features, extraction.segments, seen)
+        check_prediction(label, prediction, seen)
+        return prediction if seen == tuple(size) else outside_unknown(prediction, region, size)
 
     def close(self) -> None:
         self.extractor.close()
@@ -73,8 +82,18 @@ def build_pipeline(config: Config, registry: PluginRegistry | None = None, *, pa
     subsampler = build_plugin(registry, "subsampler", config, device)
     inference = build_plugin(registry, "inference", config, device)
     height, width = config.image_size
-    extractor = FeatureExtractor(backbone, subsampler, (height, width), parallel)
+    extractor = FeatureExtractor(backbone, subsampler, (height, width), parallel, config.image_resize)
     return Pipeline(config, device, backbone, subsampler, inference, extractor, registry)
+
+
+def outside_unknown(prediction: Prediction, region: Box, size: tuple[int, int]) -> Prediction:
+    """A prediction of `region` placed in an image of `size`: traversability and confidence 0 elsewhere."""
+    maps = []
+    for seen in (prediction.traversability, prediction.confidence):
+        full = np.zeros(tuple(size), np.float32)
+        region.of(full)[:] = seen
+        maps.append(full)
+    return Prediction(traversability=maps[0], confidence=maps[1])
 
 
 def build_plugin(registry: PluginRegistry, slot: str, config: Config, device: torch.device):
