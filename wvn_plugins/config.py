@@ -49,6 +49,13 @@ class SupervisionConfig(Section):
     d_sup: float = Field(0.1, gt=0, description="minimum spacing of footprint nodes, m")
     max_distance: float = Field(3.0, gt=0, description="distance mode: drop nodes farther than this from the newest, m")
     n_sup: int = Field(30, ge=2, description="ring mode: number of nodes kept")
+    window: Literal["track", "straight"] = Field(
+        "track", description="distance mode: max_distance 'track': along the track; 'straight': in a straight "
+        "line from the newest node (release)"
+    )
+    footprint_tau: Literal["lower", "newer"] = Field(
+        "lower", description="a footprint's score: the 'lower' of its two nodes' or the 'newer' node's (release)"
+    )
 
 
 class MissionConfig(Section):
@@ -59,6 +66,15 @@ class MissionConfig(Section):
         30.0, ge=0, description="free a node's image after this many seconds; null keeps images"
     )
     reprojection_range: float = Field(3.0, gt=0, description="project footprints into nodes within this distance, m")
+    spacing: Literal["camera", "base"] = Field(
+        "camera", description="d_mis of motion of 'camera': each camera's own; 'base': the base's, one graph for "
+        "all cameras (release)"
+    )
+    reprojection_from: Literal["footprint", "newest_node"] = Field(
+        "footprint", description="'footprint': nodes whose camera is within reprojection_range of the footprint; "
+        "'newest_node': nodes within reprojection_range of the newest node along the graph, not the newest "
+        "itself (release)"
+    )
 
 
 class LearningConfig(Section):

@@ -183,6 +183,35 @@ def test_distance_mode_keeps_the_last_max_distance_of_track():
     assert len(sup.footprints) == len(xs) - 1
 
 
+
+def test_a_footprint_takes_the_lower_tau_of_its_nodes_or_as_the_release_the_newer_ones():
+    for footprint_tau, expected in [("lower", [0.9, 0.2, 0.2]), ("newer", [0.9, 0.2, 0.7])]:
+        sup = SupervisionGraph(SupervisionConfig(footprint_tau=footprint_tau), WIDTH)
+        taus = []
+        for i, tau in enumerate([0.9, 0.9, 0.2, 0.7]):
+            taus += [fp.tau for fp in sup.add(ScoredState(float(i), base_at(0.2 * i), tau))]
+        assert taus == expected
+
+
+def test_the_straight_window_drops_the_oldest_nodes_only_while_they_lie_farther_than_max_distance():
+    """Out 2.5 m and back on a parallel line 0.5 m over: along the track the oldest are 5 m behind, in
+    a straight line they are back within 3 m, so the release's window stops trimming at them."""
+    out = [(0.25 * i, 0.0) for i in range(11)]
+    back = [(2.5 - 0.25 * i, 0.5) for i in range(11)]
+    kept = {}
+    for window in ("track", "straight"):
+        sup = SupervisionGraph(SupervisionConfig(d_sup=0.1, max_distance=3.0, window=window), WIDTH)
+        for i, (x, y) in enumerate(out + back):
+            sup.add(ScoredState(float(i), base_at(x, y), 1.0))
+        kept[window] = [n.t for n in sup.nodes]
+        assert len(sup.footprints) == len(sup.nodes) - 1
+    assert kept["straight"] == [float(i) for i in range(22)]
+    assert kept["track"][0] > 8.0
+    halfway = SupervisionGraph(SupervisionConfig(d_sup=0.1, max_distance=1.0, window="straight"), WIDTH)
+    for i in range(50):
+        halfway.add(ScoredState(float(i), base_at(0.25 * i), 1.0))
+    assert [n.T_world_base.translation[0] for n in halfway.nodes] == pytest.approx([11.25, 11.5, 11.75, 12.0, 12.25])
+
 def test_distance_mode_stays_bounded_on_a_tight_loop():
     sup = SupervisionGraph(SupervisionConfig(mode="distance", d_sup=0.1, max_distance=3.0), WIDTH)
     for i in range(500):  # circles of 0.5 m radius: every node stays within 1 m of the newest
@@ -247,6 +276,47 @@ def test_mission_nodes_are_added_per_d_mis_of_camera_motion_per_camera():
     np.testing.assert_allclose(node.pinhole.K, [[100, 0, 79.75], [0, 100, 59.75], [0, 0, 1]])
     np.testing.assert_allclose(node.pinhole.T_world_camera.matrix, FRONT.T_base_camera.matrix)
 
+
+
+def test_with_spacing_base_one_graph_takes_the_first_camera_once_the_base_moved_d_mis():
+    rear = CameraInfo("rear", 320, 240, FRONT.K, base_at(-0.5, yaw=math.pi) @ camera_pose(1.0, 0.5))
+    mission = MissionGraph(MissionConfig(d_mis=0.2, spacing="base"))
+    added = []
+    for i in range(10):
+        for camera in (FRONT, rear):
+            added.append(mission.add(0.1 * i, camera, base_at(0.15 * i), image(), grid_segments()) is not None)
+    assert added == [True, False] + [False, False, True, False] * 4 + [False, False]
+    np.testing.assert_allclose([n.base_position[0] for n in mission.nodes], [0.0, 0.3, 0.6, 0.9, 1.2])
+    restored = MissionGraph.from_state_dict(torch.load(_saved(mission), weights_only=True), mission.config)
+    assert restored.add(1.0, rear, base_at(1.35), image(), grid_segments()) is None
+    assert restored.add(1.1, rear, base_at(1.45), image(), grid_segments()) is not None
+
+
+def _saved(mission) -> io.BytesIO:
+    buffer = io.BytesIO()
+    torch.save(mission.state_dict(), buffer)
+    buffer.seek(0)
+    return buffer
+
+
+def test_reprojection_from_the_newest_node_paints_the_nodes_within_range_along_the_graph():
+    """Release: footprints go to the nodes up to reprojection_range behind the newest along the graph,
+    never into the newest itself, and a new node gets none of the track it sees."""
+    taus = [0.9] * 61
+    _, near = walk(taus, config=mission_config(reprojection_range=1.0, reprojection_from="newest_node"))
+    _, far = walk(taus)  # footprint mode, 10 m
+    first = near.nodes[0]
+    _, _, x = strip_masks(first)
+    painted = ~np.isnan(first.supervision)
+    # node 0 (x = 0) is in reach while the newest node is 0.2..1.0 m on: footprints up to x = 1.2 m
+    nearest_corner = np.nanmin(x[painted], axis=1)  # a painted pixel sees the ground at all four corners
+    assert painted.sum() > 100 and 1.1 < nearest_corner.max() < 1.2
+    assert np.nanmax(x[~np.isnan(far.nodes[0].supervision)]) > 3.0
+    assert all(not np.isnan(node.supervision).all() for node in near.nodes[:-3])
+    for reprojection_from, painted in [("footprint", True), ("newest_node", False)]:
+        mission = MissionGraph(MissionConfig(reprojection_from=reprojection_from))
+        node = mission.add(0.0, FRONT, base_at(0.0), image(), grid_segments(), track=[square(1.0, 2.0, 0.5)])
+        assert (not np.isnan(node.supervision).all()) == painted
 
 def test_images_are_released_after_their_age_and_labels_stay_exact():
     taus = [0.9] * 40

@@ -11,6 +11,7 @@ per footprint: the backbone never runs again.
 
 from __future__ import annotations
 
+import bisect
 import zlib
 from collections import deque
 from dataclasses import dataclass
@@ -67,8 +68,12 @@ class MissionNode:
     are stored compressed once the image is released.
     """
 
-    def __init__(self, node_id: int, t: float, camera: str, pinhole: PinholeCamera, image, segments, embeddings):
+    def __init__(self, node_id: int, t: float, camera: str, pinhole: PinholeCamera, image, segments, embeddings,
+                 base_position: np.ndarray | None = None):
         self.id, self.t, self.camera, self.pinhole = node_id, t, camera, pinhole
+        # where the base was (mission.spacing: base, reprojection_from: newest_node); the camera's without it
+        self.base_position = pinhole.T_world_camera.translation.copy() if base_position is None \
+            else np.asarray(base_position, dtype=np.float64).copy()
         self.image: np.ndarray | None = image
         self.embeddings: torch.Tensor = embeddings
         self._segments: np.ndarray | Packed = segments
@@ -148,6 +153,7 @@ class MissionNode:
             "shape": list(self.pinhole.shape),
             "K": torch.from_numpy(self.pinhole.K.copy()),
             "T_world_camera": torch.from_numpy(self.pinhole.T_world_camera.matrix.copy()),
+            "base_position": torch.from_numpy(self.base_position.copy()),
             "image": None if self.image is None else torch.from_numpy(self.image.copy()),
             "segments": pack(self._segments),
             "supervision": None if self._supervision is None else pack(self._supervision),
@@ -161,7 +167,9 @@ class MissionNode:
         pinhole = PinholeCamera(state["K"].numpy(), tuple(state["shape"]), Pose(state["T_world_camera"].numpy()))
         image = None if state["image"] is None else state["image"].numpy()
         segments = Packed.from_state(state["segments"])
-        node = cls(node_id, float(state["t"]), state["camera"], pinhole, image, segments, state["embeddings"])
+        base = state.get("base_position")  # absent in checkpoints of 0.1
+        node = cls(node_id, float(state["t"]), state["camera"], pinhole, image, segments, state["embeddings"],
+                   None if base is None else base.numpy())
         if image is not None:
             node._segments = segments.unpack()
         if state["supervision"] is not None:
@@ -213,9 +221,15 @@ class MissionGraph:
     """All mission nodes, a spatial index over their camera positions, and the valid ones.
 
     A frame becomes a node when its camera moved at least `d_mis` from that camera's
-    previous node (per camera, so cameras mounted apart do not add each other's frames).
-    A footprint is projected into every node whose camera lies within
-    `reprojection_range` of the footprint's centre and sees it (clipped at `near` metres).
+    previous node (``spacing: camera``: per camera, so cameras mounted apart do not add
+    each other's frames), or when the base moved `d_mis` from the previous node of any
+    camera (``spacing: base``, the release's one graph for all cameras).
+    ``reprojection_from: footprint`` projects a footprint into every node whose camera
+    lies within `reprojection_range` of the footprint's centre and sees it (clipped at
+    `near` metres). ``newest_node`` (release) projects it into the nodes within
+    `reprojection_range` of the newest node, measured along the graph (the summed base
+    distances between consecutive nodes), the newest itself excluded; a new node then
+    gets no footprint until a newer node is added.
     """
 
     def __init__(self, config: MissionConfig, near: float = 0.05):
@@ -223,7 +237,8 @@ class MissionGraph:
         self.near = float(near)
         self.nodes: list[MissionNode] = []
         self._index = GridIndex(config.reprojection_range)
-        self._last: dict[str, np.ndarray] = {}  # camera -> position of its newest node
+        self._last: dict[str, np.ndarray] = {}  # camera (or "" with spacing: base) -> position of its newest node
+        self._along: list[float] = []  # distance along the graph from the first node to each node
         self._valid: dict[int, None] = {}  # ids of the valid nodes, as an ordered set
         self._with_image: deque[int] = deque()  # ids whose image is kept, oldest first
 
@@ -251,23 +266,23 @@ class MissionGraph:
 
         `image` is the resized image the segments belong to (H x W x 3 uint8, or None);
         intrinsics are rescaled from the camera's native size to the segment map's.
-        `track` (the supervision graph's current footprints) is painted into the new node.
+        `track` (the supervision graph's current footprints) is painted into the new node
+        (with ``reprojection_from: footprint``; the release's ``newest_node`` paints none).
         """
         T_world_camera = T_world_base @ camera.T_base_camera
         position = T_world_camera.translation
-        last = self._last.get(camera.name)
-        if last is not None and np.linalg.norm(position - last) < self.config.d_mis:
+        spaced, key = (T_world_base.translation, "") if self.config.spacing == "base" else (position, camera.name)
+        last = self._last.get(key)
+        if last is not None and np.linalg.norm(spaced - last) < self.config.d_mis:
             return None
         seg_map, embeddings = self._check(t, camera, image, segments)
         pinhole = PinholeCamera(camera.K, (camera.height, camera.width), T_world_camera).resized(seg_map.shape)
-        node = MissionNode(len(self.nodes), float(t), camera.name, pinhole, image, seg_map, embeddings)
-        self._index.add(position)
-        self.nodes.append(node)
-        self._last[camera.name] = position.copy()
-        if image is not None:
-            self._with_image.append(node.id)
-        for footprint in track:
-            node.paint(footprint, self.near)
+        node = MissionNode(len(self.nodes), float(t), camera.name, pinhole, image, seg_map, embeddings,
+                           T_world_base.translation)
+        self._append(node, key, spaced)
+        if self.config.reprojection_from == "footprint":
+            for footprint in track:
+                node.paint(footprint, self.near)
         self._update_valid(node)
         self.release_images(t)
         return node
@@ -275,12 +290,32 @@ class MissionGraph:
     def reproject(self, footprint: Footprint) -> int:
         """Paint a new footprint into every node in range; returns how many nodes changed."""
         changed = 0
-        for i in self._index.query(footprint.centre, self.config.reprojection_range):
+        for i in self._in_reach(footprint):
             node = self.nodes[i]
             if node.paint(footprint, self.near):
                 changed += 1
                 self._update_valid(node)
         return changed
+
+    def _in_reach(self, footprint: Footprint) -> list[int]:
+        if self.config.reprojection_from == "footprint":
+            return self._index.query(footprint.centre, self.config.reprojection_range)
+        newest = len(self._along) - 1
+        if newest < 1:
+            return []
+        return list(range(bisect.bisect_left(self._along, self._along[newest] - self.config.reprojection_range), newest))
+
+    def _append(self, node: MissionNode, key: str, spaced: np.ndarray) -> None:
+        if self.nodes:
+            step = float(np.linalg.norm(node.base_position - self.nodes[-1].base_position))
+            self._along.append(self._along[-1] + step)
+        else:
+            self._along.append(0.0)
+        self._index.add(node.pinhole.T_world_camera.translation)
+        self.nodes.append(node)
+        self._last[key] = np.array(spaced, dtype=np.float64)
+        if node.image is not None:
+            self._with_image.append(node.id)
 
     def nodes_in_range(self, point: np.ndarray) -> list[int]:
         """Ids of the nodes whose camera is within `reprojection_range` of `point`."""
@@ -335,10 +370,9 @@ class MissionGraph:
         graph = cls(config, near)
         for i, node_state in enumerate(state["nodes"]):
             node = MissionNode.from_state_dict(i, node_state)
-            graph._index.add(node.pinhole.T_world_camera.translation)
-            graph.nodes.append(node)
-            graph._last[node.camera] = node.pinhole.T_world_camera.translation.copy()
-            if node.image is not None:
-                graph._with_image.append(i)
+            if config.spacing == "base":
+                graph._append(node, "", node.base_position)
+            else:
+                graph._append(node, node.camera, node.pinhole.T_world_camera.translation)
             graph._update_valid(node)
         return graph

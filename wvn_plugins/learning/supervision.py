@@ -25,7 +25,7 @@ class Footprint:
 
     t: float  # time of the newer node
     polygon: np.ndarray  # 4 x 3 world points: left, right of the older node; right, left of the newer
-    tau: float  # the lower score of the two nodes: a patch is as good as its worst end
+    tau: float  # footprint_tau 'lower': the lower score of its two nodes (a patch is as good as its worst end); 'newer'
 
     @property
     def centre(self) -> np.ndarray:
@@ -36,8 +36,11 @@ class SupervisionGraph:
     """Footprint track of (time, base pose, tau) nodes at least `d_sup` apart.
 
     ``mode: distance`` (release) keeps the nodes within `max_distance` of the newest,
-    measured along the track (for a straight walk, the release's straight-line window;
-    on a loop it still bounds the track). ``mode: ring`` (paper) keeps the last `n_sup`.
+    measured along the track (``window: track``; for a straight walk, the release's
+    window; on a loop it still bounds the track) or, as the release, in a straight line
+    from the newest node, dropping the oldest while they lie farther (``window: straight``).
+    ``mode: ring`` (paper) keeps the last `n_sup`. A footprint's tau is the lower of its
+    two nodes' (``footprint_tau: lower``) or the newer node's (``newer``, release).
     A state closer than `d_sup` to the newest node adds no node: the newest node keeps
     the lower tau, so a robot that gets stuck marks the spot it is stuck on, and the next
     footprint carries it.
@@ -88,7 +91,8 @@ class SupervisionGraph:
             if tau < newest.tau:
                 self._nodes[-1] = replace(newest, tau=tau)
             return []
-        footprint = Footprint(scored.t, np.vstack([self._sides(newest), self._sides(scored)[::-1]]), min(newest.tau, tau))
+        footprint_tau = tau if self.config.footprint_tau == "newer" else min(newest.tau, tau)
+        footprint = Footprint(scored.t, np.vstack([self._sides(newest), self._sides(scored)[::-1]]), footprint_tau)
         self._nodes.append(scored)
         self._footprints.append(footprint)
         self._track_length.append(step)
@@ -100,12 +104,17 @@ class SupervisionGraph:
         half = self.footprint_width / 2
         return node.T_world_base.apply(np.array([[0.0, half, -self.base_height], [0.0, -half, -self.base_height]]))
 
+    def _too_long(self) -> bool:
+        config = self.config
+        if config.mode == "ring":
+            return len(self._nodes) > config.n_sup
+        if config.window == "straight":
+            oldest, newest = self._nodes[0].T_world_base.translation, self._nodes[-1].T_world_base.translation
+            return float(np.linalg.norm(oldest - newest)) > config.max_distance
+        return sum(self._track_length) > config.max_distance
+
     def _trim(self) -> None:
-        while self._footprints and (
-            len(self._nodes) > self.config.n_sup
-            if self.config.mode == "ring"
-            else sum(self._track_length) > self.config.max_distance
-        ):
+        while self._footprints and self._too_long():
             self._nodes.popleft()
             self._footprints.popleft()
             self._track_length.popleft()
