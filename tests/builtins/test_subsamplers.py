@@ -10,7 +10,7 @@ from wvn_builtins.backbones.dino import DinoBackbone
 from wvn_builtins.backbones.multiscale import MultiscaleBackbone
 from wvn_builtins.subsamplers.random import RandomSubsampler
 from wvn_builtins.subsamplers.slic import SlicSubsampler
-from wvn_builtins.subsamplers.stego_knn import StegoKnnSubsampler, fill_empty
+from wvn_builtins.subsamplers.stego_knn import StegoKnnSubsampler, fill_empty, kmeans_cosine
 from wvn_plugins.core.errors import InputError
 from wvn_plugins.plugin.interfaces import Context
 from wvn_plugins.core.types import Features
@@ -124,6 +124,44 @@ def test_stego_knn_rejects_more_segments_than_feature_cells(images, dino_feature
     with pytest.raises(InputError, match=r"k = 200 segments asked of a feature map of 14 x 14 = 196 cells"):
         StegoKnnSubsampler(StegoKnnSubsampler.Params(k=200)).segment(images[0], dino_features[0])
 
+
+
+RELEASE_KMEANS = dict(init="first_image", centres="mean", tolerance=0.001, iterations=100)
+
+
+def test_release_kmeans_starts_every_image_from_the_first_images_random_cells(images, dino_features):
+    first = StegoKnnSubsampler(StegoKnnSubsampler.Params(**RELEASE_KMEANS))
+    first.segment(images[0], dino_features[0])
+    start = first.state_dict()["start"]
+    cells = dino_features[0].dense.reshape(384, -1).T
+    assert start.shape == (20, 384) and all((cells == row).all(1).any() for row in start)  # 20 cells of image 0
+    after_first = first.segment(images[1], dino_features[1])
+    assert torch.equal(first.state_dict()["start"], start)  # kept, not replaced by image 1's
+    fresh = StegoKnnSubsampler(StegoKnnSubsampler.Params(**RELEASE_KMEANS))
+    assert not torch.equal(fresh.segment(images[1], dino_features[1]), after_first)
+    resumed = StegoKnnSubsampler(StegoKnnSubsampler.Params(**RELEASE_KMEANS))
+    resumed.load_state_dict(first.state_dict())
+    assert torch.equal(resumed.segment(images[1], dino_features[1]), after_first)
+    for image, features in zip(images, dino_features):
+        assert assert_consecutive_ids(first.segment(image, features), (224, 224)) == 20
+
+
+def test_mean_centres_weigh_the_codes_by_their_length_spherical_ones_do_not():
+    points = torch.randn(400, 6, generator=torch.Generator().manual_seed(0)) * torch.linspace(0.1, 5, 400)[:, None]
+    unit = torch.nn.functional.normalize(points, dim=1)
+    for centres, averaged in [("mean", points), ("spherical", unit)]:
+        found, assign = kmeans_cosine(points, 4, 200, torch.Generator().manual_seed(1), centres=centres)
+        for c in range(4):  # converged: each centre is its cluster's normalised average
+            expected = torch.nn.functional.normalize(averaged[assign == c].mean(0), dim=0)
+            torch.testing.assert_close(found[c], expected, atol=1e-5, rtol=0)
+
+
+def test_the_tolerance_stops_k_means_once_the_centres_move_less():
+    points = torch.randn(300, 5, generator=torch.Generator().manual_seed(2))
+    one = kmeans_cosine(points, 5, 1, torch.Generator().manual_seed(0))
+    stopped = kmeans_cosine(points, 5, 100, torch.Generator().manual_seed(0), tolerance=1e9)
+    full = kmeans_cosine(points, 5, 100, torch.Generator().manual_seed(0))
+    assert torch.equal(one[1], stopped[1]) and not torch.equal(one[1], full[1])
 
 # --- random -----------------------------------------------------------------------------
 

@@ -6,6 +6,13 @@ k-means++ seeding from a generator seeded with `Context.seed` (the same features
 same segments). A cluster that runs empty is re-seeded with the worst-fitting cell of a
 cluster that can spare one, so every image gets exactly k non-empty segments.
 
+The release's k-means (STEGO's `KMeans`, kept for the whole run) differs in three ways,
+each a parameter: it starts every image from k random cells of the first image
+(``init: first_image``: its first start is never replaced), its centres are the plain
+means of the codes (``centres: mean``; spherical k-means normalises the mean of the unit
+vectors), and it stops when the summed centre shift squared falls below 1e-3 or after
+100 iterations (``tolerance: 0.001``, ``iterations: 100``).
+
 Each pixel then joins the centre most similar to its bilinearly upsampled feature, as in
 the authors' release. Similarity is linear in the feature and a pixel's norm does not
 change which centre wins, so this is the bilinear upsampling of the k low-resolution
@@ -58,18 +65,34 @@ def fill_empty(assign: torch.Tensor, similarity: torch.Tensor, k: int) -> torch.
     return assign
 
 
-def kmeans_cosine(points: torch.Tensor, k: int, iterations: int, generator: torch.Generator):
-    """Cluster unit vectors (P x E): (k x E unit centres, P cluster ids with every id used)."""
-    centres = kmeans_pp(points, k, generator)
+def kmeans_cosine(points: torch.Tensor, k: int, iterations: int, generator: torch.Generator, *,
+                  start: torch.Tensor | None = None, centres: str = "spherical", tolerance: float | None = None):
+    """Cluster P x E vectors by cosine similarity: (k x E unit centres, P cluster ids with every id used).
+
+    `start`: the first centres (k-means++ on the unit vectors when None). `centres`:
+    'spherical' (normalised mean of the unit vectors) or 'mean' (mean of the vectors as
+    given). It stops when no assignment changes, when the summed shift of the centres,
+    squared, is below `tolerance`, or after `iterations`.
+    """
+    unit = F.normalize(points, dim=1)
+    mean = centres == "mean"
+    if start is None:
+        current = kmeans_pp(unit, k, generator)
+    else:
+        current = start.to(points) if mean else F.normalize(start.to(points), dim=1)
     assign = None
     for _ in range(iterations):
-        similarity = points @ centres.T
+        similarity = unit @ (F.normalize(current, dim=1) if mean else current).T
         new = fill_empty(similarity.argmax(1), similarity, k)
         if assign is not None and torch.equal(new, assign):
             break
         assign = new
-        centres = F.normalize(torch.zeros_like(centres).index_add_(0, assign, points), dim=1)
-    return centres, assign
+        summed = torch.zeros_like(current).index_add_(0, assign, points if mean else unit)
+        previous = current
+        current = summed / torch.bincount(assign, minlength=k)[:, None] if mean else F.normalize(summed, dim=1)
+        if tolerance is not None and float((current - previous).norm(dim=1).sum()) ** 2 < tolerance:
+            break
+    return (F.normalize(current, dim=1) if mean else current), assign
 
 
 class StegoKnnSubsampler(Subsampler):
@@ -84,6 +107,21 @@ class StegoKnnSubsampler(Subsampler):
         input: Literal["auto", "dense"] = Field(
             "auto", description="'auto': the backbone's extras['codes'] if it has them (stego), else its features"
         )
+        init: Literal["kmeans++", "first_image"] = Field(
+            "kmeans++", description="'kmeans++' on each image; 'first_image': k random cells of the first image "
+            "start every image's k-means (release)"
+        )
+        centres: Literal["spherical", "mean"] = Field(
+            "spherical", description="'spherical': normalised mean of the unit vectors; 'mean': mean of the codes (release)"
+        )
+        tolerance: float | None = Field(
+            None, gt=0, description="also stop when the summed centre shift, squared, is below this (release: 0.001); "
+            "null: only when no assignment changes"
+        )
+
+    def __init__(self, params=None, context=None):
+        super().__init__(params, context)
+        self._start: torch.Tensor | None = None  # init: first_image: the first image's random cells
 
     def segment(self, image: np.ndarray, features: Features) -> torch.Tensor:
         x = features.extras.get("codes") if self.params.input == "auto" else None
@@ -97,7 +135,16 @@ class StegoKnnSubsampler(Subsampler):
             )
         flat = x.reshape(E, h * w).float()
         generator = torch.Generator(device=flat.device).manual_seed(self.context.seed)
-        centres, assign = kmeans_cosine(F.normalize(flat.T, dim=1), k, self.params.iterations, generator)
+        p = self.params
+        if p.init == "first_image" and self._start is None:
+            cells = torch.randperm(h * w, generator=generator, device=flat.device)[:k]
+            self._start = flat.T[cells].cpu()
+        if self._start is not None and self._start.shape != (k, E):
+            raise InputError(f"stego_knn: init 'first_image' kept {tuple(self._start.shape)} centres but this image "
+                             f"has {E}-dimensional codes for k = {k}; every image must come from the same backbone")
+        start = self._start if p.init == "first_image" else None
+        centres, assign = kmeans_cosine(flat.T, k, p.iterations, generator, start=start, centres=p.centres,
+                                        tolerance=p.tolerance)
         H, W = image.shape[:2]
         labels = upsample((centres @ flat).view(k, h, w), (H, W)).max(0).indices
         present = torch.bincount(labels.flatten(), minlength=k) > 0
@@ -108,6 +155,12 @@ class StegoKnnSubsampler(Subsampler):
                 labels[restore] = cells[restore]
                 present = torch.bincount(labels.flatten(), minlength=k) > 0
         return labels.cpu()
+
+    def state_dict(self) -> dict:
+        return {"start": None if self._start is None else self._start.clone()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self._start = state.get("start")
 
 
 @hookimpl
