@@ -58,6 +58,30 @@ def test_release_configuration_reproduces_the_release_trace(anymal):
     assert np.abs(tau - reference[:, 1]).max() < 0.01
 
 
+
+def test_the_release_learning_nodes_10_hz_is_the_release_filter_on_the_samples_it_takes(anymal):
+    """Its supervision callback takes a robot state only 0.1 s or more after the last one it took."""
+    taken, last = [], None
+    for state in anymal:
+        if state.v is not None:
+            if last is not None and state.t - last < 0.1:
+                continue
+            last = state.t
+        taken.append(state)
+    t, tau = trace(dict(RELEASE, rate=10.0), anymal)
+    t_taken, tau_taken = trace(RELEASE, taken)
+    np.testing.assert_array_equal(t, t_taken)
+    np.testing.assert_array_equal(tau, tau_taken)
+    assert np.diff(t).min() >= 0.1 and 440 < len(t) < 470  # 46 s at 10 Hz
+    reference = np.loadtxt(ASSETS / "reference_tau_release.csv", delimiter=",", comments="#")
+    on_reference = np.interp(t, reference[:, 0], reference[:, 1])
+    assert t[0] == pytest.approx(reference[0, 0], abs=1e-5) and tau[0] == pytest.approx(reference[0, 1], abs=1e-5)
+    assert np.abs(tau - on_reference).mean() > 0.1  # what the node scores is not the 400 Hz trace
+    stuck = (t >= 20) & (t <= 25)
+    assert tau[stuck].std() < 0.5 * reference[(reference[:, 0] >= 20) & (reference[:, 0] <= 25), 1].std()
+    t_aware, tau_aware = trace({}, anymal)  # the default: the release filter's smoothing at 0.1 s, at any rate
+    assert np.abs(np.interp(t, t_aware, tau_aware) - tau).mean() < 0.02
+
 def test_shipped_default_tracks_and_detects_getting_stuck(anymal):
     t, tau = trace({}, anymal)
     window = lambda a, b: np.median(tau[(t >= a) & (t <= b)])  # noqa: E731

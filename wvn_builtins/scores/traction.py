@@ -44,6 +44,11 @@ class TractionScore(Score):
     filter run every reference_period seconds: its time constant is about
     ``reference_period * sqrt(R / Q)`` (1 s with the defaults).
 
+    Rate: ``rate: 10`` scores at most 10 measured samples a second, as the release's
+    learning node does (its supervision callback drops a robot state less than
+    1 / supervision_callback_rate after the last one it took): a measured sample within
+    1 / rate seconds of the last one taken never reaches the filter. Null: every sample.
+
     Output: one `ScoredState` per measured sample that carries a pose (in recordings every
     measured sample carries the odometry pose). A measured sample without a pose still
     updates the filter but emits nothing.
@@ -79,6 +84,10 @@ class TractionScore(Score):
         reference_period: float = Field(
             0.1, gt=0, description="time_aware: the sample period at which Q and R apply as given, s"
         )
+        rate: float | None = Field(
+            None, gt=0, description="take at most this many measured samples a second, the others unscored "
+            "(release learning node: 10); null: every sample"
+        )
 
         @model_validator(mode="after")
         def _clamp_order(self):
@@ -92,6 +101,7 @@ class TractionScore(Score):
         self._P = self.params.p0
         self._t_filter: float | None = None  # time of the last filter step
         self._t_last: float | None = None  # time of the last sample seen
+        self._t_taken: float | None = None  # time of the last measured sample taken (rate)
         self._command: tuple[float, float, float] | None = None  # (t, vx, vy) of the newest command
         self._pending: deque[tuple[float, tuple[float, float], Pose | None]] = deque()
         self.skipped = {"v_not_finite": 0, "cmd_not_finite": 0, "no_command": 0, "no_pose": 0}
@@ -120,12 +130,19 @@ class TractionScore(Score):
                 self._command = command
             else:
                 self._skip("cmd_not_finite", f"commanded velocity {state.cmd} at t = {t} s is not finite")
-        if state.v is not None:
+        if state.v is not None and self._takes(t):
             if np.all(np.isfinite(state.v)):
                 self._pending.append((t, (float(state.v[0]), float(state.v[1])), state.T_world_base))
             else:
                 self._skip("v_not_finite", f"measured velocity {state.v} at t = {t} s is not finite")
         return out + self._pair_ready(t)
+
+    def _takes(self, t: float) -> bool:
+        """Whether a measured sample at t passes the `rate` limit (and is then the last one taken)."""
+        if self.params.rate is not None and self._t_taken is not None and t - self._t_taken < 1.0 / self.params.rate:
+            return False
+        self._t_taken = t
+        return True
 
     def flush(self) -> list[ScoredState]:
         """Pair what still waits with the newest command: no nearer one will come."""
@@ -204,6 +221,7 @@ class TractionScore(Score):
             "P": self._P,
             "t_filter": self._t_filter,
             "t_last": self._t_last,
+            "t_taken": self._t_taken,
             "command": None if self._command is None else list(self._command),
             "pending": pending,
             "skipped": dict(self.skipped),
@@ -212,6 +230,7 @@ class TractionScore(Score):
     def load_state_dict(self, state: dict) -> None:
         self._x, self._P = float(state["x"]), float(state["P"])
         self._t_filter, self._t_last = state["t_filter"], state["t_last"]
+        self._t_taken = state.get("t_taken")  # absent in checkpoints of 0.1
         self._command = None if state["command"] is None else tuple(state["command"])
         self._pending = deque(
             (t, (vx, vy), None if pose is None else Pose(np.array(pose, dtype=np.float64).reshape(4, 4)))
