@@ -57,7 +57,8 @@ presets:
     <<: *release
     description: DINO ViT-S/16 features, SLIC segments, segment inference; the earlier WVN setup (RSS 2023)
     backbone: {name: dino, params: {model: vit_small_patch16_224.dino, weights: hub}}
-    subsampler: {name: slic, params: {n_segments: 100, compactness: 10.0}}
+    # 150 asked gives the paper's ~100 on the shipped real images (docs/features.md, "Subsamplers")
+    subsampler: {name: slic, params: {n_segments: 150, compactness: 10.0}}
     inference: {name: segment}
     image_resize: crop
 

@@ -11,7 +11,9 @@ from wvn_builtins.backbones.multiscale import MultiscaleBackbone
 from wvn_builtins.subsamplers.random import RandomSubsampler
 from wvn_builtins.subsamplers.slic import SlicSubsampler
 from wvn_builtins.subsamplers.stego_knn import StegoKnnSubsampler, fill_empty, kmeans_cosine
+from wvn_plugins.config import load_config
 from wvn_plugins.core.errors import InputError
+from wvn_plugins.core.images import centre_box, resize
 from wvn_plugins.plugin.interfaces import Context
 from wvn_plugins.core.types import Features
 
@@ -53,6 +55,21 @@ def test_slic_gives_about_the_asked_number_of_segments(images, params, asked):
     for image in images:
         count = assert_consecutive_ids(slic.segment(image), (224, 224))
         assert 0.5 * asked <= count <= 1.5 * asked
+
+
+def test_the_paper_slic_preset_gives_about_100_segments_on_the_real_images():
+    """The paper's ~100 SLIC segments (Sec. 3.2.3): what the preset asks for, on the six shipped images as it sees them."""
+    config = load_config("paper-slic")
+    assert config.image_resize == "crop"
+    slic = SlicSubsampler(SlicSubsampler.Params(**config.subsampler.params))
+    counts = []
+    for path in sorted(ASSETS.glob("*.png")):
+        image = cv2.cvtColor(cv2.imread(str(path)), cv2.COLOR_BGR2RGB)
+        box = centre_box(image.shape[:2], (224, 224))
+        counts.append(assert_consecutive_ids(slic.segment(resize(np.ascontiguousarray(box.of(image)), (224, 224))), (224, 224)))
+    assert len(counts) == 6 and 90 <= np.mean(counts) <= 110 and min(counts) >= 75
+    asked_100 = SlicSubsampler(SlicSubsampler.Params(n_segments=100)).segment(load_rgb(NAMES[0]))
+    assert asked_100.max() + 1 < 90  # what 100 asked gives
 
 
 def test_slic_covers_every_pixel_of_a_non_square_image():
