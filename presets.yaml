@@ -1,12 +1,17 @@
 # Named pipelines (presets). A config selects one with `extends: NAME` and overrides
 # any key. Each preset names one plugin per slot with its params, plus the run
-# parameters of SPEC sections 2-4 (the authors' release values, shared below).
-# `wvn presets` lists them; `wvn config show NAME` prints one fully resolved.
+# parameters of SPEC sections 2-4, shared below: the paper's values where it gives them
+# (Gaussian confidence, k_sigma 2, summed losses, weights handed over every 5 s, FPR
+# 0.15), the authors' release's where it does not (d_sup, the 3 m window, d_mis, ...).
+# The `release` preset is the authors' deployed configuration throughout.
+# `wvn presets` lists them; `wvn config show NAME` prints one fully resolved, and
+# `wvn config show --origin NAME` where each value comes from (origins.yaml).
+# docs/parity.md: every difference from the paper and the release, and its setting.
 
-release: &release
+shared: &release                     # (anchor names kept from 0.1)
   score: {name: traction}            # SPEC section 2; constants: `wvn plugins`
   image_size: [224, 224]
-  supervision:                       # SPEC section 3
+  supervision: &release_supervision  # SPEC section 3
     mode: distance
     d_sup: 0.1
     max_distance: 3.0
@@ -28,6 +33,12 @@ release: &release
   runtime:
     weight_sync_period: 5.0
 
+paper: &paper
+  <<: *release
+  image_resize: crop
+  supervision: {<<: *release_supervision, window: straight, footprint_tau: newer}
+  mission: {<<: *release_mission, spacing: base, reprojection_from: newest_node}
+
 presets:
   offline:
     <<: *release
@@ -44,28 +55,41 @@ presets:
     mission: {<<: *release_mission, reprojection_range: 12.0}
     learning: {<<: *release_learning, threshold_window: 20}
 
+  # The paper presets: the paper's values, and where it is silent the release's way
+  # (centre crop, the straight 3 m window, the newer node's tau, one mission graph spaced
+  # by the base, reprojection along the graph from the newest node, STEGO's k-means).
   paper-stego:
-    <<: *release
-    description: STEGO codes (DINO ViT-B/8 + STEGO head; E is the checkpoint's code size), STEGO + k-means segments (k=20), pixel inference; the authors' release default
+    <<: *paper
+    description: STEGO codes (DINO ViT-B/8 + STEGO head; E is the checkpoint's code size), STEGO + k-means segments (k=20), pixel inference; the paper's STEGO setup
     # the published STEGO checkpoints (and the WVN authors' fine-tuned one) sit on ViT-B/8
     backbone: {name: stego, params: {model: vit_base_patch8_224.dino, weights: hub}}
-    subsampler: {name: stego_knn, params: {k: 20}}
+    subsampler: {name: stego_knn, params: {k: 20, init: first_image, centres: mean, tolerance: 0.001, iterations: 100}}
     inference: {name: pixel}
-    image_resize: crop
 
   paper-slic:
-    <<: *release
+    <<: *paper
     description: DINO ViT-S/16 features, SLIC segments, segment inference; the earlier WVN setup (RSS 2023)
     backbone: {name: dino, params: {model: vit_small_patch16_224.dino, weights: hub}}
     # 150 asked gives the paper's ~100 on the shipped real images (docs/features.md, "Subsamplers")
     subsampler: {name: slic, params: {n_segments: 150, compactness: 10.0}}
     inference: {name: segment}
-    image_resize: crop
 
   dino-random:
-    <<: *release
+    <<: *paper
     description: DINO ViT-S/8 features, 100 random pixels, pixel inference (the paper's sub-sampling ablation)
     backbone: {name: dino, params: {model: vit_small_patch8_224.dino, weights: hub}}
     subsampler: {name: random, params: {n: 100}}
     inference: {name: pixel}
-    image_resize: crop
+
+  # The authors' deployed configuration (leggedrobotics/wild_visual_navigation 8b9caf9:
+  # wild_visual_navigation_ros/config/wild_visual_navigation/default.yaml and the code
+  # defaults the two ROS nodes run with); origins.yaml gives each value's file.
+  release:
+    <<: *paper
+    description: the authors' deployed release (STEGO ViT-B/8, k-means k=20, pixel inference, 10 Hz scoring, linear confidence, mean losses, 1 s hand-over)
+    backbone: {name: stego, params: {model: vit_base_patch8_224.dino, weights: hub}}
+    subsampler: {name: stego_knn, params: {k: 20, init: first_image, centres: mean, tolerance: 0.001, iterations: 100}}
+    inference: {name: pixel}
+    score: {name: traction, params: {filter: per_sample, pairing: nearest, rate: 10.0}}
+    learning: {<<: *release_learning, confidence: linear, k_sigma: 1.0, reduction: mean, seed: 42}
+    runtime: {weight_sync_period: 1.0, max_frame_rate: 10.0}

@@ -25,8 +25,8 @@ def error_of(source, *overrides) -> str:
     return str(info.value)
 
 
-@pytest.mark.parametrize("name", ["offline", "paper-stego", "paper-slic", "dino-random"])
-def test_every_preset_validates_with_release_values(name):
+@pytest.mark.parametrize("name", ["offline", "paper-stego", "paper-slic", "dino-random", "release"])
+def test_every_preset_validates_with_the_shared_values(name):
     config = load_config(name)
     assert config.learning.w_trav == 0.03 and config.learning.w_reco == 0.5
     assert config.supervision.d_sup == 0.1 and config.mission.d_mis == 0.2
@@ -41,6 +41,16 @@ def test_required_presets_wire_the_documented_plugins():
     assert wiring["offline"] == ("multiscale", "slic", "segment")
     assert wiring["dino-random"][1] == "random"
     assert load_config("paper-slic").backbone.params["model"] == "vit_small_patch16_224.dino"
+
+
+@pytest.mark.parametrize("name", ["paper-stego", "paper-slic", "dino-random", "release"])
+def test_paper_presets_do_as_the_release_where_the_paper_is_silent(name):
+    config = load_config(name)
+    assert config.image_resize == "crop"
+    assert (config.supervision.window, config.supervision.footprint_tau) == ("straight", "newer")
+    assert (config.mission.spacing, config.mission.reprojection_from) == ("base", "newest_node")
+    offline = load_config("offline")  # the embedded default keeps this project's ways
+    assert (offline.image_resize, offline.supervision.window, offline.mission.spacing) == ("squash", "track", "camera")
 
 
 def test_extends_overrides_keys_and_keeps_the_rest(tmp_path):
