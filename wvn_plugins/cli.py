@@ -61,6 +61,9 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("config", help="a YAML file or a preset name")
         add_overrides(p)
         p.set_defaults(func=func)
+        if name == "show":
+            p.add_argument("--origin", action="store_true",
+                           help="a preset's values, one a line, each with where it comes from (paper, release or this project)")
     p = sub.add_parser("run", help="replay a recording: learn online, write model.pt, metrics and pictures",
                        description="Replay a recording (SPEC section 5) on a simulated clock: the pipeline "
                        "learns online as it would on the robot. Writes OUT/model.pt, metrics.json, "
@@ -215,10 +218,29 @@ def cmd_presets(args) -> int:
 
 
 def cmd_config_show(args) -> int:
-    from .config import load_config
+    from .config import load_config, value_origins
 
-    print(load_config(args.config, args.overrides).to_yaml(), end="")
+    config = load_config(args.config, args.overrides)
+    if not args.origin:
+        print(config.to_yaml(), end="")
+        return 0
+    origins = value_origins(args.config, config)
+    for item in args.overrides:
+        key = item.partition("=")[0].strip()
+        origins.update({k: f"--set {item}" for k in origins if k == key or k.startswith(key + ".")})
+    values = dict(_flat(config.model_dump()))
+    width = min(max(len(f"{key} = {values[key]}") for key in origins), 52)
+    for key, source in origins.items():
+        print(f"{f'{key} = {values[key]}':{width}}   {source}")
     return 0
+
+
+def _flat(data: dict, prefix: str = ""):
+    for key, value in data.items():
+        if isinstance(value, dict):
+            yield from _flat(value, f"{prefix}{key}.")
+        else:
+            yield f"{prefix}{key}", value
 
 
 def cmd_config_check(args) -> int:

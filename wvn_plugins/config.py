@@ -173,6 +173,44 @@ def presets() -> dict[str, dict]:
     return yaml.safe_load(text)["presets"]
 
 
+def value_origins(preset: str, config: Config | None = None) -> dict[str, str]:
+    """Where each value of a preset comes from (origins.yaml): dotted key -> "paper ...", "release ..." or "project ...".
+
+    `config` is the preset as loaded (with any overrides, which then name no source); the
+    keys are its values' dotted paths, params included.
+    """
+    known = presets()
+    if preset not in known:
+        raise ConfigError(f"'{preset}' is not a preset; the origins are those of presets: {', '.join(known)}")
+    config = config or load_config(preset)
+    table = yaml.safe_load(resources.files("wvn_plugins").joinpath("origins.yaml").read_text())
+    own = table["presets"].get(preset, {})
+    out = {}
+    for key in _leaves(config.model_dump()):
+        path = key.split(".")
+        plugin_key = f"{getattr(config, path[0]).name}.{'.'.join(path[2:])}" if path[1:2] == ["params"] else None
+        found = _lookup(own, key) or (plugin_key and _lookup(table["plugins"], plugin_key)) or _lookup(table["defaults"], key)
+        out[key] = (found[1] if isinstance(found, list) else found) or "unknown: not in origins.yaml"
+    return out
+
+
+def _leaves(data: dict, prefix: str = "") -> list[str]:
+    keys = []
+    for key, value in data.items():
+        dotted = f"{prefix}{key}"
+        keys += _leaves(value, dotted + ".") if isinstance(value, dict) else [dotted]
+    return keys
+
+
+def _lookup(table: dict, key: str):
+    """The entry of `key` or of the longest prefix of it (a.b.c, then a.b, then a)."""
+    parts = key.split(".")
+    for n in range(len(parts), 0, -1):
+        if ".".join(parts[:n]) in table:
+            return table[".".join(parts[:n])]
+    return None
+
+
 def load_config(source: str | Path | dict, overrides: Sequence[str] = (), registry=None) -> Config:
     """Load a preset name, a YAML file or a dict, apply ``key.path=value`` overrides, validate all."""
     from .plugin.registry import get_registry

@@ -1,0 +1,191 @@
+# Where every value of a preset comes from: `wvn config show --origin PRESET` prints it.
+#
+#   paper:    Mattamala, Frey et al., "Wild Visual Navigation" (/work/shared/paper), by section
+#   release:  the authors' code, leggedrobotics/wild_visual_navigation at 8b9caf9 (and, for
+#             STEGO, leggedrobotics/self_supervised_segmentation), by file and name
+#   project:  chosen here, with the measurement or the reason (docs/parity.md has them all)
+#
+# Lookup for a value KEY of preset P: presets.P, then (for a plugin's params) plugins under
+# PLUGIN.PARAM, then defaults. A key names that value or, as a prefix, every value under it.
+# In presets.release every entry is [value, source]: tests/config/test_origins.py pins the
+# release preset to these values, so neither changes without the other.
+
+defaults:
+  description: "project: the preset's one-line summary"
+  image_size: "paper Sec. 3.2.2 (224 x 224); release default.yaml network_input_image_height/width"
+  image_resize: "project: squash, the paper's 'resize to 224 x 224' taken literally (release: crop, image_projector.py)"
+  score.name: "paper Sec. 3.3.1 (traction, Eq. 1-2); release wvn_learning_node.py update_velocity_tracking"
+  supervision.mode: "release: graphs.py DistanceWindowGraph (the paper's ring buffer of N_sup nodes is mode: ring)"
+  supervision.d_sup: "release: default.yaml supervision_graph_dist_thr (paper Sec. 3.4.1 names d_sup, gives no value)"
+  supervision.max_distance: "release: default.yaml traversability_radius"
+  supervision.n_sup: "project: mode ring only (paper Sec. 3.4.1 gives no N_sup); unused in mode distance"
+  supervision.window: "project: along the track, so a loop cannot keep old track (release: straight, graphs.py)"
+  supervision.footprint_tau: "project: the lower of the two nodes, a patch is as good as its worst end (release: newer)"
+  mission.d_mis: "release: default.yaml image_graph_dist_thr (paper Sec. 3.4.2 names d_mis, gives no value)"
+  mission.image_max_age: "release: traversability_estimator.py add_supervision_node frees a node's debug data after 30 s"
+  mission.reprojection_range: "release: traversability_estimator.py, nodes within the supervision graph's max_distance (default.yaml traversability_radius)"
+  mission.spacing: "project: per camera, so cameras mounted apart do not take each other's nodes (release: base, graphs.py)"
+  mission.reprojection_from: "project: straight line from the footprint, any camera that may see it (release: newest_node)"
+  learning.hidden: "paper Sec. 3.5; release experiment_params.py SimpleMlpCfgParams.hidden_sizes [256, 32, 1]"
+  learning.lr: "paper Sec. 3.5.3 (0.001); release experiment_params.py OptimizerParams.lr"
+  learning.w_trav: "paper Sec. 3.5.3; release experiment_params.py LossParams.w_trav"
+  learning.w_reco: "paper Sec. 3.5.3; release experiment_params.py LossParams.w_reco"
+  learning.batch_nodes: "paper Sec. 3.5.3 (8 valid mission nodes); release experiment_params.py AblationDataModuleParams.batch_size"
+  learning.min_valid_nodes: "release: default.yaml min_samples_for_training (training needs more valid nodes than this)"
+  learning.confidence: "paper Sec. 3.5.1 (Gaussian; release: linear, confidence_generator.py)"
+  learning.k_sigma: "paper Sec. 3.5.3 (k_sigma = 2; release: default.yaml confidence_std_factor 1.0)"
+  learning.target_fpr: "paper Sec. 3.5.3 (maximum FPR 0.15; the deployed release publishes no threshold)"
+  learning.threshold_window: "project: 1 batch, the SPEC's per-batch ROC (paper Sec. 3.5.2: computed throughout training)"
+  learning.reduction: "paper Sec. 3.5.2 (sums of squared errors; release: means, loss.py anomaly_balanced)"
+  learning.train_rate: "release: default.yaml learning_thread_rate (10 Hz)"
+  learning.seed: "project: the seed of every random choice here"
+  runtime.weight_sync_period: "paper Sec. 5.1 (weights shared every 5 s; release: 1 s, default.yaml load_save_checkpoint_rate)"
+  runtime.max_frame_rate: "project: every frame of a replay (release: default.yaml image_callback_rate 10 Hz)"
+  runtime.infer_every: "project: 1, every frame is inferred (release: wvn_feature_extractor_node.py infers every image it takes)"
+  runtime: "project: how the pipeline runs; changes neither the method nor, in replay, its result"
+
+plugins:
+  traction.k: "release: wvn_learning_node.py SupervisionGenerator(sigmoid_slope=20) (paper Eq. 2 gives no value)"
+  traction.v_thr: "release: wvn_learning_node.py SupervisionGenerator(sigmoid_cutoff=0.25)"
+  traction.max_velocity: "release: supervision_generator.py update_velocity_tracking(max_velocity=1.0)"
+  traction.process_noise: "release: wvn_learning_node.py SupervisionGenerator(kf_process_cov=0.1)"
+  traction.measurement_noise: "release: wvn_learning_node.py SupervisionGenerator(kf_meas_cov=10)"
+  traction.x0: "release: supervision_generator.py initial state 0"
+  traction.p0: "release: supervision_generator.py initial covariance 0.1"
+  traction.huber_delta: "release: wvn_learning_node.py SupervisionGenerator(kf_outlier_rejection_delta=0.5)"
+  traction.tau_min: "release: supervision_generator.py torch.clamp(min=0.001)"
+  traction.tau_max: "release: supervision_generator.py torch.clamp(max=1.0)"
+  traction.pairing: "release: wvn_learning_node.py ApproximateTimeSynchronizer pairs state and command nearest in time"
+  traction.max_pair_gap: "release: wvn_learning_node.py ApproximateTimeSynchronizer(slop=0.5)"
+  traction.filter: "project: time-aware, the same smoothing at any sensor rate (docs/supervision.md; release: per_sample)"
+  traction.reference_period: "project: 0.1 s, the release's 10 Hz supervision callback; time-aware filter only"
+  traction.rate: "project: every sample, the time-aware filter needs no thinning (release: 10, default.yaml supervision_callback_rate)"
+  slic.n_segments: "paper Sec. 3.2.3 (~100 segments); release default.yaml slic_num_components 100"
+  slic.compactness: "release: feature_extractor.py slic_compactness 10"
+  slic.iterations: "project: scikit-image's default (the release runs fast_slic)"
+  slic.downscale: "project: half resolution, 3x faster and as pure (docs/features.md, 'Subsamplers')"
+  stego_knn.k: "release: feature_extractor.py n_image_clusters 20 (paper Sec. 3.2.3: a fixed number per image)"
+  stego_knn.input: "release: stego_interface.py clusters the STEGO codes"
+  stego_knn.iterations: "project: 20, with the stop when no assignment changes (release: 100, STEGO KMeans max_iterations)"
+  stego_knn.init: "project: seeded k-means++ on each image (release: first_image, STEGO KMeans)"
+  stego_knn.centres: "project: spherical k-means, the centre of unit vectors (release: mean, STEGO KMeans)"
+  stego_knn.tolerance: "project: stop when no assignment changes (release: 0.001, STEGO KMeans)"
+  random.n: "paper Sec. 3.2.3 (100 embeddings); release wvn_feature_extractor_node.py n_random_pixels=100"
+  dino.model: "paper Sec. 3.2.2 (DINO-ViT); release default.yaml dino_backbone vit_small, dino_patch_size 8"
+  dino.weights: "project: timm's copy of the official DINO weights from the hub (release: the same DINO weights)"
+  stego.model: "release: stego_interface.py model_path, a ViT-B/8 STEGO checkpoint"
+  stego.weights: "project: hub downloads STEGO's cocostuff27_vit_base_5.ckpt; the release runs the WVN authors' fine-tuned stego_cocostuff27_vit_base_5_cluster_linear_fine_tuning.ckpt (point weights at it)"
+  stego.dim: "release: feature_extractor.py feature_dim 90 (a checkpoint brings its own)"
+  stego.output: "release: feature_extractor.py compute_stego returns the STEGO codes"
+  multiscale: "project: the weight-free backbone (docs/features.md, 'multiscale and obstacles', benchmarks/quality.py)"
+  segment.method: "project"
+  pixel.method: "project: fast, equal to naive to 1e-5 and over 10x faster (docs/features.md)"
+
+presets:
+  offline:
+    backbone.name: "project: no download needed (docs/features.md)"
+    subsampler.name: "paper Sec. 3.2.3 (SLIC)"
+    subsampler.params.n_segments: "project: 100 asked (about 70 made on the shipped images, docs/features.md); README 'Quality' was measured with it"
+    inference.name: "project: segment inference with SLIC segments (docs/features.md, multiscale)"
+    mission.reprojection_range: "project: 12 m, benchmarks/quality.py (README 'Quality': 3 m gave AUROC 0.946 / 0.938 at 60 s, 12 m 0.986 / 0.985)"
+    learning.threshold_window: "project: 20 batches, benchmarks/quality.py (README 'Quality': one batch moved the threshold by 0.147 a step)"
+  paper-stego:
+    backbone.name: "paper Sec. 3.2.2-3.2.3 (STEGO features and segments)"
+    subsampler.name: "paper Sec. 3.2.3 (STEGO + k-means per image)"
+    inference.name: "paper Sec. 3.2.4 and 5.2.1 (pixel-wise)"
+    image_resize: "release: image_projector.py and dino_interface.py resize the shortest side to 224 and centre-crop"
+    supervision.window: "release: graphs.py DistanceWindowGraph drops the oldest nodes farther than max_distance in a straight line"
+    supervision.footprint_tau: "release: traversability_estimator.py add_supervision_node paints the footprint with the new node's traversability"
+    mission.spacing: "release: graphs.py BaseGraph, one graph; nodes.py distance_to on the base pose"
+    mission.reprojection_from: "release: traversability_estimator.py get_nodes_within_radius_range from the last mission node, graphs.py dijkstra"
+    subsampler.params.iterations: "release: stego.py KMeans(max_iterations=100)"
+    subsampler.params.init: "release: modules.py KMeans keeps its first random start for every image"
+    subsampler.params.centres: "release: modules.py KMeans, centres are means of the raw codes"
+    subsampler.params.tolerance: "release: modules.py KMeans(tolerance=10e-4)"
+  paper-slic:
+    backbone.name: "paper Sec. 3.2.2 (DINO-ViT); the earlier WVN (RSS 2023)"
+    backbone.params.model: "project: ViT-S/16 of the earlier WVN (RSS 2023) (release: ViT-S/8, default.yaml)"
+    subsampler.name: "paper Sec. 3.2.3 (SLIC)"
+    subsampler.params.n_segments: "project: 150 asked gives the paper's ~100 (100.2 on the six shipped images, docs/features.md); release default.yaml slic_num_components 100 with fast_slic"
+    inference.name: "paper Sec. 5.2.1 (segment-wise)"
+    image_resize: "release: image_projector.py and dino_interface.py resize the shortest side to 224 and centre-crop"
+    supervision.window: "release: graphs.py DistanceWindowGraph drops the oldest nodes farther than max_distance in a straight line"
+    supervision.footprint_tau: "release: traversability_estimator.py add_supervision_node paints the footprint with the new node's traversability"
+    mission.spacing: "release: graphs.py BaseGraph, one graph; nodes.py distance_to on the base pose"
+    mission.reprojection_from: "release: traversability_estimator.py get_nodes_within_radius_range from the last mission node, graphs.py dijkstra"
+  dino-random:
+    backbone.name: "paper Sec. 3.2.2 (DINO-ViT); release default.yaml feature_type options"
+    subsampler.name: "paper Sec. 3.2.3 and 5.2.2 (random sub-sampling)"
+    inference.name: "paper Sec. 5.2.2 (pixel-wise)"
+    image_resize: "release: image_projector.py and dino_interface.py resize the shortest side to 224 and centre-crop"
+    supervision.window: "release: graphs.py DistanceWindowGraph drops the oldest nodes farther than max_distance in a straight line"
+    supervision.footprint_tau: "release: traversability_estimator.py add_supervision_node paints the footprint with the new node's traversability"
+    mission.spacing: "release: graphs.py BaseGraph, one graph; nodes.py distance_to on the base pose"
+    mission.reprojection_from: "release: traversability_estimator.py get_nodes_within_radius_range from the last mission node, graphs.py dijkstra"
+  release:
+    description: "project: the preset's one-line summary"
+    backbone.name: [stego, "release: default.yaml feature_type"]
+    backbone.params.model: [vit_base_patch8_224.dino, "release: stego_interface.py model_path, stego_cocostuff27_vit_base_5_cluster_linear_fine_tuning.ckpt (ViT-B/8)"]
+    backbone.params.weights: [hub, "project: STEGO's cocostuff27_vit_base_5.ckpt; the release's fine-tuned checkpoint (stego_interface.py model_path) is not on a hub: point weights at it"]
+    backbone.params.dim: [90, "release: feature_extractor.py feature_dim (a checkpoint brings its own)"]
+    backbone.params.output: [codes, "release: feature_extractor.py compute_stego"]
+    subsampler.name: [stego_knn, "release: default.yaml segmentation_type stego, stego_interface.py run_clustering"]
+    subsampler.params.k: [20, "release: feature_extractor.py n_image_clusters"]
+    subsampler.params.iterations: [100, "release: stego.py KMeans(max_iterations=100)"]
+    subsampler.params.input: [auto, "release: stego_interface.py clusters the codes"]
+    subsampler.params.init: [first_image, "release: modules.py KMeans keeps its first random start for every image"]
+    subsampler.params.centres: [mean, "release: modules.py KMeans, means of the raw codes"]
+    subsampler.params.tolerance: [0.001, "release: modules.py KMeans(tolerance=10e-4)"]
+    score.name: [traction, "release: wvn_learning_node.py update_velocity_tracking"]
+    score.params.k: [20.0, "release: wvn_learning_node.py SupervisionGenerator(sigmoid_slope=20)"]
+    score.params.v_thr: [0.25, "release: wvn_learning_node.py SupervisionGenerator(sigmoid_cutoff=0.25)"]
+    score.params.max_velocity: [1.0, "release: supervision_generator.py update_velocity_tracking(max_velocity=1.0)"]
+    score.params.process_noise: [0.1, "release: wvn_learning_node.py SupervisionGenerator(kf_process_cov=0.1)"]
+    score.params.measurement_noise: [10.0, "release: wvn_learning_node.py SupervisionGenerator(kf_meas_cov=10)"]
+    score.params.x0: [0.0, "release: supervision_generator.py initial state"]
+    score.params.p0: [0.1, "release: supervision_generator.py initial covariance"]
+    score.params.huber_delta: [0.5, "release: wvn_learning_node.py SupervisionGenerator(kf_outlier_rejection_delta=0.5)"]
+    score.params.tau_min: [0.001, "release: supervision_generator.py torch.clamp(min=0.001)"]
+    score.params.tau_max: [1.0, "release: supervision_generator.py torch.clamp(max=1.0)"]
+    score.params.pairing: [nearest, "release: wvn_learning_node.py ApproximateTimeSynchronizer"]
+    score.params.max_pair_gap: [0.5, "release: wvn_learning_node.py ApproximateTimeSynchronizer(slop=0.5)"]
+    score.params.filter: [per_sample, "release: kalman_filter.py, one step per robot state taken"]
+    score.params.reference_period: [0.1, "project: unused with filter: per_sample"]
+    score.params.rate: [10.0, "release: default.yaml supervision_callback_rate, wvn_learning_node.py robot_state_callback"]
+    inference.name: [pixel, "release: default.yaml prediction_per_pixel"]
+    inference.params.method: [fast, "project: equal to naive to 1e-5 (the release runs the network on every pixel)"]
+    image_size: [[224, 224], "release: default.yaml network_input_image_height/width"]
+    image_resize: [crop, "release: image_projector.py, dino_interface.py, stego_interface.py: Resize(224) + CenterCrop(224)"]
+    supervision.mode: [distance, "release: traversability_estimator.py DistanceWindowGraph"]
+    supervision.d_sup: [0.1, "release: default.yaml supervision_graph_dist_thr"]
+    supervision.max_distance: [3.0, "release: default.yaml traversability_radius"]
+    supervision.n_sup: [30, "project: unused in mode distance"]
+    supervision.window: [straight, "release: graphs.py DistanceWindowGraph.add_node"]
+    supervision.footprint_tau: [newer, "release: traversability_estimator.py add_supervision_node, mask * pnode.traversability"]
+    mission.d_mis: [0.2, "release: default.yaml image_graph_dist_thr"]
+    mission.image_max_age: [30.0, "release: traversability_estimator.py add_supervision_node, clear_debug_data after 30 s"]
+    mission.reprojection_range: [3.0, "release: traversability_estimator.py, the supervision graph's max_distance (default.yaml traversability_radius)"]
+    mission.spacing: [base, "release: graphs.py BaseGraph.add_node, nodes.py distance_to on pose_base_in_world"]
+    mission.reprojection_from: [newest_node, "release: traversability_estimator.py get_nodes_within_radius_range, graphs.py dijkstra"]
+    learning.hidden: [[256, 32], "release: experiment_params.py SimpleMlpCfgParams.hidden_sizes"]
+    learning.lr: [0.001, "release: experiment_params.py OptimizerParams.lr"]
+    learning.w_trav: [0.03, "release: experiment_params.py LossParams.w_trav"]
+    learning.w_reco: [0.5, "release: experiment_params.py LossParams.w_reco"]
+    learning.batch_nodes: [8, "release: experiment_params.py AblationDataModuleParams.batch_size, traversability_estimator.py make_batch"]
+    learning.min_valid_nodes: [5, "release: default.yaml min_samples_for_training"]
+    learning.confidence: [linear, "release: experiment_params.py LossParams.method latest_measurement, confidence_generator.py"]
+    learning.k_sigma: [1.0, "release: default.yaml confidence_std_factor"]
+    learning.target_fpr: [0.15, "paper Sec. 3.5.3: the deployed release publishes the raw traversability, no threshold"]
+    learning.threshold_window: [1, "project: the SPEC's per-batch ROC; the deployed release computes no threshold"]
+    learning.reduction: [mean, "release: experiment_params.py LossParams.anomaly_balanced, loss.py"]
+    learning.train_rate: [10.0, "release: default.yaml learning_thread_rate"]
+    learning.seed: [42, "release: traversability_estimator.py seed_everything(42) (the random streams differ)"]
+    runtime.device: [auto, "release: default.yaml device cuda; auto takes CUDA where there is one"]
+    runtime.threads: [null, "project: torch's default"]
+    runtime.infer_every: [1, "release: wvn_feature_extractor_node.py infers every image it takes"]
+    runtime.max_frame_rate: [10.0, "release: default.yaml image_callback_rate"]
+    runtime.weight_sync_period: [1.0, "release: default.yaml load_save_checkpoint_rate (1 Hz)"]
+    runtime.checkpoint_period: [60.0, "project: crash safety"]
+    runtime.on_plugin_error: [skip, "project: the release raises from the failed callback"]
+    runtime.overlays: [6, "project: pictures written"]
+    runtime.eval_period: [1.0, "project: evaluation against labels"]
