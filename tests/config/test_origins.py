@@ -1,5 +1,6 @@
 """Where each preset value comes from (origins.yaml, `wvn config show --origin`), and the release preset pinned to its sources."""
 
+import re
 import subprocess
 import sys
 from importlib import resources
@@ -83,3 +84,27 @@ def test_origins_are_those_of_presets_only(tmp_path):
     path.write_text("extends: release\n")
     done = subprocess.run([WVN, "config", "show", "--origin", str(path)], capture_output=True, text=True, timeout=60)
     assert done.returncode == 2 and "is not a preset" in done.stderr
+
+
+def parity_settings() -> list[str]:
+    """Each `key: value, ...` setting in the last column of docs/parity.md's tables."""
+    text = (Path(__file__).parents[2] / "docs" / "parity.md").read_text()
+    cells = [line.rstrip(" |").rsplit("|", 1)[-1] for line in text.splitlines()
+             if line.startswith("| ") and not line.startswith("| what") and not line.startswith("| ---")]
+    spans = [span for cell in cells for span in re.findall(r"`([\w.]+: [^`]+)`", cell)]
+    return [span for span in spans if not span.startswith("backbone.params.weights: /path")]
+
+
+def test_docs_parity_lists_settings_that_a_preset_accepts():
+    settings = parity_settings()
+    assert len(settings) >= 18
+    for setting in settings:
+        overrides = [pair.replace(": ", "=", 1) for pair in setting.split(", ")]
+        accepted = []
+        for name in presets():
+            try:
+                load_config(name, overrides)
+                accepted.append(name)
+            except ConfigError:
+                pass
+        assert accepted, f"docs/parity.md: no preset accepts {setting}"
