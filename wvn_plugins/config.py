@@ -49,6 +49,13 @@ class SupervisionConfig(Section):
     d_sup: float = Field(0.1, gt=0, description="minimum spacing of footprint nodes, m")
     max_distance: float = Field(3.0, gt=0, description="distance mode: drop nodes farther than this from the newest, m")
     n_sup: int = Field(30, ge=2, description="ring mode: number of nodes kept")
+    window: Literal["track", "straight"] = Field(
+        "track", description="distance mode: max_distance 'track': along the track; 'straight': in a straight "
+        "line from the newest node (release)"
+    )
+    footprint_tau: Literal["lower", "newer"] = Field(
+        "lower", description="a footprint's score: the 'lower' of its two nodes' or the 'newer' node's (release)"
+    )
 
 
 class MissionConfig(Section):
@@ -59,6 +66,15 @@ class MissionConfig(Section):
         30.0, ge=0, description="free a node's image after this many seconds; null keeps images"
     )
     reprojection_range: float = Field(3.0, gt=0, description="project footprints into nodes within this distance, m")
+    spacing: Literal["camera", "base"] = Field(
+        "camera", description="d_mis of motion of 'camera': each camera's own; 'base': the base's, one graph for "
+        "all cameras (release)"
+    )
+    reprojection_from: Literal["footprint", "newest_node"] = Field(
+        "footprint", description="'footprint': nodes whose camera is within reprojection_range of the footprint; "
+        "'newest_node': nodes within reprojection_range of the newest node along the graph, not the newest "
+        "itself (release)"
+    )
 
 
 class LearningConfig(Section):
@@ -128,6 +144,10 @@ class Config(Section):
     score: SlotConfig = Field(default_factory=lambda: SlotConfig(name="traction"))
     inference: SlotConfig = Field(default_factory=lambda: SlotConfig(name="segment"))
     image_size: list[int] = Field([224, 224], min_length=2, max_length=2, description="(height, width) the backbone sees")
+    image_resize: Literal["squash", "crop"] = Field(
+        "squash", description="'squash': the whole image to image_size; 'crop': its centred box of image_size's "
+        "aspect ratio (release: shortest side to 224, centre crop; the border gets no prediction)"
+    )
     supervision: SupervisionConfig = Field(default_factory=SupervisionConfig)
     mission: MissionConfig = Field(default_factory=MissionConfig)
     learning: LearningConfig = Field(default_factory=LearningConfig)
@@ -151,6 +171,44 @@ def presets() -> dict[str, dict]:
     """The named pipelines of presets.yaml."""
     text = resources.files("wvn_plugins").joinpath("presets.yaml").read_text()
     return yaml.safe_load(text)["presets"]
+
+
+def value_origins(preset: str, config: Config | None = None) -> dict[str, str]:
+    """Where each value of a preset comes from (origins.yaml): dotted key -> "paper ...", "release ..." or "project ...".
+
+    `config` is the preset as loaded (with any overrides, which then name no source); the
+    keys are its values' dotted paths, params included.
+    """
+    known = presets()
+    if preset not in known:
+        raise ConfigError(f"'{preset}' is not a preset; the origins are those of presets: {', '.join(known)}")
+    config = config or load_config(preset)
+    table = yaml.safe_load(resources.files("wvn_plugins").joinpath("origins.yaml").read_text())
+    own = table["presets"].get(preset, {})
+    out = {}
+    for key in _leaves(config.model_dump()):
+        path = key.split(".")
+        plugin_key = f"{getattr(config, path[0]).name}.{'.'.join(path[2:])}" if path[1:2] == ["params"] else None
+        found = _lookup(own, key) or (plugin_key and _lookup(table["plugins"], plugin_key)) or _lookup(table["defaults"], key)
+        out[key] = (found[1] if isinstance(found, list) else found) or "unknown: not in origins.yaml"
+    return out
+
+
+def _leaves(data: dict, prefix: str = "") -> list[str]:
+    keys = []
+    for key, value in data.items():
+        dotted = f"{prefix}{key}"
+        keys += _leaves(value, dotted + ".") if isinstance(value, dict) else [dotted]
+    return keys
+
+
+def _lookup(table: dict, key: str):
+    """The entry of `key` or of the longest prefix of it (a.b.c, then a.b, then a)."""
+    parts = key.split(".")
+    for n in range(len(parts), 0, -1):
+        if ".".join(parts[:n]) in table:
+            return table[".".join(parts[:n])]
+    return None
 
 
 def load_config(source: str | Path | dict, overrides: Sequence[str] = (), registry=None) -> Config:
