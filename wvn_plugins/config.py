@@ -74,6 +74,20 @@ class LearningConfig(Section):
         "gaussian", description="'gaussian' (paper) or 'linear' ramp (release)"
     )
     k_sigma: float = Field(2.0, gt=0, description="scale of the confidence's sigma")
+    novelty: Literal["reconstruction", "nearest"] = Field(
+        "reconstruction", description="what makes a segment unfamiliar: the auto-encoder's reconstruction error "
+        "(paper) or the distance to the nearest remembered walked segment"
+    )
+    memory_size: int = Field(4096, ge=1, le=1_000_000, description="novelty 'nearest': walked segments remembered")
+    memory_gap: float = Field(
+        2.0, ge=0, description="novelty 'nearest': in training, compare with walked segments at least this many s apart"
+    )
+    confidence_window: int = Field(
+        1, ge=1, description="confidence fitted to the traversed segments of this many latest batches; 1: this batch (paper)"
+    )
+    confidence_quantile: float | None = Field(
+        None, gt=0, lt=1, description="confidence 1 up to this quantile of the traversed segments' novelty; null: their mean (paper)"
+    )
     target_fpr: float = Field(0.15, gt=0, lt=1, description="false-positive rate that sets the threshold")
     threshold_window: int = Field(
         1, ge=1, description="the threshold's ROC is over the segments of this many latest batches; 1: this batch (SPEC)"

@@ -110,3 +110,48 @@ def test_pixels_in_no_segment_take_the_nearest_segments_score(dino_features, ima
         nearest = points[distance == distance.min()].long()  # ties: any of the nearest will do
         candidates = trav[labels[nearest[:, 0], nearest[:, 1]].numpy()]
         assert np.abs(candidates - prediction.traversability[pixel[0], pixel[1]]).min() < 1e-6
+
+
+def nearest_model_for(features: Features) -> TraversabilityModel:
+    """A random model with `nearest` novelty that remembers a third of the feature cells."""
+    torch.manual_seed(0)
+    model = TraversabilityModel(features.dim, novelty="nearest", memory_size=300).eval()
+    cells = features.dense.flatten(1).T
+    remembered = cells[::3][:300]
+    model.memory[: len(remembered)] = remembered
+    model.memory_count.fill_(len(remembered))
+    distance = model.nearest_distance(cells)
+    model.conf_mu.fill_(float(distance.quantile(0.5)))
+    model.conf_sigma.fill_(float(distance.std()) / 2)
+    return model
+
+
+def test_pixel_inference_with_nearest_novelty_interpolates_the_cells_distances(dino_features, image):
+    model = nearest_model_for(dino_features)
+    segments = segments_of(SlicSubsampler().segment(image), dino_features)
+    h, w = dino_features.dense.shape[1:]
+    # at the cell grid's own size the interpolation is the identity: fast and naive agree exactly
+    grid = Segments(map=torch.zeros(h, w, dtype=torch.int64), embeddings=dino_features.dense.mean((1, 2))[None])
+    fast = PixelInference().predict(model, dino_features, grid, (h, w))
+    naive = PixelInference(PixelInference.Params(method="naive")).predict(model, dino_features, grid, (h, w))
+    assert 0.05 < naive.confidence.mean() < 0.95
+    np.testing.assert_allclose(fast.confidence, naive.confidence, atol=1e-4)
+    np.testing.assert_allclose(fast.traversability, naive.traversability, atol=1e-5)
+    # remembered cells are at distance 0: confidence 1 there
+    remembered = torch.zeros(h * w, dtype=torch.bool)
+    remembered[::3][:300] = True
+    assert (fast.confidence.reshape(-1)[remembered.numpy()] == 1).all()
+    # at the image size, the fast path's confidence is that of the bilinearly interpolated distance map
+    fast = PixelInference().predict(model, dino_features, segments, (224, 224))
+    per_cell = model.nearest_distance(dino_features.dense.flatten(1).T).view(1, 1, h, w)
+    expected = model.confidence(F.interpolate(per_cell, size=(224, 224), mode="bilinear", align_corners=False)[0, 0])
+    np.testing.assert_allclose(fast.confidence, expected.numpy(), atol=1e-6)
+
+
+def test_segment_inference_with_nearest_novelty_scores_each_segments_distance(dino_features, image):
+    model = nearest_model_for(dino_features)
+    labels = SlicSubsampler().segment(image)
+    segments = segments_of(labels, dino_features)
+    prediction = SegmentInference().predict(model, dino_features, segments, (224, 224))
+    distance = torch.cdist(segments.embeddings, model.memory[: int(model.memory_count)]).min(dim=1).values
+    np.testing.assert_allclose(prediction.confidence, model.confidence(distance).numpy()[labels.numpy()], atol=1e-5)

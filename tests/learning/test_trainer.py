@@ -20,6 +20,8 @@ from wvn_plugins.core.model import TraversabilityModel
 class Node:
     embeddings: torch.Tensor
     labels: torch.Tensor
+    id: int = 0
+    t: float = 0.0
 
 
 def model_with(kind: str, mu: float, sigma: float, k_sigma: float) -> TraversabilityModel:
@@ -32,10 +34,10 @@ def model_with(kind: str, mu: float, sigma: float, k_sigma: float) -> Traversabi
 def random_nodes(n: int, dim: int = 16, segments: int = 12, seed: int = 0) -> list[Node]:
     g = torch.Generator().manual_seed(seed)
     nodes = []
-    for _ in range(n):
+    for i in range(n):
         labels = torch.zeros(segments)
         labels[: segments // 3] = torch.rand(segments // 3, generator=g) * 0.9 + 0.1
-        nodes.append(Node(torch.randn(segments, dim, generator=g), labels))
+        nodes.append(Node(torch.randn(segments, dim, generator=g), labels, id=i, t=0.5 * i))
     return nodes
 
 
@@ -359,3 +361,128 @@ def test_resume_with_a_threshold_window_equals_training_straight_through():
     resumed.load_state_dict(torch.load(buffer, weights_only=True))
     assert [r.threshold for r in train(resumed, nodes, 7)] == [r.threshold for r in expected[7:]]
     assert_same_state(resumed, straight)
+
+
+# --- nearest novelty, confidence window and quantile (docs/learning.md) ----------------
+
+
+NEAREST = dict(novelty="nearest", memory_size=64, memory_gap=1.0)
+
+
+def test_nearest_distance_is_the_brute_force_minimum_without_the_excluded_pairs():
+    g = torch.Generator().manual_seed(0)
+    model = TraversabilityModel(6, novelty="nearest", memory_size=50)
+    assert torch.isinf(model.nearest_distance(torch.randn(3, 6, generator=g))).all()  # nothing remembered yet
+    model.memory[:40] = torch.randn(40, 6, generator=g)
+    model.memory_count.fill_(40)
+    x = torch.randn(9000, 6, generator=g)  # more rows than one chunk
+    expected = torch.cdist(x, model.memory[:40]).min(dim=1).values
+    assert torch.allclose(model.nearest_distance(x), expected, atol=1e-4)
+    excluded = torch.zeros(9000, 40, dtype=torch.bool)
+    excluded[:, :20] = True
+    excluded[5, :] = True  # row 5 has nothing left to compare with
+    got = model.nearest_distance(x, excluded)
+    assert torch.allclose(got[6:], torch.cdist(x[6:], model.memory[20:40]).min(dim=1).values, atol=1e-4)
+    assert torch.isinf(got[5])
+
+
+def test_walked_memory_offers_each_traversed_segment_once_and_samples_them_uniformly():
+    # 200 nodes x 10 walked segments into 400 slots, every node sampled many times
+    dim = 4
+    nodes = [Node(torch.full((12, dim), float(i)), torch.cat([torch.ones(10), torch.zeros(2)]), id=i, t=float(i))
+             for i in range(200)]
+    trainer = Trainer(dim, LearningConfig(min_valid_nodes=0, batch_nodes=8, **{**NEAREST, "memory_size": 400}))
+    for step in range(1000):  # nodes become valid over time, as in a mission; then all are drawn often
+        trainer.step(nodes[: 10 + step // 3], t=float(step))
+    memory = trainer.memory
+    assert memory.offered_count == 2000  # every walked segment exactly once, however often its node was drawn
+    assert int(trainer.model.memory_count) == 400
+    remembered = trainer.model.memory[:, 0].long()
+    # each remembered row is a walked segment of its node, stamped with that node's time
+    assert torch.equal(memory.times, remembered.double())
+    early = (remembered < 100).float().mean().item()
+    assert 0.4 < early < 0.6  # the first half of the walked segments holds about half of the memory
+
+
+def rare_terrain_nodes(n: int = 80, dim: int = 8, seed: int = 0) -> tuple[list[Node], dict]:
+    """Walked terrain A in every node; terrain B walked in 1 node of 10 and seen unwalked in all; never-walked C."""
+    g = torch.Generator().manual_seed(seed)
+    centres = {k: 3 * torch.eye(dim)[i] for i, k in enumerate("ABC")}
+
+    def sample(k, m):
+        return centres[k] + 0.3 * torch.randn(m, dim, generator=g)
+
+    nodes = []
+    for i in range(n):
+        walked_b = 4 if i % 10 == 0 else 0
+        x = torch.cat([sample("A", 10), sample("B", 12), sample("C", 6)])
+        labels = torch.zeros(28)
+        labels[:10] = 0.95
+        labels[10:10 + walked_b] = 0.95
+        nodes.append(Node(x, labels, id=i, t=0.5 * i))
+    return nodes, {k: sample(k, 300) for k in "ABC"}
+
+
+def test_nearest_novelty_keeps_a_rarely_walked_terrain_traversable_where_reconstruction_loses_it():
+    nodes, probes = rare_terrain_nodes()
+    paper = Trainer(8, LearningConfig(seed=0))
+    fixed = Trainer(8, LearningConfig(seed=0, confidence_window=20, confidence_quantile=0.9,
+                                      **{**NEAREST, "memory_size": 1024}))
+    for trainer in (paper, fixed):
+        train(trainer, nodes, 400)
+
+    def medians(trainer):
+        scores = {k: trainer.model.score(x) for k, x in probes.items()}
+        return ({k: trav.median().item() for k, (trav, _) in scores.items()},
+                {k: conf.median().item() for k, (_, conf) in scores.items()}, trainer.model.threshold.item())
+
+    # B is walked in one node of ten but seen unwalked in all: the auto-encoder reconstructs it
+    # worse than A, calls it unfamiliar, and its unwalked segments pull the terrain below the threshold
+    trav, conf, threshold = medians(paper)
+    assert trav["B"] < threshold and conf["B"] < 0.1
+    # near a remembered walked segment, B is familiar: traversable, as A; C, never walked, is not
+    trav, conf, threshold = medians(fixed)
+    assert trav["A"] > 0.9 and trav["B"] > threshold > trav["C"]
+    assert conf["B"] > 0.9 and conf["A"] > 0.9 and fixed.model.score(probes["C"])[1].max().item() < 0.01
+
+
+def test_confidence_quantile_and_window_fit_the_pooled_novelty():
+    model = TraversabilityModel(4)
+    values = torch.arange(1.0, 101.0)
+    model.fit_confidence(values, quantile=0.9)
+    assert model.conf_mu.item() == pytest.approx(torch.quantile(values, 0.9).item())
+    assert model.conf_sigma.item() == pytest.approx(values.std(correction=0).item())
+    trainer = Trainer(16, LearningConfig(min_valid_nodes=0, confidence_window=3))
+    for seed in range(5):
+        trainer.step(random_nodes(4, seed=seed))
+    assert len(trainer.novelty_window) == 3
+    assert trainer.model.conf_mu.item() == pytest.approx(torch.cat(tuple(trainer.novelty_window)).mean().item())
+
+
+def test_a_model_without_nearest_novelty_keeps_the_state_and_description_older_model_files_have():
+    paper = Trainer(16, LearningConfig()).model
+    assert set(paper.state_dict()) == {"trunk.0.weight", "trunk.0.bias", "trunk.2.weight", "trunk.2.bias",
+                                       "trav_head.weight", "trav_head.bias", "reco_head.weight", "reco_head.bias",
+                                       "conf_mu", "conf_sigma", "threshold"}
+    assert paper.describe() == {"dim": 16, "hidden": [256, 32], "confidence": "gaussian", "k_sigma": 2.0}
+    nearest = Trainer(16, LearningConfig(**NEAREST)).model
+    assert {"memory", "memory_count"} <= set(nearest.state_dict())
+    assert nearest.describe()["memory_size"] == 64
+
+
+def test_resume_with_nearest_novelty_equals_training_straight_through():
+    nodes, _ = rare_terrain_nodes(40)
+    config = LearningConfig(seed=1, confidence_window=5, confidence_quantile=0.9, **NEAREST)
+    straight = Trainer(8, config)
+    expected = train(straight, nodes, 60)
+    first = Trainer(8, config)
+    train(first, nodes, 30)
+    buffer = io.BytesIO()
+    torch.save(first.state_dict(), buffer)
+    buffer.seek(0)
+    resumed = Trainer(8, config)
+    resumed.load_state_dict(torch.load(buffer, weights_only=True))
+    assert [(r.threshold, r.conf_mu) for r in train(resumed, nodes, 30)] == [
+        (r.threshold, r.conf_mu) for r in expected[30:]]
+    assert_same_state(resumed, straight)
+    assert resumed.memory.offered_count == straight.memory.offered_count

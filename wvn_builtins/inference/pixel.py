@@ -13,6 +13,10 @@ tensor, because bilinear upsampling is linear and every bilinear weight set sums
   ||r||^2 is a quadratic form of the bottleneck z; r.f = z . up(Wr^T F) + up(br . F);
   and ||f||^2 of a bilinear mix of four cells needs only the dot products of each cell
   with its right, lower and diagonal neighbours, computed once on the cell grid.
+
+With `nearest` novelty (a distance to remembered walked segments, which no linear trick
+carries through the minimum) the fast way measures it per feature cell and interpolates
+it bilinearly to the pixels; the naive way measures every pixel's upsampled feature.
 """
 
 from __future__ import annotations
@@ -90,8 +94,12 @@ def score_fast(model, f: torch.Tensor, size: tuple[int, int]) -> tuple[torch.Ten
         logit[pixels] = model.trav_head(z).squeeze(1)
         r_dot_f = (z * projected[:, :k]).sum(1) + projected[:, k]
         reco[pixels] = (z * (z @ gram)).sum(1) + z @ twice_rb + rb_rb - 2 * r_dot_f  # ||r||^2 - 2 r.f
-    loss = ((reco.view(size) + squared_norm_upsampled(f, size)) / E).clamp_min(0)
-    return torch.sigmoid(logit).view(size), model.confidence(loss)
+    if getattr(model, "novelty_kind", "reconstruction") == "nearest":
+        per_cell = model.nearest_distance(cells).view(1, 1, h, w)
+        novelty = F.interpolate(per_cell, size=size, mode="bilinear", align_corners=False)[0, 0]
+    else:
+        novelty = ((reco.view(size) + squared_norm_upsampled(f, size)) / E).clamp_min(0)
+    return torch.sigmoid(logit).view(size), model.confidence(novelty)
 
 
 def score_naive(model, f: torch.Tensor, size: tuple[int, int]) -> tuple[torch.Tensor, torch.Tensor]:

@@ -2,7 +2,13 @@
 
 One module holds everything inference needs, so a single ``state_dict`` carries it
 between processes and into ``model.pt``: the MLP weights, the confidence statistics
-(mu, sigma of the traversed segments' reconstruction losses) and the threshold.
+(mu, sigma of the traversed segments' novelty), the threshold and, with `nearest`
+novelty, the memory of walked segments.
+
+Novelty is what makes a segment unfamiliar. `reconstruction` (paper): the auto-encoder's
+reconstruction error, which falls where walked segments are many and stays high for a
+terrain walked only briefly. `nearest`: the distance to the nearest remembered walked
+segment, which is small for any terrain walked at all, however rarely (docs/learning.md).
 """
 
 from __future__ import annotations
@@ -11,6 +17,8 @@ import torch
 from torch import nn
 
 CONFIDENCE_KINDS = ("gaussian", "linear")
+NOVELTY_KINDS = ("reconstruction", "nearest")
+NEAREST_CHUNK = 4096  # query rows per distance matrix: bounds its memory at 4096 x memory_size floats
 
 
 class TraversabilityModel(nn.Module):
@@ -23,11 +31,18 @@ class TraversabilityModel(nn.Module):
     conf_mu: torch.Tensor  # buffers, registered in __init__
     conf_sigma: torch.Tensor
     threshold: torch.Tensor
+    memory: torch.Tensor  # with `nearest` novelty only
+    memory_count: torch.Tensor
 
-    def __init__(self, dim: int, hidden=(256, 32), confidence: str = "gaussian", k_sigma: float = 2.0):
+    def __init__(self, dim: int, hidden=(256, 32), confidence: str = "gaussian", k_sigma: float = 2.0,
+                 novelty: str = "reconstruction", memory_size: int = 0):
         super().__init__()
         if confidence not in CONFIDENCE_KINDS:
             raise ValueError(f"confidence = {confidence!r}: expected one of {', '.join(CONFIDENCE_KINDS)}")
+        if novelty not in NOVELTY_KINDS:
+            raise ValueError(f"novelty = {novelty!r}: expected one of {', '.join(NOVELTY_KINDS)}")
+        if novelty == "nearest" and memory_size < 1:
+            raise ValueError(f"novelty 'nearest' needs memory_size >= 1, got {memory_size}")
         widths = [dim, *hidden]
         layers: list[nn.Module] = []
         for a, b in zip(widths[:-1], widths[1:]):
@@ -43,6 +58,10 @@ class TraversabilityModel(nn.Module):
         self.register_buffer("conf_mu", torch.tensor(0.0))
         self.register_buffer("conf_sigma", torch.tensor(1.0))
         self.register_buffer("threshold", torch.tensor(0.5))
+        self.novelty_kind = novelty
+        if novelty == "nearest":  # walked segments' embeddings; the first memory_count rows are filled
+            self.register_buffer("memory", torch.zeros(memory_size, dim))
+            self.register_buffer("memory_count", torch.tensor(0))
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """x: (..., E) -> traversability (...) in [0, 1], reconstruction (..., E)."""
@@ -55,12 +74,42 @@ class TraversabilityModel(nn.Module):
         return ((reconstruction - x) ** 2).mean(dim=-1)
 
     @torch.no_grad()
-    def fit_confidence(self, traversed_losses: torch.Tensor) -> None:
-        """Fit N(mu, sigma) to the traversed segments' losses (paper: population sigma, 1/n)."""
-        if traversed_losses.numel() == 0:
+    def nearest_distance(self, x: torch.Tensor, excluded: torch.Tensor | None = None) -> torch.Tensor:
+        """Euclidean distance of each row of x (N x E) to its nearest remembered walked segment.
+
+        `excluded` (N x memory_count bool) leaves pairs out; a row with no memory left is at
+        distance inf. Rows go through in chunks, so the distance matrix stays bounded.
+        """
+        count = int(self.memory_count)
+        if count == 0:
+            return torch.full(x.shape[:1], float("inf"), device=x.device)
+        memory = self.memory[:count]
+        memory_norms = (memory * memory).sum(1)
+        out = torch.empty(x.shape[0], device=x.device)
+        for start in range(0, x.shape[0], NEAREST_CHUNK):
+            rows = x[start:start + NEAREST_CHUNK]
+            squared = torch.addmm(memory_norms[None, :], rows, memory.T, alpha=-2.0)  # |m|^2 - 2 x.m
+            if excluded is not None:
+                squared.masked_fill_(excluded[start:start + NEAREST_CHUNK], float("inf"))
+            out[start:start + NEAREST_CHUNK] = squared.min(dim=1).values + (rows * rows).sum(1)
+        return out.clamp_min_(0).sqrt_()
+
+    def novelty(self, x: torch.Tensor, reconstruction: torch.Tensor) -> torch.Tensor:
+        """Per-sample novelty of x (..., E): reconstruction MSE, or distance to the nearest walked segment."""
+        if self.novelty_kind == "nearest":
+            flat = x.reshape(-1, x.shape[-1]).detach()
+            return self.nearest_distance(flat).reshape(x.shape[:-1])
+        return self.reconstruction_loss(x, reconstruction)
+
+    @torch.no_grad()
+    def fit_confidence(self, traversed: torch.Tensor, quantile: float | None = None) -> None:
+        """Fit the confidence to the traversed segments' novelty: c = 1 up to their mean (paper)
+        or their `quantile`; sigma their population std (1/n), as the paper's equation."""
+        if traversed.numel() == 0:
             return  # nothing to fit: keep the last statistics
-        self.conf_mu.copy_(traversed_losses.mean())
-        self.conf_sigma.copy_(traversed_losses.std(correction=0))
+        traversed = traversed.float()
+        self.conf_mu.copy_(traversed.mean() if quantile is None else torch.quantile(traversed, quantile))
+        self.conf_sigma.copy_(traversed.std(correction=0))
 
     def confidence(self, loss: torch.Tensor) -> torch.Tensor:
         """Map reconstruction losses to [0, 1] with the latest batch's mu and sigma.
@@ -83,8 +132,11 @@ class TraversabilityModel(nn.Module):
     def score(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """x: (..., E) -> traversability and confidence, both (...)."""
         trav, reco = self(x)
-        return trav, self.confidence(self.reconstruction_loss(x, reco))
+        return trav, self.confidence(self.novelty(x, reco))
 
     def describe(self) -> dict:
         """What is needed to rebuild this module before loading its state_dict."""
-        return {"dim": self.dim, "hidden": self.hidden, "confidence": self.confidence_kind, "k_sigma": self.k_sigma}
+        spec = {"dim": self.dim, "hidden": self.hidden, "confidence": self.confidence_kind, "k_sigma": self.k_sigma}
+        if self.novelty_kind == "nearest":  # models without a memory keep the description they always had
+            spec.update(novelty="nearest", memory_size=int(self.memory.shape[0]))
+        return spec

@@ -4,7 +4,8 @@
 predict` all make the network of a config. The model file holds the config it was
 trained with, the feature dim E, the weights (with the confidence statistics and the
 threshold in its buffers), the training steps and what it learned from. The rest of the
-architecture (hidden widths, confidence kind, k_sigma) is read from the config only.
+architecture (hidden widths, confidence kind, k_sigma, novelty and memory size) is read
+from the config only.
 
 Format versions: 2 (this wvn); 1 (wvn 0.1.0, which also kept a copy of the
 architecture beside the config: still read, E taken from it).
@@ -27,7 +28,9 @@ READS = (1, 2)
 
 def build_model(dim: int, learning: LearningConfig) -> TraversabilityModel:
     """The network for features of dimension `dim` (E) under a config's learning section."""
-    return TraversabilityModel(dim, learning.hidden, learning.confidence, learning.k_sigma)
+    nearest = learning.novelty == "nearest"
+    return TraversabilityModel(dim, learning.hidden, learning.confidence, learning.k_sigma, learning.novelty,
+                               learning.memory_size if nearest else 0)
 
 
 def save_model(path: str | Path, config: Config, model: TraversabilityModel, steps: int, source: str) -> None:

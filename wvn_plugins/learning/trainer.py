@@ -2,8 +2,9 @@
 
 The trainer knows nothing of the mission graph: it takes any objects with
 ``.embeddings`` (N_i x E float32) and ``.labels`` (N_i, tau_n in [0, 1], 0 = untraversed),
-samples ``batch_nodes`` of them per step, and leaves in the model's buffers (confidence
-mu/sigma, threshold) everything inference needs.
+and, for `nearest` novelty, their ``.id`` and time ``.t``; it samples ``batch_nodes`` of
+them per step, and leaves in the model's buffers (confidence mu/sigma, threshold, the
+memory of walked segments) everything inference needs.
 """
 
 from __future__ import annotations
@@ -28,6 +29,8 @@ class NodeLike(Protocol):
 
     @property
     def labels(self) -> torch.Tensor: ...  # N float32, tau_n in [0, 1], 0 = untraversed
+
+    # `nearest` novelty also reads `id` (unique, stable) and `t` (seconds) of each node
 
 
 def traversability_loss(
@@ -138,6 +141,9 @@ class Trainer:
         self.steps = 0
         # ROC segments (scores, is_positive) of the latest threshold_window batches
         self.roc_window: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=config.threshold_window)
+        # novelty of the traversed segments of the latest confidence_window batches
+        self.novelty_window: deque[torch.Tensor] = deque(maxlen=config.confidence_window)
+        self.memory = WalkedMemory(self.model, self.generator) if config.novelty == "nearest" else None
 
     def step(self, valid_nodes: Sequence[NodeLike], t: float = 0.0) -> StepResult | None:
         """One update on a random batch of valid nodes; None until more than min_valid_nodes exist."""
@@ -157,8 +163,16 @@ class Trainer:
 
         pred, reco = model(x)
         per_segment = model.reconstruction_loss(x, reco)
-        model.fit_confidence(per_segment.detach()[traversed])
-        confidence = model.confidence(per_segment.detach())
+        if self.memory is None:
+            novelty = per_segment.detach()
+        else:  # compared with walked segments of other times, then the new ones remembered
+            times = torch.cat([torch.full((len(n.labels),), float(n.t), dtype=torch.float64) for n in nodes])
+            novelty = self.memory.distance(x, times, cfg.memory_gap)
+            self.memory.offer(nodes, x, traversed)
+        walked = novelty[traversed]
+        self.novelty_window.append(walked[torch.isfinite(walked)])
+        model.fit_confidence(torch.cat(tuple(self.novelty_window)), cfg.confidence_quantile)
+        confidence = model.confidence(novelty)
         loss_trav = traversability_loss(pred, tau, confidence, cfg.reduction)
         loss_reco = reconstruction_loss(per_segment, traversed, cfg.reduction)
         loss = cfg.w_trav * loss_trav + cfg.w_reco * loss_reco
@@ -199,6 +213,8 @@ class Trainer:
             "generator": self.generator.get_state(),
             "steps": self.steps,
             "roc_window": [{"scores": torch.from_numpy(s), "positive": torch.from_numpy(p)} for s, p in self.roc_window],
+            "novelty_window": list(self.novelty_window),
+            **({"memory": self.memory.state_dict()} if self.memory is not None else {}),
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -210,3 +226,71 @@ class Trainer:
         self.steps = int(state["steps"])
         self.roc_window.clear()
         self.roc_window.extend((b["scores"].numpy(), b["positive"].numpy()) for b in state.get("roc_window", []))
+        self.novelty_window.clear()
+        self.novelty_window.extend(state.get("novelty_window", []))
+        if self.memory is not None:
+            self.memory.load_state_dict(state["memory"])
+
+
+class WalkedMemory:
+    """A uniform random sample of every walked segment seen in training, in the model's `memory` buffer.
+
+    Reservoir sampling (Vitter's algorithm R): the k-th segment offered is kept with
+    probability size / k in place of a random one, so every walked segment, early or late,
+    frequent terrain or rare, is equally likely to be remembered. Each traversed segment is
+    offered once, the first time its node is sampled with that segment traversed. The
+    memory also keeps the time of each segment's node, so that a segment can be compared
+    with walked segments of other moments only (`distance`).
+    """
+
+    def __init__(self, model: TraversabilityModel, generator: torch.Generator):
+        self.model, self.generator = model, generator
+        size = model.memory.shape[0]
+        self.times = torch.zeros(size, dtype=torch.float64)
+        self.offered_count = 0  # walked segments offered so far
+        self.offered: dict[int, torch.Tensor] = {}  # node id -> its segments already offered
+
+    def distance(self, x: torch.Tensor, times: torch.Tensor, gap: float) -> torch.Tensor:
+        """Distance of each row to the nearest remembered segment at least `gap` seconds away in time."""
+        count = int(self.model.memory_count)
+        excluded = (times[:, None] - self.times[None, :count]).abs() < gap if gap > 0 else None
+        return self.model.nearest_distance(x.detach(), None if excluded is None else excluded.to(x.device))
+
+    @torch.no_grad()
+    def offer(self, nodes: Sequence[NodeLike], x: torch.Tensor, traversed: torch.Tensor) -> None:
+        """Offer the batch's traversed segments that were not offered before (x, traversed: the batch's rows)."""
+        start = 0
+        for node in nodes:
+            n = len(node.labels)
+            walked = traversed[start:start + n].cpu()
+            seen = self.offered.get(node.id)
+            new = walked if seen is None else walked & ~seen
+            self.offered[node.id] = walked if seen is None else seen | walked
+            for row in (torch.nonzero(new).flatten() + start).tolist():
+                self._keep(x[row], float(node.t))
+            start += n
+
+    def _keep(self, row: torch.Tensor, t: float) -> None:
+        memory, size = self.model.memory, self.model.memory.shape[0]
+        self.offered_count += 1
+        count = int(self.model.memory_count)
+        if count < size:
+            slot = count
+            self.model.memory_count += 1
+        else:
+            slot = int(torch.randint(self.offered_count, (1,), generator=self.generator))
+            if slot >= size:
+                return
+        memory[slot] = row.detach()
+        self.times[slot] = t
+
+    def state_dict(self) -> dict:
+        ids = sorted(self.offered)
+        return {"times": self.times.clone(), "offered_count": self.offered_count,
+                "offered_ids": torch.tensor(ids, dtype=torch.int64),
+                "offered": [self.offered[i].clone() for i in ids]}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.times = state["times"].clone()
+        self.offered_count = int(state["offered_count"])
+        self.offered = {int(i): m.clone() for i, m in zip(state["offered_ids"].tolist(), state["offered"])}
