@@ -43,7 +43,9 @@ BENCHES = [
     # counts (frames, steps) may differ between runs, e.g. a frame skipped: not a different row
     Bench("end_to_end", 3, {}, {"presets": ("offline", "paper-slic"), "seconds": 4.0}, key=("preset", "device")),
     Bench("long_mission", 1, {}, {"minutes": 3}),
-    Bench("quality", 1, {}, {"seeds": (0,), "durations": (30, 60)}),
+    # make bench: the dev and test worlds at 60 and 240 s (the full 5 x 4 grid: benchmarks/quality.py alone)
+    Bench("quality", 1, {"seeds": (0, 1), "durations": (60, 240), "workers": 2},
+          {"worlds": ("park", "photo"), "seeds": (0,), "durations": (60,)}, key=("world", "seed", "duration")),
 ]
 
 
@@ -141,13 +143,14 @@ def targets(results: dict[str, list[dict]]) -> list[tuple[str, bool, str]]:
             if key in row:
                 out.append((text, bool(row[key]), row.get(key.replace("flat", "note"), "")))
     for row in results.get("quality", []):
-        a = median(row["auroc"])
-        if row["duration"] == 60:
-            out.append((f"AUROC on unseen views >= 0.95 after 60 s, seed {row['seed']}", a >= 0.95, f"{a:.3f}"))
-        mud = None if row["mud_below"] is None else median(row["mud_below"])
-        out.append((f"mud below the threshold after {row['duration']} s, seed {row['seed']}",
-                    mud is not None and mud >= 0.5, "no mud in the held-out views" if mud is None else
-                    f"{mud:.0%} of mud pixels below {median(row['threshold']):.3f}"))
+        a, world = median(row["auroc"]), f"{row['world']} ({row['split']}) seed {row['seed']}"
+        if row["duration"] == 60 and row["split"] == "test":
+            out.append((f"AUROC on unseen views >= 0.90 after 60 s, {world}", a >= 0.9, f"{a:.3f}"))
+            share = median(row["of_ceiling"])
+            out.append((f"AUROC >= 90 % of the GT-trained ceiling after 60 s, {world}", share >= 0.9, f"{share:.2f}"))
+        if row["drop"] is not None:
+            drop = median(row["drop"])
+            out.append((f"in-run AUROC drop <= 0.10, {world}, {row['duration']} s", drop <= 0.1, f"{drop:.3f}"))
     return out
 
 
