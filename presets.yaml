@@ -36,13 +36,27 @@ presets:
     backbone: {name: multiscale, params: {chroma: ratio}}
     subsampler: {name: slic, params: {n_segments: 100, compactness: 10.0}}
     inference: {name: segment}
-    # Two departures from the release values, measured on simulated demonstrations
-    # (benchmarks/quality.py, README "Quality"): footprints label ground up to 12 m ahead
-    # instead of 3 m, so far ground is learned rather than flagged as unknown; and the
-    # threshold's ROC pools the latest 20 batches (2 s of training), since one batch of 8
-    # nodes moves it by ~0.15 from step to step.
+    # Departures from the release values, chosen on the dev worlds park and meadow only
+    # (benchmarks/quality.py; docs/learning.md has the mechanism and the ablation):
+    # - footprints label ground up to 12 m ahead instead of 3 m, so far ground is learned
+    #   rather than flagged as unknown;
+    # - the threshold's ROC pools the latest 20 batches (2 s of training), since one batch
+    #   of 8 nodes moves it by ~0.15 from step to step;
+    # - confidence from the distance to the nearest walked segment (a memory of 4096), not
+    #   the reconstruction error: a terrain walked rarely but seen often unwalked keeps a
+    #   low error, so its unwalked segments counted as sure negatives and pulled it to 0;
+    # - confidence fitted over 20 batches and held at 1 up to the 0.9 quantile of the
+    #   walked segments' novelty (the paper: this batch, its mean), so that walked-like
+    #   ground is not a negative in half the batches.
     mission: {<<: *release_mission, reprojection_range: 12.0}
-    learning: {<<: *release_learning, threshold_window: 20}
+    learning:
+      <<: *release_learning
+      threshold_window: 20
+      novelty: nearest
+      memory_size: 4096
+      memory_gap: 2.0
+      confidence_window: 20
+      confidence_quantile: 0.9
 
   paper-stego:
     <<: *release

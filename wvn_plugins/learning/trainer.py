@@ -17,6 +17,7 @@ import numpy as np
 import torch
 
 from ..config import LearningConfig
+from ..core.model import TraversabilityModel
 from .model_file import build_model
 
 # Negatives of the ROC: untraversed segments the model is unsure about (paper Sec. 3.5).
@@ -30,7 +31,11 @@ class NodeLike(Protocol):
     @property
     def labels(self) -> torch.Tensor: ...  # N float32, tau_n in [0, 1], 0 = untraversed
 
-    # `nearest` novelty also reads `id` (unique, stable) and `t` (seconds) of each node
+    @property
+    def id(self) -> int: ...  # unique and stable across checkpoints (`nearest` novelty reads it)
+
+    @property
+    def t(self) -> float: ...  # seconds: the time of the node's frame (`nearest` novelty reads it)
 
 
 def traversability_loss(
@@ -253,7 +258,10 @@ class WalkedMemory:
     def distance(self, x: torch.Tensor, times: torch.Tensor, gap: float) -> torch.Tensor:
         """Distance of each row to the nearest remembered segment at least `gap` seconds away in time."""
         count = int(self.model.memory_count)
-        excluded = (times[:, None] - self.times[None, :count]).abs() < gap if gap > 0 else None
+        excluded = None
+        if gap > 0:  # a batch holds a few nodes, so the columns to leave out are found per node time
+            moments, of_row = torch.unique(times, return_inverse=True)
+            excluded = ((moments[:, None] - self.times[None, :count]).abs() < gap)[of_row]
         return self.model.nearest_distance(x.detach(), None if excluded is None else excluded.to(x.device))
 
     @torch.no_grad()
