@@ -36,6 +36,11 @@ defaults:
   learning.k_sigma: "paper Sec. 3.5.3 (k_sigma = 2; release: default.yaml confidence_std_factor 1.0)"
   learning.target_fpr: "paper Sec. 3.5.3 (maximum FPR 0.15; the deployed release publishes no threshold)"
   learning.threshold_window: "project: 1 batch, the SPEC's per-batch ROC (paper Sec. 3.5.2: computed throughout training)"
+  learning.novelty: "paper Sec. 3.5.1 (the auto-encoder's reconstruction loss); release confidence_generator.py fed the reconstruction loss"
+  learning.memory_size: "project: novelty 'nearest' only (docs/learning.md); unused with reconstruction"
+  learning.memory_gap: "project: novelty 'nearest' only (docs/learning.md); unused with reconstruction"
+  learning.confidence_window: "paper Sec. 3.5.1 (mu, sigma of the current batch); release confidence_generator.py latest_measurement"
+  learning.confidence_quantile: "paper Sec. 3.5.1 (c = 1 up to the mean); release confidence_generator.py latest_measurement"
   learning.reduction: "paper Sec. 3.5.2 (sums of squared errors; release: means, loss.py anomaly_balanced)"
   learning.train_rate: "release: default.yaml learning_thread_rate (10 Hz)"
   learning.seed: "project: the seed of every random choice here"
@@ -89,6 +94,11 @@ presets:
     inference.name: "project: segment inference with SLIC segments (docs/features.md, multiscale)"
     mission.reprojection_range: "project: 12 m, benchmarks/quality.py (README 'Quality': 3 m gave AUROC 0.946 / 0.938 at 60 s, 12 m 0.986 / 0.985)"
     learning.threshold_window: "project: 20 batches, benchmarks/quality.py (README 'Quality': one batch moved the threshold by 0.147 a step)"
+    learning.novelty: "project: nearest walked segment, chosen on the dev worlds park and meadow (docs/learning.md: a rarely walked terrain was pulled to 0)"
+    learning.memory_size: "project: 4096 walked segments, dev worlds (docs/learning.md; 1024: -0.005 AUROC, 4x cheaper)"
+    learning.memory_gap: "project: 2 s, dev worlds (docs/learning.md; without it 0.865 instead of 0.967, park 240 s)"
+    learning.confidence_window: "project: 20 batches, dev worlds (docs/learning.md; 1 batch: 0.506 instead of 0.967, park 240 s)"
+    learning.confidence_quantile: "project: 0.9, dev worlds (docs/learning.md; the mean: 0.511 instead of 0.967, park 240 s)"
   paper-stego:
     backbone.name: "paper Sec. 3.2.2-3.2.3 (STEGO features and segments)"
     subsampler.name: "paper Sec. 3.2.3 (STEGO + k-means per image)"
@@ -177,6 +187,11 @@ presets:
     learning.k_sigma: [1.0, "release: default.yaml confidence_std_factor"]
     learning.target_fpr: [0.15, "paper Sec. 3.5.3: the deployed release publishes the raw traversability, no threshold"]
     learning.threshold_window: [1, "project: the SPEC's per-batch ROC; the deployed release computes no threshold"]
+    learning.novelty: [reconstruction, "release: traversability_estimator.py, the confidence of the reconstruction loss (confidence_generator.py)"]
+    learning.memory_size: [4096, "project: novelty 'nearest' only; unused with reconstruction, as in the release"]
+    learning.memory_gap: [2.0, "project: novelty 'nearest' only; unused with reconstruction, as in the release"]
+    learning.confidence_window: [1, "release: confidence_generator.py latest_measurement (this batch's losses)"]
+    learning.confidence_quantile: [null, "release: confidence_generator.py latest_measurement (the mean of this batch's losses)"]
     learning.reduction: [mean, "release: experiment_params.py LossParams.anomaly_balanced, loss.py"]
     learning.train_rate: [10.0, "release: default.yaml learning_thread_rate"]
     learning.seed: [42, "release: traversability_estimator.py seed_everything(42) (the random streams differ)"]

@@ -47,7 +47,7 @@ presets:
     backbone: {name: multiscale, params: {chroma: ratio}}
     subsampler: {name: slic, params: {n_segments: 100, compactness: 10.0}}
     inference: {name: segment}
-    # Departures from the release values, chosen on the dev worlds park and meadow only
+    # Departures from the shared values above, chosen on the dev worlds park and meadow only
     # (benchmarks/quality.py; docs/learning.md has the mechanism and the ablation):
     # - footprints label ground up to 12 m ahead instead of 3 m, so far ground is learned
     #   rather than flagged as unknown;
