@@ -123,7 +123,7 @@ def targets(results: dict[str, list[dict]]) -> list[tuple[str, bool, str]]:
         if row["part"] == "step" and row["segments"] >= 700:
             ms = median(row["median_ms"])
             out.append((f"training step (8 nodes, {row['segments']} segments, E=384) <= 10 ms, "
-                        f"{row['threads']} threads, threshold over {row['threshold_window']} batch(es)",
+                        f"{row['threads']} threads, {row['learning']}",
                         ms <= 10, f"{ms:.2f} ms"))
     sup = {row["nodes"]: median(row["update_ms_median"]) for row in results.get("supervision", [])}
     if len(sup) >= 2:

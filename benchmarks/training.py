@@ -5,8 +5,10 @@
 
 Median and 90th percentile over `steps` steps after `warmup`, whole `Trainer.step`
 (sampling, forward, losses, confidence, ROC threshold, backward, Adam) with the ROC over
-this batch and over the latest 20 (`learning.threshold_window`), and the ROC threshold of
-one batch alone. The budget is 10 ms a step: 10 % of one core at 10 Hz.
+this batch and over the latest 20 (`learning.threshold_window`), the `offline` preset's
+learning (novelty `nearest` with its memory of walked segments full, as after ~1 min; and
+with a memory of 1024), and the ROC threshold of one batch alone. The budget is 10 ms a
+step: 10 % of one core at 10 Hz.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from wvn_plugins.config import LearningConfig
+from wvn_plugins.config import LearningConfig, load_config
 from wvn_plugins.learning.trainer import Trainer, select_threshold
 
 
@@ -26,6 +28,8 @@ from wvn_plugins.learning.trainer import Trainer, select_threshold
 class Node:
     embeddings: torch.Tensor
     labels: torch.Tensor
+    id: int = 0
+    t: float = 0.0  # seconds (novelty `nearest` leaves out memories of the same moment)
 
 
 def make_nodes(count: int = 20, dim: int = 384, seed: int = 0) -> list[Node]:
@@ -36,7 +40,7 @@ def make_nodes(count: int = 20, dim: int = 384, seed: int = 0) -> list[Node]:
         labels = torch.zeros(n)
         walked = n // 5  # a footprint covers a fifth of the segments
         labels[:walked] = 0.5 + 0.5 * torch.rand(walked, generator=g)
-        nodes.append(Node(torch.randn(n, dim, generator=g), labels))
+        nodes.append(Node(torch.randn(n, dim, generator=g), labels, id=len(nodes), t=0.5 * len(nodes)))
     return nodes
 
 
@@ -51,8 +55,22 @@ def _timed(fn, steps: int, warmup: int) -> np.ndarray:
     return times * 1e3
 
 
-def main(steps: int = 300, warmup: int = 50, threads=(None, 1), dim: int = 384, windows=(1, 20)) -> list[dict]:
-    """`windows`: learning.threshold_window values (1: SPEC's per-batch ROC; 20: the offline preset's)."""
+def full_memory_trainer(dim: int, memory_size: int) -> Trainer:
+    """The offline preset's learning with its memory of walked segments already full."""
+    config = load_config("offline", [f"learning.memory_size={memory_size}"]).learning
+    trainer = Trainer(dim, config)
+    g = torch.Generator().manual_seed(1)
+    trainer.model.memory.copy_(torch.randn(memory_size, dim, generator=g))
+    trainer.model.memory_count.fill_(memory_size)
+    trainer.memory.times = -100.0 * torch.rand(memory_size, generator=g, dtype=torch.float64)  # all long ago
+    trainer.memory.offered_count = memory_size
+    return trainer
+
+
+def main(steps: int = 300, warmup: int = 50, threads=(None, 1), dim: int = 384, windows=(1, 20),
+         memories=(4096, 1024)) -> list[dict]:
+    """`windows`: learning.threshold_window values (1: SPEC's per-batch ROC; 20: the offline preset's);
+    `memories`: memory sizes of the offline preset's learning (novelty `nearest`, 4096 in the preset)."""
     nodes = make_nodes(dim=dim)
     default_threads = torch.get_num_threads()
     rows = []
@@ -62,15 +80,18 @@ def main(steps: int = 300, warmup: int = 50, threads=(None, 1), dim: int = 384, 
             parts = []
             for window in windows:
                 trainer = Trainer(dim, LearningConfig(threshold_window=window))
-                parts.append(("step", window, _timed(lambda: trainer.step(nodes), steps, warmup)))
+                parts.append(("step", f"window {window}", _timed(lambda: trainer.step(nodes), steps, warmup)))
+            for size in memories:
+                offline = full_memory_trainer(dim, size)
+                parts.append(("step", f"offline, memory {size}", _timed(lambda: offline.step(nodes), steps, warmup)))
             x = torch.cat([node.embeddings for node in nodes[:8]])
             traversed = torch.cat([node.labels for node in nodes[:8]]) > 0
-            trav, conf = trainer.model.score(x)
-            parts.append(("threshold", 1, _timed(lambda: select_threshold(trav, traversed, conf, 0.15), steps, warmup)))
-            for part, window, ms in parts:
+            trav, conf = Trainer(dim, LearningConfig()).model.score(x)
+            parts.append(("threshold", "window 1", _timed(lambda: select_threshold(trav, traversed, conf, 0.15), steps, warmup)))
+            for part, learning, ms in parts:
                 rows.append({
                     "part": part,
-                    "threshold_window": window,
+                    "learning": learning,
                     "threads": torch.get_num_threads(),
                     "median_ms": round(float(np.median(ms)), 3),
                     "p90_ms": round(float(np.percentile(ms, 90)), 3),
@@ -84,8 +105,8 @@ def main(steps: int = 300, warmup: int = 50, threads=(None, 1), dim: int = 384, 
 
 
 if __name__ == "__main__":
-    print(f"{'part':<10} {'window':>6} {'threads':>7} {'median ms':>10} {'p90 ms':>8} {'segments':>9} {'load':>5}")
+    print(f"{'part':<10} {'learning':<22} {'threads':>7} {'median ms':>10} {'p90 ms':>8} {'segments':>9} {'load':>5}")
     for row in main():
-        print(f"{row['part']:<10} {row['threshold_window']:>6} {row['threads']:>7} {row['median_ms']:>10.3f} "
+        print(f"{row['part']:<10} {row['learning']:<22} {row['threads']:>7} {row['median_ms']:>10.3f} "
               f"{row['p90_ms']:>8.3f} "
               f"{row['segments']:>9} {row['load_avg']:>5}")
