@@ -34,10 +34,14 @@ and ``metrics.json`` itself, says so on stderr and exits with status 1.
 from __future__ import annotations
 
 import os
+import queue
+import threading
 import time
-from collections import Counter, defaultdict
+from collections import Counter, defaultdict, deque
+from concurrent.futures import Future
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 import torch
@@ -46,7 +50,7 @@ from ...config import Config
 from ...core.errors import PluginError, WvnError
 from ...core.types import Frame, FrameEvent, RobotState
 from ...data.sources import Source
-from ...learning.model_file import build_model, save_model
+from ...learning.model_file import build_model, load_model, save_model
 from ...pipeline.build import build_pipeline
 from ...report import metrics as schema
 from ..run import SIGNALS, Ledger, RunOutputs, StopSignals, failure_message, step_event
@@ -56,6 +60,22 @@ from .learning_process import POLL
 from .supervisor import LEARNER_QUEUE, LiveError, Supervisor
 
 WAITING_FRAMES = 50  # frames waiting for odometry at or after their time, at most
+
+
+@dataclass(frozen=True)
+class LiveStatus:
+    """Where a live run stands (`LiveRun.status()`)."""
+
+    steps: int  # training steps the learning process has reported
+    loss: float | None  # the last step's total loss
+    threshold: float  # of the weights inference uses now
+    paused: bool  # learning paused (`pause_learning`)
+    model: str | None  # the model file inference uses (`load_model`); None: the learner's weights
+    frames_received: int
+    frames_processed: int
+    states: int
+    skipped: dict[str, int]  # the feature process's and the source's causes so far
+    learner_pid: int | None
 
 
 class LiveRun:
@@ -102,9 +122,21 @@ class LiveRun:
         self.per_camera: dict[str, Counter] = defaultdict(Counter)
         self.training: dict[str, list] = defaultdict(list)  # curves from the forwarded steps
         self.wall_s = 0.0
+        self._requests: queue.SimpleQueue[tuple[Callable[..., None], tuple, Future]] = queue.SimpleQueue()
+        self._saving: deque[Future] = deque()  # save requests the learning process has not answered yet
+        self._learned: dict | None = None  # the learner's latest weights while a loaded model infers
+        self.paused = False
+        self.loaded: str | None = None
+        self._loop_thread: int | None = None
+        self._ended = False  # the model file inference uses instead of the learner's weights
         score = self.pipeline.registry.get("score", config.score.name)
         self.learning_process = Supervisor((config, score, source.robot, self.cameras, self.pipeline.backbone.dim,
                                              str(self.out), source.name, self.threads["learner"]), self._handle)
+
+    @property
+    def running(self) -> bool:
+        """Both processes run and the loop serves control requests (`status`, `save_model`, ...)."""
+        return self._loop_thread is not None
 
     @property
     def learner_pid(self) -> int | None:
@@ -126,8 +158,18 @@ class LiveRun:
         """Keep what the learning process sent: weights to infer with, training steps, why it stopped."""
         if isinstance(message, msg.Weights):
             self.steps_synced = message.steps
-            self.model.load_state_dict(msg.tensors(message.weights))
+            if self.loaded is None:
+                self.model.load_state_dict(msg.tensors(message.weights))
+            else:  # a loaded model infers: keep the learner's weights for when learning resumes
+                self._learned = message.weights
             self.counts["weight_syncs"] += 1
+        elif isinstance(message, msg.Saved) and self._saving:
+            future = self._saving.popleft()
+            if message.error is None:
+                future.set_result(message.steps)
+            else:
+                future.set_exception(LiveError(f"the learning process could not save {message.path}: "
+                                               f"{message.error}"))
         elif isinstance(message, msg.Steps):
             for step in message.steps:
                 for key in ("step", "t", "loss_total", "loss_trav", "loss_reco", "threshold"):
@@ -149,6 +191,103 @@ class LiveRun:
             self._send_states()
         self.learning_process.stop()
 
+    # --- control, from any thread but the run's own (a ROS node's services) ---------------------
+
+    def save_model(self, path: str | Path, timeout: float = 30.0) -> int:
+        """Have the learning process write its model as it is now to `path`; returns its training steps."""
+        path = Path(path).absolute()
+        return self._call(self._request_save, path, timeout=timeout)
+
+    def pause_learning(self, paused: bool = True, timeout: float = 10.0) -> None:
+        """Pause (or resume) training steps. Resuming also returns inference from a loaded model to the
+        learner's weights."""
+        self._call(self._request_pause, bool(paused), timeout=timeout)
+
+    def load_model(self, path: str | Path, timeout: float = 30.0) -> None:
+        """Infer with the model file at `path` (one `wvn run` or `save_model` wrote) and pause learning,
+        until `pause_learning(False)`."""
+        config, model, _ = load_model(path)  # here: a bad file is the caller's error, not the run's
+        if config.backbone.name != self.config.backbone.name or model.dim != self.model.dim:
+            raise LiveError(f"model '{path}' was trained on features of backbone '{config.backbone.name}' "
+                            f"(dimension {model.dim}); this run's backbone '{self.config.backbone.name}' gives "
+                            f"dimension {self.model.dim}")
+        self._call(self._request_load, str(path), model.state_dict(), timeout=timeout)
+
+    def status(self, timeout: float = 10.0) -> LiveStatus:
+        """Where the run stands, taken between two frames."""
+        return self._call(self._request_status, timeout=timeout)
+
+    def _call(self, action: Callable[..., None], *args: Any, timeout: float) -> Any:
+        """Run `action(future, *args)` in the run's loop; wait for the result it sets."""
+        if self._loop_thread == threading.get_ident():
+            raise LiveError("LiveRun control methods are for other threads (the run's own would wait for itself)")
+        if not self.running:
+            raise LiveError("the live run has ended" if self._ended else "the live run is not running yet (its "
+                            "learning process is starting)")
+        future: Future = Future()
+        self._requests.put((action, args, future))
+        if self._ended:  # raced with the end of the run
+            self._end_requests()
+        try:
+            return future.result(timeout)
+        except TimeoutError:
+            raise LiveError(f"the live run did not answer within {timeout:g} s (has it started?)") from None
+
+    def _serve_requests(self) -> None:
+        while True:
+            try:
+                action, args, future = self._requests.get_nowait()
+            except queue.Empty:
+                return
+            if not future.set_running_or_notify_cancel():
+                continue
+            try:
+                action(future, *args)
+            except Exception as exc:  # answered, not raised: the run goes on
+                if not future.done():
+                    future.set_exception(exc)
+
+    def _request_save(self, future: Future, path: Path) -> None:
+        self.learning_process.send(msg.Save(str(path)))
+        self._saving.append(future)
+
+    def _request_pause(self, future: Future, paused: bool) -> None:
+        self.learning_process.send(msg.Pause(paused))
+        self.paused = paused
+        if not paused and self.loaded is not None:
+            self.loaded = None
+            if self._learned is not None:
+                self.model.load_state_dict(msg.tensors(self._learned))
+                self._learned = None
+        future.set_result(None)
+
+    def _request_load(self, future: Future, path: str, state_dict: dict) -> None:
+        if self.loaded is None:
+            self._learned = msg.arrays(self.model.state_dict())
+        self.model.load_state_dict(state_dict)
+        self.loaded = path
+        self._request_pause(Future(), True)
+        future.set_result(None)
+
+    def _request_status(self, future: Future) -> None:
+        losses = self.training["loss_total"]
+        future.set_result(LiveStatus(
+            steps=self.training["step"][-1] if self.training["step"] else 0,
+            loss=losses[-1] if losses else None, threshold=float(self.model.threshold), paused=self.paused,
+            model=self.loaded, frames_received=self.counts["frames_received"],
+            frames_processed=self.counts["frames_processed"], states=self.counts["states"],
+            skipped=dict(self.ledger.skipped + Counter(dict(self.source.skipped))), learner_pid=self.learner_pid))
+
+    def _end_requests(self) -> None:
+        ended = LiveError("the live run has ended")
+        while self._saving:
+            self._saving.popleft().set_exception(ended)
+        while True:
+            try:
+                self._requests.get_nowait()[2].set_exception(ended)
+            except queue.Empty:
+                return
+
     # --- the feature process ----------------------------------------------------------------
 
     def run(self) -> dict:
@@ -157,6 +296,7 @@ class LiveRun:
         try:
             self.start()
             started = time.monotonic()
+            self._loop_thread = threading.get_ident()
             with self._signals:
                 self.source.start()
                 finished = self._loop(started)
@@ -172,6 +312,8 @@ class LiveRun:
             finished = False
         finally:
             self.wall_s = self.wall_s or time.monotonic() - started
+            self._loop_thread, self._ended = None, True
+            self._end_requests()
             self.source.close()
             self.pipeline.close()
             self.learning_process.end()
@@ -193,6 +335,7 @@ class LiveRun:
             self._receive_events(0.0)
             while self.learning_process.poll(0) is not None:  # weights, steps; raises if the learner died
                 pass
+            self._serve_requests()
             now = time.monotonic()
             self._stop = self._stop or self._signals.requested
             if self._stop is not None or (self.duration is not None and now - started >= self.duration):

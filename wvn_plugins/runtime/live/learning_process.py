@@ -74,6 +74,7 @@ class LearnerLoop:
         self.ledger = Ledger()
         self.step_t: list[float] = []  # each step's time on the source's clock
         self.steps_out: list = []  # training steps not yet forwarded
+        self.paused = False  # asked to take no training steps (msg.Pause)
 
     def now(self) -> float:
         return time.monotonic() - self.started
@@ -90,7 +91,7 @@ class LearnerLoop:
                 self._finish(self.stop_signal[0])
                 return 0
             now = self.now()
-            due = learner.next_step if learner.next_step is not None else now
+            due = now + POLL if self.paused else learner.next_step if learner.next_step is not None else now
             try:
                 message = self.inbox.get(timeout=min(POLL, max(0.0, due - now))) if due > now \
                     else self.inbox.get_nowait()
@@ -112,7 +113,7 @@ class LearnerLoop:
                 self.counts["steps_missed"] += int((now - learner.next_step) / step_period)  # do not catch up
                 learner.next_step = now
             begin = time.perf_counter()
-            for result in learner.train_until(now):
+            for result in [] if self.paused else learner.train_until(now):
                 self.ledger.timings["training_step"].append((time.perf_counter() - begin) * 1000)
                 stream_t = learner.last_state_t if learner.last_state_t is not None else result.t
                 self.step_t.append(stream_t)
@@ -135,11 +136,28 @@ class LearnerLoop:
                     self.learner.add_state(state)
             self.counts["states"] += len(message.states)
             return
+        if isinstance(message, msg.Save):
+            self._save(message.path)
+            return
+        if isinstance(message, msg.Pause):
+            self.paused = message.paused
+            if self.paused:
+                self.learner.next_step = None  # on resume, training starts afresh: no steps missed while paused
+            return
         assert isinstance(message, msg.ExtractedFrame)
         segments = Segments(map=torch.from_numpy(message.segment_map), embeddings=torch.from_numpy(message.embeddings))
         self.counts["frames"] += 1
         self.counts["frames_added"] += self.learner.add_frame(message.t, message.camera, Pose(message.T_world_base),
                                                               message.image, segments)
+
+    def _save(self, path: str) -> None:
+        """Write the model as it is now; a failure is answered, not raised: the learner goes on."""
+        steps, error = self.learner.trainer.steps, None
+        try:
+            save_model(path, self.config, self.learner.model, steps, self.source)
+        except (WvnError, OSError) as exc:
+            error = f"{type(exc).__name__}: {exc}"
+        self.outbox.put(msg.Saved(path, steps, error), timeout=STOP_TIMEOUT)
 
     def _offer(self, message: msg.Steps | msg.Weights) -> bool:
         try:

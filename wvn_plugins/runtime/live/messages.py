@@ -41,6 +41,20 @@ class Stop:
     """Finish: flush the score, write model.pt, report."""
 
 
+@dataclass(frozen=True)
+class Save:
+    """Write the model as it is now to `path` (a model file) and answer with `Saved`."""
+
+    path: str
+
+
+@dataclass(frozen=True)
+class Pause:
+    """Take no training steps while `paused` (none are caught up afterwards); states and frames still arrive."""
+
+    paused: bool
+
+
 # --- learning process -> feature process ----------------------------------------------------
 
 
@@ -87,13 +101,20 @@ class Done:
 
 
 @dataclass(frozen=True)
+class Saved:
+    path: str
+    steps: int
+    error: str | None  # "Type: message" when the file could not be written (the learner goes on)
+
+
+@dataclass(frozen=True)
 class Failed:
     error: str  # "Type: message"
     traceback: str
 
 
-ToLearner = States | ExtractedFrame | Stop
-FromLearner = Ready | Weights | Steps | Done | Failed
+ToLearner = States | ExtractedFrame | Stop | Save | Pause
+FromLearner = Ready | Weights | Steps | Saved | Done | Failed
 
 
 def arrays(state_dict: dict[str, torch.Tensor]) -> Arrays:
