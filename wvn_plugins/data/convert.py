@@ -134,8 +134,14 @@ def convert(bag: str | Path, out: str | Path, topics: str | Path | dict) -> Conv
         if not first.odometry_child:
             raise ConfigError(f"{label}: odometry = '{spec.odometry}' has no readable messages in {bag}")
         base = spec.base_frame or first.odometry_child
-        T_child_base = _chain(first.tf, first.odometry_child, base, "odometry child_frame_id", label, bag)
-        cameras = [_camera(name, cam, first, base, label, bag) for name, cam in spec.cameras.items()]
+        where = f"{TF_STATIC} in {bag}"
+        T_child_base = tf_chain(first.tf, first.odometry_child, base, "odometry child_frame_id", label, where)
+        cameras = []
+        for name, cam in spec.cameras.items():
+            info = first.camera_info.get(cam.camera_info)
+            if info is None:
+                raise ConfigError(f"{label}: cameras.{name}.camera_info = '{cam.camera_info}' has no messages in {bag}")
+            cameras.append(camera_from_info(name, cam, info, first.tf, base, label, f"{bag}: {cam.camera_info}", where))
         robot = RobotInfo(spec.robot.footprint_width, spec.robot.footprint_length, spec.robot.base_height)
         report.commands, report.frames = len(first.command_t), {c.name: 0 for c in cameras}
         if not report.commands:
@@ -206,14 +212,10 @@ def _first_pass(reader, conns, spec: Topics, report: ConversionReport) -> _First
     commands = []
     for conn, stamp, msg in _messages(reader, conns, [spec.command] + [TF_STATIC] * (TF_STATIC in conns), report):
         if conn.topic == TF_STATIC:
-            for tr in msg.transforms:
-                q, p = tr.transform.rotation, tr.transform.translation
-                edge = (tr.header.frame_id.strip("/"), tr.child_frame_id.strip("/"))
-                try:
-                    first.tf[edge] = Pose.from_xyz_quat((p.x, p.y, p.z), (q.x, q.y, q.z, q.w),
-                                                        what=f"{TF_STATIC} {edge[0]} -> {edge[1]}")
-                except InputError as exc:
-                    raise RecordingError(str(exc)) from None
+            try:
+                add_transforms(first.tf, msg)
+            except InputError as exc:
+                raise RecordingError(str(exc)) from None
         else:
             twist = msg.twist if hasattr(msg, "twist") else msg
             t = _stamp(msg.header.stamp) if hasattr(msg, "header") else stamp * 1e-9  # unstamped: receive time
@@ -230,7 +232,6 @@ def _second_pass(reader, conns, spec: Topics, first: _FirstPass, T_child_base: P
 
     cameras = {cam.image: name for name, cam in spec.cameras.items()}
     last = {spec.odometry: -math.inf, **{topic: -math.inf for topic in cameras}}
-    T_base_child = T_child_base.inverse()
     for conn, _, msg in _messages(reader, conns, list(last), report):
         t = _stamp(msg.header.stamp)
         if t <= last[conn.topic]:
@@ -238,8 +239,10 @@ def _second_pass(reader, conns, spec: Topics, first: _FirstPass, T_child_base: P
             continue
         last[conn.topic] = t
         if conn.topic == spec.odometry:
+            i = int(np.searchsorted(first.command_t, t, side="right")) - 1
+            cmd = first.command[i] if i >= 0 and t - first.command_t[i] <= spec.command_timeout else np.zeros(3)
             try:
-                state = _state(msg, t, T_child_base, T_base_child, first, spec.command_timeout)
+                state = odometry_state(msg, t, T_child_base, cmd, f"{conn.topic} at t = {t!r}")
             except InputError as exc:  # e.g. a zero quaternion in one message
                 report.skip(f"{conn.topic} at t = {t!r}: {exc}")
                 continue
@@ -261,27 +264,41 @@ def _second_pass(reader, conns, spec: Topics, first: _FirstPass, T_child_base: P
         report.frames[camera] += 1
 
 
-def _state(msg, t: float, T_child_base: Pose, T_base_child: Pose, first: _FirstPass, timeout: float) -> RobotState:
-    """One states.csv row: odometry pose and twist moved from its child frame to the base frame, and the command."""
+# --- shared with the live ROS node (wvn_plugins/runtime/ros1): duck-typed over ROS 1 and ROS 2 messages ---
+
+
+def add_transforms(tf: dict[tuple[str, str], Pose], message) -> None:
+    """Add a tf2_msgs/TFMessage's transforms to `tf`: (parent, child) -> T_parent_child."""
+    for tr in message.transforms:
+        q, p = tr.transform.rotation, tr.transform.translation
+        edge = (tr.header.frame_id.strip("/"), tr.child_frame_id.strip("/"))
+        tf[edge] = Pose.from_xyz_quat((p.x, p.y, p.z), (q.x, q.y, q.z, q.w), what=f"{TF_STATIC} {edge[0]} -> {edge[1]}")
+
+
+def odometry_state(msg, t: float, T_child_base: Pose, cmd, what: str) -> RobotState:
+    """A nav_msgs/Odometry's pose and twist moved from its child frame to the base frame, with the command
+    (vx, vy, wz) that holds at its time. InputError, naming `what`, when a number is not finite."""
     p, q = msg.pose.pose.position, msg.pose.pose.orientation
-    T_world_child = Pose.from_xyz_quat((p.x, p.y, p.z), (q.x, q.y, q.z, q.w), what=f"odometry at t = {t!r}")
+    T_world_child = Pose.from_xyz_quat((p.x, p.y, p.z), (q.x, q.y, q.z, q.w), what=f"{what}: pose.pose")
     lin, ang = msg.twist.twist.linear, msg.twist.twist.angular
-    w = np.array([ang.x, ang.y, ang.z])
+    v_child, w = np.array([lin.x, lin.y, lin.z], dtype=float), np.array([ang.x, ang.y, ang.z], dtype=float)
+    if not (np.all(np.isfinite(v_child)) and np.all(np.isfinite(w))):
+        raise InputError(f"{what}: twist.twist linear {v_child.tolist()} / angular {w.tolist()} is not finite; "
+                         "expected finite numbers (m/s, rad/s)")
+    T_base_child = T_child_base.inverse()
     # rigid body: the base origin moves with v_child + w x r, r = base origin in the child frame
-    v = T_base_child.rotation @ (np.array([lin.x, lin.y, lin.z]) + np.cross(w, T_child_base.translation))
+    v = T_base_child.rotation @ (v_child + np.cross(w, T_child_base.translation))
     w_base = T_base_child.rotation @ w
-    i = int(np.searchsorted(first.command_t, t, side="right")) - 1
-    cmd = first.command[i] if i >= 0 and t - first.command_t[i] <= timeout else np.zeros(3)
     return RobotState(t=t, T_world_base=T_world_child @ T_child_base, v=(float(v[0]), float(v[1])),
                       cmd=(float(cmd[0]), float(cmd[1])), extra={"wz": float(w_base[2]), "cmd_wz": float(cmd[2])})
 
 
-def _camera(name: str, cam: CameraTopics, first: _FirstPass, base: str, label: str, bag: Path) -> CameraInfo:
-    info = first.camera_info.get(cam.camera_info)
-    if info is None:
-        raise ConfigError(f"{label}: cameras.{name}.camera_info = '{cam.camera_info}' has no messages in {bag}")
+def camera_from_info(name: str, cam: CameraTopics, info, tf: dict[tuple[str, str], Pose], base: str, label: str,
+                     where: str, tf_where: str) -> CameraInfo:
+    """The camera of a sensor_msgs/CameraInfo (`where` names it in errors), mounted by the topics file's
+    T_base_camera or by the `tf` edges (`tf_where` says where they came from)."""
     K = np.asarray(info.k if hasattr(info, "k") else info.K, dtype=np.float64)  # ROS 2 k, ROS 1 K
-    where = f"{bag}: {cam.camera_info} (cameras.{name}.camera_info)"
+    where = f"{where} (cameras.{name}.camera_info)"
     try:
         K = check_intrinsics(K, what=f"{where} K")
     except InputError as exc:
@@ -295,13 +312,13 @@ def _camera(name: str, cam: CameraTopics, first: _FirstPass, base: str, label: s
             raise ConfigError(str(exc)) from None
     else:
         frame = cam.frame or info.header.frame_id.strip("/")
-        T = _chain(first.tf, base, frame, f"cameras.{name} frame", label, bag)
+        T = tf_chain(tf, base, frame, f"cameras.{name} frame", label, tf_where)
     return CameraInfo(name=name, width=int(info.width), height=int(info.height), K=K, T_base_camera=T,
                       use_for_training=cam.use_for_training, weight=cam.weight)
 
 
-def _chain(tf: dict[tuple[str, str], Pose], source: str, target: str, what: str, label: str, bag: Path) -> Pose:
-    """T_source_target composed along /tf_static edges, walked in either direction."""
+def tf_chain(tf: dict[tuple[str, str], Pose], source: str, target: str, what: str, label: str, where: str) -> Pose:
+    """T_source_target composed along the `tf` edges (from `where`), walked in either direction."""
     reached, todo = {source: Pose.identity()}, deque([source])
     while todo:
         frame = todo.popleft()
@@ -313,7 +330,7 @@ def _chain(tf: dict[tuple[str, str], Pose], source: str, target: str, what: str,
     if target not in reached:
         frames = sorted({f for edge in tf for f in edge}) or ["none"]
         raise ConfigError(
-            f"{label}: {what} '{target}' is not connected to base frame '{source}' by {TF_STATIC} in {bag} "
+            f"{label}: {what} '{target}' is not connected to base frame '{source}' by {where} "
             f"(frames there: {', '.join(frames)}); give T_base_camera in the topics file or name another frame"
         )
     return reached[target]
