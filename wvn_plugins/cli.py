@@ -18,7 +18,11 @@ from .core.errors import WvnError
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args, extra = parser.parse_known_args(argv)
+    if extra:  # only `wvn ros1` takes more: ROS remappings NAME:=VALUE (roslaunch appends __name:= and __log:=)
+        if not (hasattr(args, "remap") and all(":=" in arg for arg in extra)):
+            parser.error(f"unrecognized arguments: {' '.join(extra)}")
+        args.remap = extra
     debug = args.debug or os.environ.get("WVN_DEBUG", "") not in ("", "0")
     if not hasattr(args, "func"):
         parser.print_help()
@@ -87,6 +91,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--learner-threads", type=int, default=1, help="torch threads of the learning process")
     add_overrides(p)
     p.set_defaults(func=cmd_live)
+
+    p = sub.add_parser("ros1", help="the live runtime behind a ROS 1 node (needs ROS 1: make ros1)",
+                       description="Subscribe to the cameras, odometry and commands the topics file names (the "
+                       "one of `wvn convert`), learn online with the live runtime's two processes and publish "
+                       "~<camera>/traversability, confidence, overlay and ~status (docs/ros.md). Writes "
+                       "OUT/model.pt, metrics.json and learning_curves.png when it stops (Ctrl-C: status 130).")
+    p.add_argument("config", help="a YAML file or a preset name")
+    p.add_argument("--params", required=True, help="the topics YAML (docs/ros.md, docs/recordings.md)")
+    p.add_argument("--out", required=True, help="output folder (created)")
+    p.add_argument("--duration", type=float, help="stop after this many wall-clock seconds")
+    p.add_argument("--learner-threads", type=int, default=1, help="torch threads of the learning process")
+    p.set_defaults(remap=[])  # and any NAME:=VALUE arguments: ROS remappings, e.g. __name:=wvn_front
+    add_overrides(p)
+    p.set_defaults(func=cmd_ros1)
 
     p = sub.add_parser("predict", help="run a trained model on a folder of images",
                        description="Writes <stem>_trav.png and <stem>_conf.png per image (SPEC section 6) "
@@ -274,6 +292,21 @@ def cmd_live(args) -> int:
     print(f"live: feature process pid {os.getpid()} ({live.threads['feature']} threads), learning process pid "
           f"{live.learner_pid} ({live.threads['learner']}); playing {args.recording} at {args.speed:g}x", flush=True)
     metrics = live.run()
+    print(summary(RunMetrics.model_validate(metrics), Path(args.out)))
+    return 130 if metrics["interrupted"] else 0
+
+
+def cmd_ros1(args) -> int:
+    from pathlib import Path
+
+    from .config import load_config
+    from .report.metrics import RunMetrics
+    from .report.summary import summary
+    from .runtime.ros1.node import Ros1Node
+
+    config = load_config(args.config, args.overrides)
+    metrics = Ros1Node(config, args.params, args.out, duration=args.duration, learner_threads=args.learner_threads,
+                       argv=args.remap).run()
     print(summary(RunMetrics.model_validate(metrics), Path(args.out)))
     return 130 if metrics["interrupted"] else 0
 
