@@ -258,3 +258,22 @@ def test_malformed_messages_and_a_killed_publisher_are_reported_and_survived(ros
     metrics = json.loads((node["out"] / "metrics.json").read_text())
     assert metrics["skipped"]["bad_image"] >= 2 and metrics["skipped"]["bad_odometry"] >= 1
     assert metrics["training"]["steps"] > 0 and load_model(node["out"] / "model.pt")[2]["steps"] > 0
+
+
+def test_the_shipped_launch_file_starts_the_node(ros, tmp_path):
+    env = {**ros, "ROS_PACKAGE_PATH": str(ROOT / "ros"), "WVN": WVN}
+    launch = subprocess.Popen(["roslaunch", "wvn_ros1", "wvn.launch", f"out:={tmp_path / 'out'}", "name:=wvn_launched"],
+                              cwd=ROOT, env=env, stdout=open(tmp_path / "launch.log", "w"), stderr=subprocess.STDOUT,
+                              start_new_session=True)
+    try:
+        statuses: list[dict] = []
+        subscriber = rospy.Subscriber("/wvn_launched/status", m.message_class("std_msgs/String"),
+                                      lambda msg: statuses.append(json.loads(msg.data)))
+        status = wait_for(lambda: statuses and statuses[-1], 90, "the launched node's status")
+        subscriber.unregister()
+        assert status["state"] == "starting"  # no robot here: it waits for the camera and the odometry
+        assert status["waiting_for"] == ["/front/camera_info (cameras.front.camera_info)", "/odom (odometry)"]
+    finally:
+        os.killpg(launch.pid, signal.SIGINT)
+        launch.wait(timeout=60)
+    assert "wvn: interrupted" in (tmp_path / "launch.log").read_text()

@@ -88,6 +88,7 @@ class Ros1Node:
         self.latency_ms: deque[float] = deque(maxlen=100)  # image received -> traversability published
         self.inputs: dict[str, Input] = {}
         self.publishers: dict[str, dict[str, Any]] = {}
+        self.status_publisher: Any = None
         self.saved: list[Path] = []
         self.lock = threading.Lock()
         self.stopping = threading.Event()
@@ -100,6 +101,7 @@ class Ros1Node:
         status = threading.Thread(target=self._status_loop, name="wvn-ros1-status", daemon=True)
         try:
             self._subscribe()
+            self.status_publisher = rospy.Publisher("~status", m.message_class("std_msgs/String"), queue_size=2)
             status.start()
             self.source = self._setup()
             self.live = LiveRun(self.config, self.source, self.out, on_prediction=self._publish,
@@ -178,7 +180,6 @@ class Ros1Node:
         for camera in self.source.cameras:
             self.publishers[camera] = {kind: rospy.Publisher(f"~{camera}/{kind}", image, queue_size=5)
                                        for kind in ("traversability", "confidence", "overlay")}
-        self.status_publisher = rospy.Publisher("~status", m.message_class("std_msgs/String"), queue_size=2)
         from std_srvs.srv import SetBool, SetBoolResponse, Trigger, TriggerResponse
 
         rospy.Service("~save_model", Trigger, lambda req: TriggerResponse(*self._answer(self._save)))
@@ -294,10 +295,7 @@ class Ros1Node:
     def _status_loop(self) -> None:
         while not self.stopping.wait(STATUS_PERIOD):
             try:
-                status = self.status()
-                publisher = getattr(self, "status_publisher", None)
-                if publisher is not None:
-                    publisher.publish(m.json_string(status))
+                self.status_publisher.publish(m.json_string(self.status()))
             except Exception as exc:  # the status must not end the run
                 self.rospy.logwarn(f"wvn: status: {type(exc).__name__}: {exc}")
 
