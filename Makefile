@@ -7,7 +7,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test lint bench setup clean
+.PHONY: demo test lint bench setup clean ros1
 
 setup: $(STAMP)
 
@@ -31,6 +31,15 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run_all.py
+
+# ROS 1 from Debian's repositories, for `wvn ros1` and tests/runtime/test_ros1.py (docs/ros.md); needs root (or sudo)
+ROS1_PACKAGES := ros-core python3-rospy python3-sensor-msgs python3-nav-msgs python3-geometry-msgs python3-tf2-msgs \
+                 python3-std-srvs
+SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+ros1:
+	$(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get update -o Acquire::Retries=3
+	$(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends -o Acquire::Retries=3 \
+		$(ROS1_PACKAGES)
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .hypothesis
