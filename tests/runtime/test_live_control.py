@@ -1,5 +1,5 @@
 """Controlling a live run from another thread, as a ROS node's services do: status, pause and resume
-learning, save the model as it is now, infer with a saved model."""
+learning, save the model or the learner's whole state as it is now, infer with a saved model."""
 
 from __future__ import annotations
 
@@ -7,13 +7,18 @@ import threading
 import time
 
 import pytest
+import torch
 
 from tests.support import scenes
 from wvn_plugins.config import load_config
+from wvn_plugins.core import checkpoint
 from wvn_plugins.core.errors import CheckpointError
 from wvn_plugins.data.sources import RecordingPlayback
+from wvn_plugins.learning.learner import Learner
 from wvn_plugins.learning.model_file import load_model
+from wvn_plugins.pipeline.build import construct
 from wvn_plugins.runtime.live import LiveError, LiveRun
+from wvn_plugins.runtime.live.learning_process import CHECKPOINT
 
 CONFIG = ["runtime.overlays=0", "runtime.checkpoint_period=1000", "runtime.weight_sync_period=0.3"]
 
@@ -50,6 +55,7 @@ def test_a_live_run_is_paused_saved_loaded_and_resumed_from_another_thread(walk,
             time.sleep(1.5)  # at 10 steps/s, 15 steps would be taken unpaused
             seen["paused"] = (paused, live.status())
             seen["saved_steps"] = live.save_model(tmp_path / "saved" / "paused.pt")
+            seen["checkpoint_steps"] = live.save_checkpoint(tmp_path / "saved" / "paused_checkpoint.pt")
             live.pause_learning(False)
             seen["resumed"] = wait_for(lambda: (s := live.status()).steps > paused.steps + 5 and s, 30,
                                        "training after resume")
@@ -75,6 +81,14 @@ def test_a_live_run_is_paused_saved_loaded_and_resumed_from_another_thread(walk,
     assert after.frames_processed > before.frames_processed  # inference goes on while learning is paused
     assert seen["saved_steps"] == after.steps == load_model(tmp_path / "saved" / "paused.pt")[2]["steps"]
     assert not seen["resumed"].paused and seen["resumed"].model is None
+    # the checkpoint: the learner's whole state, from which a Learner is built as it stood
+    saved = checkpoint.load(tmp_path / "saved" / "paused_checkpoint.pt", CHECKPOINT)
+    assert saved["steps"] == seen["checkpoint_steps"] == after.steps and saved["config"]["backbone"]
+    learner = Learner(live.config, live.source.robot, live.cameras, live.pipeline.backbone.dim,
+                      construct(live.pipeline.registry.get("score", live.config.score.name), live.config, torch.device("cpu")),
+                      torch.device("cpu"))
+    learner.load_state_dict(saved["learner"])
+    assert learner.trainer.steps == after.steps and len(learner.mission) > 0
     loaded = seen["loaded"]
     assert loaded.paused and loaded.model == str(tmp_path / "saved" / "paused.pt")
     saved_threshold = float(load_model(tmp_path / "saved" / "paused.pt")[1].threshold)

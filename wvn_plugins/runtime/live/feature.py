@@ -196,7 +196,15 @@ class LiveRun:
     def save_model(self, path: str | Path, timeout: float = 30.0) -> int:
         """Have the learning process write its model as it is now to `path`; returns its training steps."""
         path = Path(path).absolute()
-        return self._call(self._request_save, path, timeout=timeout)
+        return self._call(self._request_save, path, False, timeout=timeout)
+
+    def save_checkpoint(self, path: str | Path, timeout: float = 60.0) -> int:
+        """Have the learning process write its whole state as it is now (model, optimiser, supervision and
+        mission graphs, score: `Learner.state_dict()`, kind `learning_process.CHECKPOINT`) to `path`; returns
+        its training steps. A live run does not resume from it (a sensor stream cannot be rewound): it is the
+        learner as it stood, for inspection or to build a `Learner` from (`Learner.load_state_dict`)."""
+        path = Path(path).absolute()
+        return self._call(self._request_save, path, True, timeout=timeout)
 
     def pause_learning(self, paused: bool = True, timeout: float = 10.0) -> None:
         """Pause (or resume) training steps. Resuming also returns inference from a loaded model to the
@@ -247,8 +255,8 @@ class LiveRun:
                 if not future.done():
                     future.set_exception(exc)
 
-    def _request_save(self, future: Future, path: Path) -> None:
-        self.learning_process.send(msg.Save(str(path)))
+    def _request_save(self, future: Future, path: Path, whole: bool) -> None:
+        self.learning_process.send(msg.Save(str(path), checkpoint=whole))
         self._saving.append(future)
 
     def _request_pause(self, future: Future, paused: bool) -> None:

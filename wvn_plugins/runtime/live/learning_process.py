@@ -24,6 +24,7 @@ from pathlib import Path
 import torch
 
 from ...config import Config
+from ...core import checkpoint
 from ...core.errors import WvnError
 from ...core.files import MODEL
 from ...core.geometry import Pose
@@ -35,6 +36,7 @@ from ...report import metrics as schema
 from ..run import Ledger, RunOutputs, learner_skips, training_section
 from . import messages as msg
 
+CHECKPOINT = "wvn-live-learner"  # the kind of the files `msg.Save(checkpoint=True)` writes
 POLL = 0.05  # s: the longest either process blocks without checking on the other
 STOP_TIMEOUT = 60.0  # s for the messages of the last words to find room
 
@@ -137,7 +139,7 @@ class LearnerLoop:
             self.counts["states"] += len(message.states)
             return
         if isinstance(message, msg.Save):
-            self._save(message.path)
+            self._save(message.path, message.checkpoint)
             return
         if isinstance(message, msg.Pause):
             self.paused = message.paused
@@ -150,11 +152,16 @@ class LearnerLoop:
         self.counts["frames_added"] += self.learner.add_frame(message.t, message.camera, Pose(message.T_world_base),
                                                               message.image, segments)
 
-    def _save(self, path: str) -> None:
-        """Write the model as it is now; a failure is answered, not raised: the learner goes on."""
+    def _save(self, path: str, whole: bool = False) -> None:
+        """Write the model (or, `whole`, the learner's state) as it is now; a failure is answered, not raised:
+        the learner goes on."""
         steps, error = self.learner.trainer.steps, None
         try:
-            save_model(path, self.config, self.learner.model, steps, self.source)
+            if whole:
+                checkpoint.save_atomic({"config": self.config.model_dump(), "source": self.source, "steps": steps,
+                                        "learner": self.learner.state_dict()}, Path(path), CHECKPOINT)
+            else:
+                save_model(path, self.config, self.learner.model, steps, self.source)
         except (WvnError, OSError) as exc:
             error = f"{type(exc).__name__}: {exc}"
         self.outbox.put(msg.Saved(path, steps, error), timeout=STOP_TIMEOUT)

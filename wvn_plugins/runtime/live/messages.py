@@ -43,9 +43,11 @@ class Stop:
 
 @dataclass(frozen=True)
 class Save:
-    """Write the model as it is now to `path` (a model file) and answer with `Saved`."""
+    """Write the model as it is now to `path` (a model file) and answer with `Saved`; with `checkpoint`,
+    the learner's whole state instead (`CHECKPOINT`: model, optimiser, graphs, score)."""
 
     path: str
+    checkpoint: bool = False
 
 
 @dataclass(frozen=True)
