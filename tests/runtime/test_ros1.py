@@ -4,6 +4,7 @@ services. Skipped where ROS 1 is not installed (`make ros1` installs it; `.ci/ru
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import os
@@ -19,7 +20,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from wvn_plugins.core import checkpoint
+from wvn_plugins.core.errors import InputError
 from wvn_plugins.learning.model_file import load_model
+from wvn_plugins.runtime.live.learning_process import CHECKPOINT
 from wvn_plugins.runtime.ros1 import messages as m
 
 try:
@@ -30,6 +34,7 @@ if shutil.which("roscore") is None:
     pytest.skip(f"roscore is not on PATH (ROS 1 is not installed); install it with {m.INSTALL}",
                 allow_module_level=True)
 
+from geometry_msgs.msg import Twist, TwistStamped  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
 from sensor_msgs.msg import Image  # noqa: E402
 from std_srvs.srv import SetBool, Trigger  # noqa: E402
@@ -70,10 +75,15 @@ class Listener:
         self.lock = threading.Lock()
         self.images: dict[str, list] = {"traversability": [], "confidence": [], "overlay": []}
         self.statuses: list[dict] = []
+        self.status_times: list[float] = []  # wall clock (monotonic) each status arrived
         self.subscribers = [rospy.Subscriber(f"/wvn/front/{kind}", Image, self.images[kind].append, queue_size=100)
                             for kind in self.images]
         self.subscribers.append(rospy.Subscriber("/wvn/status", m.message_class("std_msgs/String"),
-                                                 lambda msg: self.statuses.append(json.loads(msg.data))))
+                                                 self._status))
+
+    def _status(self, msg) -> None:
+        self.status_times.append(time.monotonic())
+        self.statuses.append(json.loads(msg.data))
 
     def stamps(self, kind: str = "traversability") -> list[tuple[int, int]]:
         return [(msg.header.stamp.secs, msg.header.stamp.nsecs) for msg in list(self.images[kind])]
@@ -166,6 +176,31 @@ def check_float_image(msg) -> np.ndarray:
     return values
 
 
+def raw(msg):
+    """`msg` as the node's subscribers receive it: a rospy.AnyMsg with its publisher's type."""
+    buffer = io.BytesIO()
+    msg.serialize(buffer)
+    any_msg = rospy.AnyMsg()
+    any_msg._buff, any_msg._connection_header = buffer.getvalue(), {"type": msg._type}
+    return any_msg
+
+
+def test_commands_are_read_from_twist_and_twist_stamped_and_other_types_are_named():
+    stamped = TwistStamped()
+    stamped.header.stamp = rospy.Time(1200, 500_000_000)
+    stamped.twist.linear.x, stamped.twist.linear.y, stamped.twist.angular.z = 0.5, -0.1, 0.2
+    plain = Twist()
+    plain.linear.x = 0.3
+    expected = (m.TWIST, m.TWIST_STAMPED)
+    assert m.command(*m.deserialise(raw(stamped), "/cmd_vel", expected), "/cmd_vel", 7.0) == (1200.5, (0.5, -0.1, 0.2))
+    assert m.command(*m.deserialise(raw(plain), "/cmd_vel", expected), "/cmd_vel", 7.0) == (7.0, (0.3, 0.0, 0.0))
+    with pytest.raises(InputError, match="/cmd_vel carries nav_msgs/Odometry; expected geometry_msgs/Twist or "):
+        m.deserialise(raw(Odometry()), "/cmd_vel", expected)
+    plain.angular.z = math.inf
+    with pytest.raises(InputError, match=r"linear.x, linear.y, angular.z = \[0.3, 0.0, inf\]; expected finite"):
+        m.command(*m.deserialise(raw(plain), "/cmd_vel", expected), "/cmd_vel", 7.0)
+
+
 def test_the_node_publishes_traversability_for_the_frames_with_their_stamps_and_learns(ros, recording, node,
                                                                                         tmp_path):
     listener = node["listener"]
@@ -189,7 +224,15 @@ def test_the_node_publishes_traversability_for_the_frames_with_their_stamps_and_
     assert 1000.0 <= status["clock"] <= 1000.0 + 10.0  # use_sim_time: the node's ROS time is /clock
     assert status["frames_processed"] >= len(got) and status["latency_ms"] > 0
     assert not any(cause.startswith("bad_") for cause in status["skipped"]), status["skipped"]
+    periods = np.diff(listener.status_times[-6:])  # ~status at 1 Hz, while the node extracts and learns
+    assert len(periods) == 5 and 0.8 <= float(np.median(periods)) <= 1.3, periods
     # the services
+    answer = service("/wvn/save_checkpoint", Trigger)
+    assert answer.success, answer.message
+    saved = Path(answer.message.split(" (")[0])
+    assert saved == node["out"] / "saved" / "checkpoint_001.pt"
+    state = checkpoint.load(saved, CHECKPOINT)
+    assert state["steps"] > 0 and state["learner"]["trainer"] and f"({state['steps']} training steps)" in answer.message
     answer = service("/wvn/save_model", Trigger)
     assert answer.success, answer.message
     saved = Path(answer.message.split(" (")[0])
@@ -246,8 +289,8 @@ def test_malformed_messages_and_a_killed_publisher_are_reported_and_survived(ros
                      10, "the silent topics reported")
     assert stale["inputs"]["/front/image"]["publishers"] == 0 and process.poll() is None
     assert "no message on /front/image for" in node["log"].read_text()
-    # they come back: a third run
-    player = play(ros, recording, tmp_path / "third.txt", "--offset", "1200")
+    # they come back: a third run, commands as TwistStamped this time
+    player = play(ros, recording, tmp_path / "third.txt", "--offset", "1200", "--stamped")
     wait_for(lambda: len(set(listener.stamps()) & read_stamps(tmp_path / "third.txt")) >= 10, 60,
              "traversability of the third run")
     assert not {"/front/image", "/odom"} & set(listener.fresh_status()["stale"])  # while it plays
@@ -257,6 +300,7 @@ def test_malformed_messages_and_a_killed_publisher_are_reported_and_survived(ros
     assert process.wait(timeout=90) == 130, node["log"].read_text()[-3000:]
     metrics = json.loads((node["out"] / "metrics.json").read_text())
     assert metrics["skipped"]["bad_image"] >= 2 and metrics["skipped"]["bad_odometry"] >= 1
+    assert "bad_command" not in metrics["skipped"]  # Twist and TwistStamped on the same topic, both taken
     assert metrics["training"]["steps"] > 0 and load_model(node["out"] / "model.pt")[2]["steps"] > 0
 
 

@@ -2,12 +2,12 @@
 publishers, as a robot's drivers would publish them.
 
     python -m tests.support.ros1_player RECORDING --offset 1000 [--speed 1] [--compressed] [--clock]
-        [--wait-for-status /wvn/status] [--stamps FILE]
+        [--stamped] [--wait-for-status /wvn/status] [--stamps FILE]
 
 Topics: /front/image (sensor_msgs/Image rgb8, or CompressedImage JPEG with --compressed) and
 /front/camera_info (latched, and with every frame), /tf_static (latched: base_link -> front_optical),
 /odom (nav_msgs/Odometry, odom -> base_link, body-frame twist), /cmd_vel (geometry_msgs/Twist,
-unstamped) and, with --clock, /clock. Stamps are the recording's t + offset. With --wait-for-status
+unstamped, or TwistStamped with --stamped) and, with --clock, /clock. Stamps are the recording's t + offset. With --wait-for-status
 it publishes the latched messages and the first odometry message, then waits until the node's
 status says "running" before it plays. --stamps writes each published frame's stamp
 (secs nsecs, one line each, flushed).
@@ -35,12 +35,13 @@ def main() -> None:
     parser.add_argument("--speed", type=float, default=1.0)
     parser.add_argument("--compressed", action="store_true")
     parser.add_argument("--clock", action="store_true")
+    parser.add_argument("--stamped", action="store_true")
     parser.add_argument("--wait-for-status")
     parser.add_argument("--stamps")
     args = parser.parse_args()
 
     rospy = m.import_rospy()
-    from geometry_msgs.msg import TransformStamped, Twist
+    from geometry_msgs.msg import TransformStamped, Twist, TwistStamped
     from nav_msgs.msg import Odometry
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import CameraInfo, CompressedImage, Image
@@ -62,7 +63,7 @@ def main() -> None:
     r.x, r.y, r.z, r.w = qx, qy, qz, qw
     tf_pub = rospy.Publisher("/tf_static", TFMessage, queue_size=1, latch=True)
     odom_pub = rospy.Publisher("/odom", Odometry, queue_size=50, latch=True)
-    cmd_pub = rospy.Publisher("/cmd_vel", Twist, queue_size=50)
+    cmd_pub = rospy.Publisher("/cmd_vel", TwistStamped if args.stamped else Twist, queue_size=50)
     image_pub = rospy.Publisher("/front/image", CompressedImage if args.compressed else Image, queue_size=10)
     clock_pub = rospy.Publisher("/clock", Clock, queue_size=10) if args.clock else None
 
@@ -120,9 +121,12 @@ def main() -> None:
         if clock_pub is not None:
             clock_pub.publish(Clock(clock=stamp(event.t)))
         odom_pub.publish(odometry(event))
-        command = Twist()
-        command.linear.x, command.linear.y = event.cmd
-        command.angular.z = event.extra.get("cmd_wz", 0.0)
+        command = TwistStamped() if args.stamped else Twist()
+        twist = command.twist if args.stamped else command
+        twist.linear.x, twist.linear.y = event.cmd
+        twist.angular.z = event.extra.get("cmd_wz", 0.0)
+        if args.stamped:
+            command.header.stamp = stamp(event.t)
         cmd_pub.publish(command)
     time.sleep(0.5)  # let the last messages leave
     rospy.signal_shutdown("played")

@@ -6,9 +6,10 @@ CameraInfo, the first odometry message and the /tf_static edges it needs have co
 starts the live runtime's two processes on a `QueueSource` that its callbacks feed, and
 publishes per processed frame ``~<camera>/traversability`` and ``~<camera>/confidence``
 (32FC1) and ``~<camera>/overlay`` (rgb8) with the frame's header, and ``~status`` (JSON in a
-std_msgs/String) once a second. Services: ``~save_model`` and ``~load_model``
-(std_srvs/Trigger; load reads the file named by the ``~load_model_path`` parameter, by
-default the last one saved) and ``~pause_learning`` (std_srvs/SetBool).
+std_msgs/String) once a second. Services: ``~save_model``, ``~save_checkpoint`` (the
+learner's whole state) and ``~load_model`` (std_srvs/Trigger; load reads the file named by
+the ``~load_model_path`` parameter, by default the last model saved) and
+``~pause_learning`` (std_srvs/SetBool).
 
 Time is the messages' stamps; an unstamped Twist is stamped with ROS time, which is /clock
 under ``use_sim_time``. A message the node cannot use is counted by cause (``skipped`` in the
@@ -89,7 +90,8 @@ class Ros1Node:
         self.inputs: dict[str, Input] = {}
         self.publishers: dict[str, dict[str, Any]] = {}
         self.status_publisher: Any = None
-        self.saved: list[Path] = []
+        self.saved: list[Path] = []  # models ~save_model wrote (~load_model's default is the last)
+        self.checkpoints = 0  # learner states ~save_checkpoint wrote
         self.lock = threading.Lock()
         self.stopping = threading.Event()
 
@@ -183,6 +185,8 @@ class Ros1Node:
         from std_srvs.srv import SetBool, SetBoolResponse, Trigger, TriggerResponse
 
         rospy.Service("~save_model", Trigger, lambda req: TriggerResponse(*self._answer(self._save)))
+        rospy.Service("~save_checkpoint", Trigger,
+                      lambda req: TriggerResponse(*self._answer(lambda: self._save(checkpoint=True))))
         rospy.Service("~load_model", Trigger, lambda req: TriggerResponse(*self._answer(self._load)))
         rospy.Service("~pause_learning", SetBool,
                       lambda req: SetBoolResponse(*self._answer(lambda: self._pause(req.data))))
@@ -336,12 +340,19 @@ class Ros1Node:
             self.rospy.logwarn(f"wvn: {exc}")
             return False, str(exc)
 
-    def _save(self) -> str:
+    def _save(self, checkpoint: bool = False) -> str:
         assert self.live is not None
-        path = self.out / "saved" / f"model_{len(self.saved) + 1:03d}.pt"
+        if checkpoint:
+            self.checkpoints += 1
+            path = self.out / "saved" / f"checkpoint_{self.checkpoints:03d}.pt"
+        else:
+            path = self.out / "saved" / f"model_{len(self.saved) + 1:03d}.pt"
         path.parent.mkdir(parents=True, exist_ok=True)
-        steps = self.live.save_model(path)
-        self.saved.append(path)
+        if checkpoint:
+            steps = self.live.save_checkpoint(path)
+        else:
+            steps = self.live.save_model(path)
+            self.saved.append(path)
         return f"{path} ({steps} training steps)"
 
     def _load(self) -> str:
