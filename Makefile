@@ -32,14 +32,29 @@ lint: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run_all.py
 
-# ROS 1 from Debian's repositories, for `wvn ros1` and tests/runtime/test_ros1.py (docs/ros.md); needs root (or sudo)
+# ROS 1 from Debian's repositories, for `wvn ros1` and tests/runtime/test_ros1.py (docs/ros.md). Idempotent: when
+# roscore and the Python modules are already there it installs nothing (and needs no root); else apt-get, as root or
+# through sudo. It ends by checking what it installed, and fails saying what is missing and why.
 ROS1_PACKAGES := ros-core python3-rospy python3-sensor-msgs python3-nav-msgs python3-geometry-msgs python3-tf2-msgs \
                  python3-std-srvs
-SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+ROS1_CHECK := command -v roscore >/dev/null && /usr/bin/python3 -c 'import rospy, rosgraph, sensor_msgs.msg, \
+	nav_msgs.msg, geometry_msgs.msg, tf2_msgs.msg, std_srvs.srv' 2>/dev/null
 ros1:
-	$(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get update -o Acquire::Retries=3
-	$(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends -o Acquire::Retries=3 \
-		$(ROS1_PACKAGES)
+	@if $(ROS1_CHECK); then echo "make ros1: ROS 1 is installed (roscore: $$(command -v roscore)); nothing to do"; exit 0; fi; \
+	command -v apt-get >/dev/null || { echo "make ros1: no apt-get here; install ROS 1 (Noetic, or Debian's ros-core)" \
+		"by your system's means: docs/ros.md, Install" >&2; exit 1; }; \
+	if [ "$$(id -u)" = 0 ]; then sudo=; elif command -v sudo >/dev/null; then sudo=sudo; else \
+		echo "make ros1: apt-get needs root, and there is no sudo; run it as root: apt-get install $(ROS1_PACKAGES)" >&2; \
+		exit 1; fi; \
+	set -x; \
+	$$sudo env DEBIAN_FRONTEND=noninteractive apt-get update -o Acquire::Retries=3 && \
+	$$sudo env DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends -o Acquire::Retries=3 \
+		$(ROS1_PACKAGES) || { set +x; echo "make ros1: apt-get failed (above); Debian 12 (bookworm)" \
+		"carries these packages; elsewhere install ROS 1 by other means (docs/ros.md, Install)" >&2; exit 1; }; \
+	set +x; \
+	$(ROS1_CHECK) || { echo "make ros1: installed, but roscore or rospy's modules are still missing" \
+		"(/usr/bin/python3 -c 'import rospy')" >&2; exit 1; }; \
+	echo "make ros1: ROS 1 installed (roscore: $$(command -v roscore))"
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .hypothesis
