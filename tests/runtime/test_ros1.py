@@ -160,7 +160,7 @@ def play(ros, recording, stamps: Path, *args: str) -> subprocess.Popen:
 def read_stamps(path: Path) -> set[tuple[int, int]]:
     if not path.exists():
         return set()
-    return {tuple(map(int, line.split())) for line in path.read_text().splitlines()}  # type: ignore[misc]
+    return {tuple(map(int, line.split()[:2])) for line in path.read_text().splitlines()}  # type: ignore[misc]
 
 
 def service(name: str, kind, *args):

@@ -10,7 +10,7 @@ Topics: /front/image (sensor_msgs/Image rgb8, or CompressedImage JPEG with --com
 unstamped, or TwistStamped with --stamped) and, with --clock, /clock. Stamps are the recording's t + offset. With --wait-for-status
 it publishes the latched messages and the first odometry message, then waits until the node's
 status says "running" before it plays. --stamps writes each published frame's stamp
-(secs nsecs, one line each, flushed).
+and the wall-clock time it was published at (secs nsecs time.time(), one line each, flushed).
 """
 
 from __future__ import annotations
@@ -115,7 +115,7 @@ def main() -> None:
             info.header.stamp = msg.header.stamp
             info_pub.publish(info)
             if stamps is not None:
-                stamps.write(f"{msg.header.stamp.secs} {msg.header.stamp.nsecs}\n")
+                stamps.write(f"{msg.header.stamp.secs} {msg.header.stamp.nsecs} {time.time()!r}\n")
                 stamps.flush()
             continue
         if clock_pub is not None:
