@@ -120,9 +120,9 @@ def targets(results: dict[str, list[dict]]) -> list[tuple[str, bool, str]]:
                     f"{ratio:.2f} ({median(row['replay_fps']):.1f} vs {median(row['backbone_fps']):.1f} frames/s; "
                     f"{median(row['ratio_in_run']):.2f} from the replay's own backbone time)"))
     for row in results.get("training", []):
-        if row["part"] == "step" and row["segments"] >= 700:
+        if row["part"] == "step" and row["segments"] >= 700 and row.get("budget", True):
             ms = median(row["median_ms"])
-            out.append((f"training step (8 nodes, {row['segments']} segments, E=384) <= 10 ms, "
+            out.append((f"training step (8 nodes, {row['segments']} segments, E={row['dim']}) <= 10 ms, "
                         f"{row['threads']} threads, {row['learning']}",
                         ms <= 10, f"{ms:.2f} ms"))
     sup = {row["nodes"]: median(row["update_ms_median"]) for row in results.get("supervision", [])}

@@ -6,9 +6,10 @@
 Median and 90th percentile over `steps` steps after `warmup`, whole `Trainer.step`
 (sampling, forward, losses, confidence, ROC threshold, backward, Adam) with the ROC over
 this batch and over the latest 20 (`learning.threshold_window`), the `offline` preset's
-learning (novelty `nearest` with its memory of walked segments full, as after ~1 min; and
-with a memory of 1024), and the ROC threshold of one batch alone. The budget is 10 ms a
-step: 10 % of one core at 10 Hz.
+learning (novelty `nearest`, its memory of 4096 walked segments full, as after ~1 min) at
+the preset's own E = 14 (`multiscale`) and, for a DINO backbone, at E = 384 with memories
+of 4096 and 1024, and the ROC threshold of one batch alone. The budget is 10 ms a step:
+10 % of one core at 10 Hz; `budget` marks the rows of a shipped preset's learning.
 """
 
 from __future__ import annotations
@@ -67,11 +68,15 @@ def full_memory_trainer(dim: int, memory_size: int) -> Trainer:
     return trainer
 
 
+OFFLINE_DIM = 14  # the `multiscale` backbone's E in the offline preset
+
+
 def main(steps: int = 300, warmup: int = 50, threads=(None, 1), dim: int = 384, windows=(1, 20),
          memories=(4096, 1024)) -> list[dict]:
     """`windows`: learning.threshold_window values (1: SPEC's per-batch ROC; 20: the offline preset's);
-    `memories`: memory sizes of the offline preset's learning (novelty `nearest`, 4096 in the preset)."""
+    `memories`: memory sizes of novelty `nearest` at E = `dim` (4096 in the offline preset)."""
     nodes = make_nodes(dim=dim)
+    small = make_nodes(dim=OFFLINE_DIM)
     default_threads = torch.get_num_threads()
     rows = []
     try:
@@ -80,18 +85,23 @@ def main(steps: int = 300, warmup: int = 50, threads=(None, 1), dim: int = 384, 
             parts = []
             for window in windows:
                 trainer = Trainer(dim, LearningConfig(threshold_window=window))
-                parts.append(("step", f"window {window}", _timed(lambda: trainer.step(nodes), steps, warmup)))
+                parts.append(("step", f"window {window}", dim, True, _timed(lambda: trainer.step(nodes), steps, warmup)))
+            offline = full_memory_trainer(OFFLINE_DIM, 4096)
+            parts.append(("step", "offline preset", OFFLINE_DIM, True, _timed(lambda: offline.step(small), steps, warmup)))
             for size in memories:
-                offline = full_memory_trainer(dim, size)
-                parts.append(("step", f"offline, memory {size}", _timed(lambda: offline.step(nodes), steps, warmup)))
+                nearest = full_memory_trainer(dim, size)
+                parts.append(("step", f"nearest, memory {size}", dim, False,
+                              _timed(lambda: nearest.step(nodes), steps, warmup)))
             x = torch.cat([node.embeddings for node in nodes[:8]])
             traversed = torch.cat([node.labels for node in nodes[:8]]) > 0
             trav, conf = Trainer(dim, LearningConfig()).model.score(x)
-            parts.append(("threshold", "window 1", _timed(lambda: select_threshold(trav, traversed, conf, 0.15), steps, warmup)))
-            for part, learning, ms in parts:
+            parts.append(("threshold", "window 1", dim, False, _timed(lambda: select_threshold(trav, traversed, conf, 0.15), steps, warmup)))
+            for part, learning, e, budget, ms in parts:
                 rows.append({
                     "part": part,
                     "learning": learning,
+                    "dim": e,
+                    "budget": budget,
                     "threads": torch.get_num_threads(),
                     "median_ms": round(float(np.median(ms)), 3),
                     "p90_ms": round(float(np.percentile(ms, 90)), 3),
@@ -105,8 +115,8 @@ def main(steps: int = 300, warmup: int = 50, threads=(None, 1), dim: int = 384, 
 
 
 if __name__ == "__main__":
-    print(f"{'part':<10} {'learning':<22} {'threads':>7} {'median ms':>10} {'p90 ms':>8} {'segments':>9} {'load':>5}")
+    print(f"{'part':<10} {'learning':<22} {'E':>4} {'threads':>7} {'median ms':>10} {'p90 ms':>8} {'segments':>9} {'load':>5}")
     for row in main():
-        print(f"{row['part']:<10} {row['learning']:<22} {row['threads']:>7} {row['median_ms']:>10.3f} "
+        print(f"{row['part']:<10} {row['learning']:<22} {row['dim']:>4} {row['threads']:>7} {row['median_ms']:>10.3f} "
               f"{row['p90_ms']:>8.3f} "
               f"{row['segments']:>9} {row['load_avg']:>5}")

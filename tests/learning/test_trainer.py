@@ -378,9 +378,8 @@ def test_nearest_distance_is_the_brute_force_minimum_without_the_excluded_pairs(
     x = torch.randn(9000, 6, generator=g)  # more rows than one chunk
     expected = torch.cdist(x, model.memory[:40]).min(dim=1).values
     assert torch.allclose(model.nearest_distance(x), expected, atol=1e-4)
-    excluded = torch.zeros(9000, 40, dtype=torch.bool)
-    excluded[:, :20] = True
-    excluded[5, :] = True  # row 5 has nothing left to compare with
+    excluded = [(torch.arange(9000), torch.arange(20)),  # blocks across the chunks' border
+                (torch.tensor([5]), torch.arange(40))]  # row 5 has nothing left to compare with
     got = model.nearest_distance(x, excluded)
     assert torch.allclose(got[6:], torch.cdist(x[6:], model.memory[20:40]).min(dim=1).values, atol=1e-4)
     assert torch.isinf(got[5])

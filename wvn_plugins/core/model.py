@@ -13,6 +13,8 @@ segment, which is small for any terrain walked at all, however rarely (docs/lear
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import torch
 from torch import nn
 
@@ -74,11 +76,13 @@ class TraversabilityModel(nn.Module):
         return ((reconstruction - x) ** 2).mean(dim=-1)
 
     @torch.no_grad()
-    def nearest_distance(self, x: torch.Tensor, excluded: torch.Tensor | None = None) -> torch.Tensor:
+    def nearest_distance(self, x: torch.Tensor, excluded: Sequence[tuple[torch.Tensor, torch.Tensor]] = ()) -> torch.Tensor:
         """Euclidean distance of each row of x (N x E) to its nearest remembered walked segment.
 
-        `excluded` (N x memory_count bool) leaves pairs out; a row with no memory left is at
-        distance inf. Rows go through in chunks, so the distance matrix stays bounded.
+        `excluded`: blocks (rows, memories), index tensors, of pairs to leave out; a row with
+        no memory left is at distance inf. Blocks, not an N x M mask: the left-out pairs are
+        few, and a dense mask cost more than the distances. Rows go through in chunks, so the
+        distance matrix stays bounded.
         """
         count = int(self.memory_count)
         if count == 0:
@@ -89,9 +93,10 @@ class TraversabilityModel(nn.Module):
         for start in range(0, x.shape[0], NEAREST_CHUNK):
             rows = x[start:start + NEAREST_CHUNK]
             squared = torch.addmm(memory_norms[None, :], rows, memory.T, alpha=-2.0)  # |m|^2 - 2 x.m
-            if excluded is not None:
-                squared.masked_fill_(excluded[start:start + NEAREST_CHUNK], float("inf"))
-            out[start:start + NEAREST_CHUNK] = squared.min(dim=1).values + (rows * rows).sum(1)
+            for block_rows, block_memories in excluded:
+                inside = block_rows[(block_rows >= start) & (block_rows < start + len(rows))] - start
+                squared[inside[:, None], block_memories[None, :]] = float("inf")
+            out[start:start + NEAREST_CHUNK] = squared.amin(dim=1) + (rows * rows).sum(1)
         return out.clamp_min_(0).sqrt_()
 
     def novelty(self, x: torch.Tensor, reconstruction: torch.Tensor) -> torch.Tensor:

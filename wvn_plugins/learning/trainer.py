@@ -258,11 +258,14 @@ class WalkedMemory:
     def distance(self, x: torch.Tensor, times: torch.Tensor, gap: float) -> torch.Tensor:
         """Distance of each row to the nearest remembered segment at least `gap` seconds away in time."""
         count = int(self.model.memory_count)
-        excluded = None
-        if gap > 0:  # a batch holds a few nodes, so the columns to leave out are found per node time
+        excluded = []
+        if gap > 0:  # a batch holds a few nodes: the memories to leave out are found per node time
             moments, of_row = torch.unique(times, return_inverse=True)
-            excluded = ((moments[:, None] - self.times[None, :count]).abs() < gap)[of_row]
-        return self.model.nearest_distance(x.detach(), None if excluded is None else excluded.to(x.device))
+            for i, moment in enumerate(moments.tolist()):
+                near = torch.nonzero((self.times[:count] - moment).abs() < gap).flatten()
+                if len(near):
+                    excluded.append((torch.nonzero(of_row == i).flatten().to(x.device), near.to(x.device)))
+        return self.model.nearest_distance(x.detach(), excluded)
 
     @torch.no_grad()
     def offer(self, nodes: Sequence[NodeLike], x: torch.Tensor, traversed: torch.Tensor) -> None:
