@@ -67,9 +67,11 @@ def build_parser() -> argparse.ArgumentParser:
                        "learning_curves.png, overlays/ and a resumable checkpoint.pt.")
     p.add_argument("config", nargs="?", help="a YAML file or a preset name (not with --resume)")
     p.add_argument("--recording", help="the recording folder to replay")
-    p.add_argument("--out", help="output folder (created)")
+    p.add_argument("--out", help="output folder: new or empty (created)")
+    add_overwrite(p)
     p.add_argument("--resume", metavar="OUT", help="continue the run whose checkpoint is in OUT")
-    p.add_argument("--stop-at", type=float, metavar="T", help="stop at recording time T (resumable later)")
+    p.add_argument("--stop-at", type=float, metavar="T",
+                   help="stop T seconds after the recording's first stamp (resumable later)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_overrides(p)
     p.set_defaults(func=cmd_run)
@@ -81,7 +83,8 @@ def build_parser() -> argparse.ArgumentParser:
                        "Ctrl-C stops it cleanly (exit status 130).")
     p.add_argument("config", help="a YAML file or a preset name")
     p.add_argument("--recording", required=True, help="the recording folder to play")
-    p.add_argument("--out", required=True, help="output folder (created)")
+    p.add_argument("--out", required=True, help="output folder: new or empty (created)")
+    add_overwrite(p)
     p.add_argument("--speed", type=float, default=1.0, help="playback speed (2 = twice real time)")
     p.add_argument("--duration", type=float, help="stop after this many wall-clock seconds")
     p.add_argument("--learner-threads", type=int, default=1, help="torch threads of the learning process")
@@ -93,7 +96,8 @@ def build_parser() -> argparse.ArgumentParser:
                        "with the backbone, subsampler, inference mode and threshold saved in the model.")
     p.add_argument("--model", required=True, help="a model.pt written by `wvn run`")
     p.add_argument("--images", required=True, help="folder of PNG/JPEG images")
-    p.add_argument("--out", required=True, help="output folder (created)")
+    p.add_argument("--out", required=True, help="output folder: new or empty (created)")
+    add_overwrite(p, "an earlier prediction's")
     p.add_argument("--labels", help="folder of label PNGs with the same stems: also report AUROC and accuracy")
     p.add_argument("--overlays", action="store_true", help="also write <stem>_overlay.png pictures")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -152,6 +156,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, help="torch threads per cell (default: CPU cores // workers)")
     p.set_defaults(func=cmd_study)
     return parser
+
+
+def add_overwrite(parser: argparse.ArgumentParser, whose: str = "an earlier run's") -> None:
+    parser.add_argument("--overwrite", action="store_true",
+                        help=f"replace {whose} outputs in --out (a folder that holds files is refused otherwise)")
 
 
 def add_overrides(parser: argparse.ArgumentParser) -> None:
@@ -240,9 +249,9 @@ def cmd_run(args) -> int:
     from .runtime.replay import resume_replay, run_replay
 
     if args.resume:
-        if args.config or args.recording or args.overrides:
+        if args.config or args.recording or args.overrides or args.overwrite:
             raise ConfigError("--resume OUT continues with the config and recording saved in OUT; "
-                              "give no CONFIG, --recording or --set with it")
+                              "give no CONFIG, --recording, --set or --overwrite with it")
         out = Path(args.resume)
         metrics = resume_replay(out, progress=not args.quiet, stop_at=args.stop_at)
     else:
@@ -253,9 +262,11 @@ def cmd_run(args) -> int:
                               "(or wvn run --resume OUT)")
         config = load_config(args.config, args.overrides)
         out = Path(args.out)
-        metrics = run_replay(config, args.recording, out, progress=not args.quiet, stop_at=args.stop_at)
+        metrics = run_replay(config, args.recording, out, progress=not args.quiet, stop_at=args.stop_at,
+                             overwrite=args.overwrite)
     print(summary(RunMetrics.model_validate(metrics), out))
-    return 130 if metrics["interrupted"] and args.stop_at is None else 0
+    status = 130 if metrics["interrupted"] and args.stop_at is None else 0
+    return 1 if untrained(metrics, out) and status == 0 else status
 
 
 def cmd_live(args) -> int:
@@ -269,20 +280,21 @@ def cmd_live(args) -> int:
 
     config = load_config(args.config, args.overrides)
     live = LiveRun(config, RecordingPlayback(args.recording, args.speed), args.out, duration=args.duration,
-                   learner_threads=args.learner_threads)
+                   learner_threads=args.learner_threads, overwrite=args.overwrite)
     live.start()
     print(f"live: feature process pid {os.getpid()} ({live.threads['feature']} threads), learning process pid "
           f"{live.learner_pid} ({live.threads['learner']}); playing {args.recording} at {args.speed:g}x", flush=True)
     metrics = live.run()
     print(summary(RunMetrics.model_validate(metrics), Path(args.out)))
-    return 130 if metrics["interrupted"] else 0
+    status = 130 if metrics["interrupted"] else 0
+    return 1 if untrained(metrics, Path(args.out)) and status == 0 else status
 
 
 def cmd_predict(args) -> int:
     from .runtime.predict import predict_folder
 
     result = predict_folder(args.model, args.images, args.out, labels=args.labels, overlays=args.overlays,
-                            progress=not args.quiet)
+                            progress=not args.quiet, overwrite=args.overwrite)
     line = f"{result['images']} images -> {args.out} at {result['frames_per_s']:.1f} images/s; threshold " \
            f"{result['threshold']:.3f}"
     if result["auroc"] is not None:
@@ -339,6 +351,21 @@ def cmd_study(args) -> int:
     from .runtime.study import run_study
 
     return 1 if run_study(args.study, out=args.out, workers=args.workers, threads=args.threads)["failed"] else 0
+
+
+def untrained(metrics: dict, out) -> bool:
+    """A run that ended without a single training step says so (and exits 1 unless interrupted): its model.pt
+    is untrained."""
+    if metrics["training"]["steps"]:
+        return False
+    learning, mission = metrics["config"]["learning"], metrics["mission"]
+    start = metrics["t_start"] if metrics["t_start"] is not None else 0.0
+    reached = (metrics["mission"]["curve"]["t"] or [start])[-1] - start
+    print(f"wvn: no training step ran, so {out}/model.pt is untrained: the mission graph reached "
+          f"{mission['valid_nodes'] if mission['valid_nodes'] is not None else '?'} valid nodes in {reached:.1f} s "
+          f"and training starts once more than learning.min_valid_nodes = {learning['min_valid_nodes']} exist "
+          "(a longer drive, or a later --stop-at)", file=sys.stderr)
+    return True
 
 
 def _type(annotation) -> str:

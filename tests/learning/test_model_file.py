@@ -48,7 +48,7 @@ def test_a_version_1_checkpoint_resumes_to_the_end(tmp_path):
     saved["recording"] = str(recording)  # the recording's path on the machine that wrote it
     torch.save(saved, out / "checkpoint.pt")
     metrics = Replay.resume(out, progress=False).run()
-    assert metrics["finished"] and metrics["frames"]["seen"] == 30 and metrics["schema_version"] == 2
+    assert metrics["finished"] and metrics["frames"]["seen"] == 30 and metrics["schema_version"] == 3
 
 
 def test_a_version_1_metrics_file_of_wvn_run_reads_through_the_schema(tmp_path):
@@ -56,7 +56,8 @@ def test_a_version_1_metrics_file_of_wvn_run_reads_through_the_schema(tmp_path):
     old = json.loads((V1 / "metrics.json").read_text())
     assert metrics.runtime == "replay" and metrics.source == old["recording"] and metrics.tool == "wvn-plugins 0.1.0"
     assert metrics.training.steps == old["training"]["steps"] and metrics.frames.processed == old["frames"]["processed"]
+    assert metrics.training.threshold_unchanged_steps == old["training"]["threshold_kept"]
     live = tmp_path / "live.json"
     live.write_text(json.dumps({"source": "ros", "finished": True}))
-    with pytest.raises(CheckpointError, match="a live run's version 1; this wvn reads version 2"):
+    with pytest.raises(CheckpointError, match="a live run's version 1; this wvn reads versions 2 and 3"):
         read_metrics(live)

@@ -71,13 +71,14 @@ def render(cam: CameraInfo, T_world_base: Pose, rng: np.random.Generator) -> tup
 
 
 def write_walk(path, *, length: float = 8.0, stuck: tuple[float, float] | None = None, rate: float = 50.0,
-               fps: float = 10.0, seed: int = 0) -> dict:
-    """Write the walk as a recording; returns what the test needs to know about it."""
+               fps: float = 10.0, seed: int = 0, t0: float = 0.0) -> dict:
+    """Write the walk as a recording, its first stamp `t0` (a converted bag's are ~1.7e9); returns what the
+    test needs to know about it."""
     cam = camera()
     rng = np.random.default_rng(seed)
     label_of = {GRAVEL: 255, GRASS: 127, WALL: 0, SKY: 127}  # grass never walked: ignored
     with RecordingWriter(path, robot=RobotInfo(0.6, 0.8), cameras=[cam]) as writer:
-        t, x, k = 0.0, 0.0, 0
+        t, x, k = t0, 0.0, 0
         while x < length:
             v = 0.1 if stuck and stuck[0] <= x < stuck[1] else 1.0  # stuck: creeps under a 1 m/s command
             pose = Pose.from_xyz_quat((x, 0.0, 0.0), (0, 0, 0, 1))
@@ -89,4 +90,4 @@ def write_walk(path, *, length: float = 8.0, stuck: tuple[float, float] | None =
             x += v / rate
             t += 1 / rate
             k += 1
-    return {"camera": cam, "duration": t}
+    return {"camera": cam, "duration": t - t0}

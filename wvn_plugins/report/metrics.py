@@ -1,9 +1,9 @@
 """The schema of ``metrics.json``, which `wvn run` and `wvn live` write and `wvn study` and `wvn demo` read.
 
-Fields and units: docs/metrics.md. A file carries its `schema_version`; files of
-version 1 (written by wvn 0.1.0, without the field) are read by `read_metrics` as far as
-they go: a replay's (`wvn run`) is upgraded, a live run's is refused with its version
-named.
+Fields and units: docs/metrics.md. A file carries its `schema_version`; `read_metrics`
+upgrades files of version 2 and those of version 1 (written by wvn 0.1.0, without the
+field) as far as they go: a replay's (`wvn run`) is upgraded, a live run's is refused
+with its version named.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from pydantic import BaseModel, ConfigDict, ValidationError
 
 from ..core.errors import CheckpointError
 
-SCHEMA_VERSION: Final = 2
+SCHEMA_VERSION: Final = 3
 
 
 class _Section(BaseModel):
@@ -65,7 +65,7 @@ class Training(_Section):
     loss_reco: list[float] = []
     threshold: list[float] = []
     steps: int = 0
-    threshold_kept: int = 0  # steps that kept the previous threshold (one-class batch)
+    threshold_unchanged_steps: int = 0  # steps whose batches gave no ROC (one class only): the threshold stayed
     syncs_sent: int | None = None  # live: weight hand-overs the learning process made
 
 
@@ -90,14 +90,15 @@ class Process(_Section):
 
 
 class RunMetrics(_Section):
-    """One run's metrics.json (schema version 2)."""
+    """One run's metrics.json (schema version 3)."""
 
-    schema_version: Literal[2] = SCHEMA_VERSION
+    schema_version: Literal[3] = SCHEMA_VERSION
     tool: str  # "wvn-plugins 0.1.0": the program and version that wrote it
     written_at: str | None  # ISO 8601, UTC; None in a file upgraded from version 1
     host: str | None  # the machine's name; None in a file upgraded from version 1
     runtime: Literal["replay", "live"]
     source: str  # the recording's absolute path, or the live source's name
+    t_start: float | None = None  # s: the first stamp of the recording (source); None: unknown (upgraded file)
     config: dict[str, Any]  # the run's config, fully resolved (`wvn config show`)
     finished: bool  # the recording or source ended and everything was learned from
     interrupted: bool  # stopped early by a signal (or, live, the learning process stopping)
@@ -119,6 +120,14 @@ class RunMetrics(_Section):
     def to_json(self) -> str:
         return json.dumps(self.model_dump(), indent=1)
 
+    def start(self) -> float:
+        """The stamp that times shown to a person count from: `t_start`, else the first one the file holds."""
+        if self.t_start is not None:
+            return self.t_start
+        firsts = [times[0] for times in (self.mission.curve.t, self.training.t,
+                                         self.evaluation.t if self.evaluation else []) if times]
+        return min(firsts, default=0.0)
+
 
 def header() -> dict[str, str]:
     """What every written file says about its writer: tool, time, host."""
@@ -129,7 +138,7 @@ def header() -> dict[str, str]:
 
 
 def read_metrics(path: str | Path) -> RunMetrics:
-    """Read a metrics.json through the schema; version 1 replay files are upgraded."""
+    """Read a metrics.json through the schema; files of version 2 and version 1 replay files are upgraded."""
     path = Path(path)
     try:
         data = json.loads(path.read_text())
@@ -137,10 +146,12 @@ def read_metrics(path: str | Path) -> RunMetrics:
         raise CheckpointError(f"metrics '{path}' cannot be read: {getattr(exc, 'strerror', None) or exc}") from None
     version = data.get("schema_version", 1) if isinstance(data, dict) else None
     if version == 1 and "recording" in data:
-        data = _upgrade_replay_v1(data)
+        data = _upgrade_v2(_upgrade_replay_v1(data))
+    elif version == 2:
+        data = _upgrade_v2(data)
     elif version != SCHEMA_VERSION:
         what = "a live run's version 1" if version == 1 else f"schema version {version!r}"
-        raise CheckpointError(f"metrics '{path}' is {what}; this wvn reads version {SCHEMA_VERSION} "
+        raise CheckpointError(f"metrics '{path}' is {what}; this wvn reads versions 2 and {SCHEMA_VERSION} "
                               "(and version 1 of `wvn run`)")
     try:
         return RunMetrics.model_validate(data)
@@ -152,6 +163,14 @@ def read_metrics(path: str | Path) -> RunMetrics:
 def _upgrade_replay_v1(data: dict) -> dict:
     """A version 1 file of `wvn run` (wvn 0.1.0) in the shape of version 2."""
     out = {k: v for k, v in data.items() if k != "recording"}
-    return {**out, "schema_version": SCHEMA_VERSION, "tool": "wvn-plugins 0.1.0", "written_at": None, "host": None,
+    return {**out, "schema_version": 2, "tool": "wvn-plugins 0.1.0", "written_at": None, "host": None,
             "runtime": "replay", "source": data["recording"], "interrupted": data.get("interrupted", False),
             "evaluation": data.get("evaluation") or None}
+
+
+def _upgrade_v2(data: dict) -> dict:
+    """A version 2 file in the shape of version 3: `threshold_kept` is named `threshold_unchanged_steps`."""
+    training = dict(data.get("training") or {})
+    if "threshold_kept" in training:
+        training["threshold_unchanged_steps"] = training.pop("threshold_kept")
+    return {**data, "schema_version": SCHEMA_VERSION, "training": training}

@@ -11,6 +11,7 @@ matplotlib.use("Agg")  # files only; never needs a screen
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.colors import LinearSegmentedColormap, TwoSlopeNorm  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
 
 from .metrics import RunMetrics  # noqa: E402
 
@@ -55,38 +56,46 @@ def save_overlay(path: Path, image: np.ndarray, traversability: np.ndarray, conf
 
 
 def save_learning_curves(path: Path, metrics: RunMetrics) -> None:
-    """Losses per component, the threshold, mission size and (with labels) AUROC over recording time."""
+    fig = learning_curves(metrics)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def learning_curves(metrics: RunMetrics) -> Figure:
+    """Losses per component, the threshold, mission size and (with labels) AUROC over time since the start."""
     steps = metrics.training.model_dump()
-    t = np.asarray(steps["t"])
+    t0 = metrics.start()  # stamps of a converted bag are ~1.7e9: a person reads time since the start
+    xlabel = "time since the recording's start [s]" if metrics.runtime == "replay" else \
+        "time since the source's first stamp [s]"
+    t = np.asarray(steps["t"]) - t0
     evaluation = metrics.evaluation if metrics.evaluation and metrics.evaluation.t else None  # None: no labels
     fig, axes = plt.subplots(2, 2, figsize=(10, 6.5))
     ax = axes[0, 0]
     for key, colour in (("loss_total", "k"), ("loss_trav", "tab:blue"), ("loss_reco", "tab:orange")):
         if len(steps.get(key, [])):
             ax.plot(t, steps[key], colour, lw=0.8, label=key.removeprefix("loss_"))
-    ax.set(title="training loss", xlabel="recording time [s]", yscale="log")
+    ax.set(title="training loss", xlabel=xlabel, yscale="log")
     if len(t):
         ax.legend(fontsize=8)
     ax = axes[0, 1]
     if len(t):
         ax.plot(t, steps["threshold"], "tab:purple", lw=0.8)
-    ax.set(title="traversability threshold (self-chosen)", xlabel="recording time [s]", ylim=(0, 1))
+    ax.set(title="traversability threshold (self-chosen)", xlabel=xlabel, ylim=(0, 1))
     ax = axes[1, 0]
     graph = metrics.mission.curve.model_dump()
     if graph.get("t"):
-        ax.plot(graph["t"], graph["nodes"], label="mission nodes")
-        ax.plot(graph["t"], graph["valid_nodes"], label="valid nodes")
+        ax.plot(np.asarray(graph["t"]) - t0, graph["nodes"], label="mission nodes")
+        ax.plot(np.asarray(graph["t"]) - t0, graph["valid_nodes"], label="valid nodes")
         ax.legend(fontsize=8)
-    ax.set(title="mission graph", xlabel="recording time [s]")
+    ax.set(title="mission graph", xlabel=xlabel)
     ax = axes[1, 1]
     if evaluation is not None:
         ev = evaluation.model_dump()
-        ax.plot(ev["t"], ev["auroc"], ".-", ms=2, lw=0.8, label="AUROC")
-        ax.plot(ev["t"], ev["accuracy"], ".-", ms=2, lw=0.8, label="accuracy at threshold")
+        ax.plot(np.asarray(ev["t"]) - t0, ev["auroc"], ".-", ms=2, lw=0.8, label="AUROC")
+        ax.plot(np.asarray(ev["t"]) - t0, ev["accuracy"], ".-", ms=2, lw=0.8, label="accuracy at threshold")
         ax.legend(fontsize=8)
         ax.set(ylim=(0, 1.02))
     ax.set(title="against ground-truth labels" if evaluation is not None else "no labels in this recording",
-           xlabel="recording time [s]")
+           xlabel=xlabel)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return fig

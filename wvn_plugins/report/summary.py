@@ -9,6 +9,16 @@ from ..core.files import CURVES, METRICS, MODEL, OVERLAYS
 from .metrics import RunMetrics
 
 
+def loss_line(metrics: RunMetrics, last: int = 50) -> str:
+    """The mean losses of the last steps, the total as the weighted sum of its components it is."""
+    tr, learning = metrics.training, metrics.config.get("learning", {})
+    mean = {name: statistics.fmean(values[-last:]) for name, values in
+            (("total", tr.loss_total), ("trav", tr.loss_trav), ("reco", tr.loss_reco))}
+    return (f"loss (mean of last {min(last, len(tr.loss_total))} steps): total {mean['total']:.4g} = "
+            f"w_trav {learning.get('w_trav', '?')} x trav {mean['trav']:.4g} + "
+            f"w_reco {learning.get('w_reco', '?')} x reco {mean['reco']:.4g}")
+
+
 def summary(metrics: RunMetrics, out: Path) -> str:
     f, m, tr, t = metrics.frames, metrics.mission, metrics.training, metrics.timings_ms
     skipped = ", ".join(f"{n} {k}" for k, n in sorted(metrics.skipped.items()))
@@ -28,12 +38,10 @@ def summary(metrics: RunMetrics, out: Path) -> str:
     lines.append(f"mission: {nodes} nodes, {valid} valid; {tr.steps} training steps; "
                  + (f"{metrics.weight_syncs} weight hand-overs; " if live else "")
                  + f"threshold {metrics.threshold:.3f}"
-                 + (f" (kept on {tr.threshold_kept} one-class batches)" if tr.threshold_kept and not live else ""))
+                 + (f" (unchanged by {tr.threshold_unchanged_steps} steps whose batches held one class only)"
+                    if tr.threshold_unchanged_steps and not live else ""))
     if tr.loss_total and not live:
-        tail = slice(-50, None)
-        lines.append("loss (mean of last 50 steps): " + ", ".join(
-            f"{name} {statistics.fmean(values[tail]):.4g}"
-            for name, values in (("total", tr.loss_total), ("trav", tr.loss_trav), ("reco", tr.loss_reco))))
+        lines.append(loss_line(metrics))
     if metrics.evaluation is not None:
         last = metrics.evaluation.last10
         lines.append(f"against labels (last 10 labelled frames): AUROC {last['auroc']:.3f}, "

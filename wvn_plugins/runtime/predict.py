@@ -17,25 +17,32 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from ..core import checkpoint
 from ..report import plots as report
 from ..core.errors import RecordingError, WvnError
 from ..report.evaluate import LabelScore
 from ..learning.model_file import load_model
 from ..pipeline.build import build_pipeline
+from .run import claim_folder, release_folder
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
+PREDICTIONS = "predictions.json"
 
 
 def predict_folder(model_path: str | Path, images: str | Path, out: str | Path, labels: str | Path | None = None,
-                   overlays: bool = False, progress: bool = True) -> dict:
+                   overlays: bool = False, progress: bool = True, overwrite: bool = False) -> dict:
+    """Predict every image of `images` into `out`, a new or empty folder (`overwrite`: an earlier prediction's
+    folder is replaced)."""
     images, out = Path(images), Path(out)
     files = sorted(p for p in images.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES) if images.is_dir() else []
     if not files:
         raise RecordingError(f"--images '{images}' holds no PNG or JPEG images; expected a folder of <stem>.png/.jpg")
     config, model, payload = load_model(model_path)
-    checkpoint.check_writable(out)
-    pipeline = build_pipeline(config)
+    created = claim_folder(out, overwrite=overwrite, markers=(PREDICTIONS, "*_trav.png"))
+    try:
+        pipeline = build_pipeline(config)
+    except BaseException:
+        release_folder(out, created)  # a prediction that cannot start leaves no empty folder behind
+        raise
     model = model.to(pipeline.device)
     threshold = float(model.threshold)
     score = LabelScore()
@@ -72,7 +79,7 @@ def predict_folder(model_path: str | Path, images: str | Path, out: str | Path, 
         "accuracy": score.accuracy(threshold) if labels else None,
         "labelled_pixels": score.pixels,
     }
-    (out / "predictions.json").write_text(json.dumps(result, indent=1))
+    (out / PREDICTIONS).write_text(json.dumps(result, indent=1))
     if done == 0:
         raise RecordingError(f"no image in '{images}' could be predicted; first problem: {failed[0]}")
     return result

@@ -30,8 +30,8 @@ from tqdm import tqdm
 
 from ..config import Config, validate
 from ..core import checkpoint
-from ..core.errors import CheckpointError, PluginError, RecordingError
-from ..core.files import OVERLAYS
+from ..core.errors import CheckpointError, ConfigError, PluginError, RecordingError
+from ..core.files import CHECKPOINT, OVERLAYS
 from ..core.threads import one_torch_thread, torch_threads
 from ..core.types import Frame, FrameEvent, RobotState
 from ..data.recording import Recording
@@ -95,13 +95,24 @@ class ReplayState:
 
 class Replay:
     def __init__(self, config: Config, recording: str | Path, out: str | Path, *, progress: bool = True,
-                 stop_at: float | None = None):
+                 stop_at: float | None = None, overwrite: bool = False, keep: tuple[str, ...] = (),
+                 claimed: bool = False):
+        if stop_at is not None and not stop_at >= 0:
+            raise ConfigError(f"--stop-at {stop_at}: expected seconds since the recording's first stamp, >= 0")
         self.config = config
-        self.outputs = RunOutputs(out)
+        self.outputs = RunOutputs(out, overwrite=overwrite, keep=keep, claimed=claimed)
         self.out = self.outputs.path
+        try:
+            self._set_up(recording, progress, stop_at)
+        except BaseException:
+            self.outputs.abandon()  # a run that cannot start leaves no empty folder behind
+            raise
+
+    def _set_up(self, recording: str | Path, progress: bool, stop_at: float | None) -> None:
+        config = self.config
         self.recording = Recording(recording, lenient=True)
         self.progress = progress
-        self.stop_at = stop_at  # recording time at which to stop early (checkpoint kept, resumable)
+        self.stop_at = stop_at  # s since the recording's first stamp: stop early there (checkpoint kept, resumable)
         # The subsampler (if it needs no features) runs beside the backbone even when torch
         # has every core: it fills the cores the backbone leaves idle between its parallel
         # regions (docs/features.md has the measurement).
@@ -119,21 +130,22 @@ class Replay:
         self.labels = any(rec.has_labels(name) for name in rec.cameras)
         self.t0, self.t1 = rec.time_span()
         n = config.runtime.overlays
-        self.overlay_times = [self.t0 + (self.t1 - self.t0) * (i + 1) / n for i in range(n)]
+        # spread over the recording; none at its very end, where the last stamp may be a state's, not a frame's
+        self.overlay_times = [self.t0 + (self.t1 - self.t0) * (i + 0.5) / n for i in range(n)]
         self._last_checkpoint = time.monotonic()
 
     # --- resume ---------------------------------------------------------------------------
 
     @classmethod
     def resume(cls, out: str | Path, *, progress: bool = True, stop_at: float | None = None) -> Replay:
-        path = RunOutputs(out).checkpoint
+        path = Path(out) / CHECKPOINT
         saved = checkpoint.load(path, "wvn-mission")
         from ..plugin.registry import get_registry
 
         broken = (KeyError, TypeError, ValueError, IndexError, AttributeError, RuntimeError)
         try:
             config = validate(saved["config"], f"config saved in {path}", get_registry())
-            replay = cls(config, saved["recording"], out, progress=progress, stop_at=stop_at)
+            replay = cls(config, saved["recording"], out, progress=progress, stop_at=stop_at, claimed=True)
         except broken as exc:
             raise _not_a_mission(path, exc) from None
         try:
@@ -181,7 +193,7 @@ class Replay:
             with StopSignals() as signals:
                 events = self.recording.events(on_error=st.ledger.unreadable, start=st.events_done)
                 for event in events:
-                    if signals.requested or (self.stop_at is not None and event.t > self.stop_at):
+                    if signals.requested or (self.stop_at is not None and event.t - self.t0 > self.stop_at):
                         interrupted = True
                         break
                     self._handle(event)
@@ -351,9 +363,11 @@ class Replay:
         if overlay_due:
             folder = self.out / OVERLAYS
             folder.mkdir(exist_ok=True)
-            report.save_overlay(folder / f"overlay_{st.overlays_done:02d}_{frame.camera}_{frame.t:08.2f}s.png",
+            since = frame.t - self.t0  # a person reads it: time since the recording's start, not the stamp
+            report.save_overlay(folder / f"overlay_{st.overlays_done:02d}_{frame.camera}_{since:08.2f}s.png",
                                 frame.image, prediction.traversability, prediction.confidence, threshold,
-                                title=f"{frame.camera}, t = {frame.t:.1f} s, {self.learner.trainer.steps} steps",
+                                title=f"{frame.camera}, {since:.1f} s into the recording, "
+                                      f"{self.learner.trainer.steps} steps",
                                 label=label)
             st.overlays_done += 1
 
@@ -393,7 +407,7 @@ class Replay:
             last = {k: statistics.fmean(v[-10:]) for k, v in ev.items() if k != "t" and v}
             evaluation = schema.Evaluation(**ev, last10=last)
         return schema.RunMetrics(
-            **schema.header(), runtime="replay", source=str(self.recording.path.resolve()),
+            **schema.header(), runtime="replay", source=str(self.recording.path.resolve()), t_start=self.t0,
             config=self.config.model_dump(), finished=st.finished, interrupted=interrupted,
             frames=schema.Frames(seen=st.frames_seen, processed=st.frames_processed, inferred=st.frames_inferred,
                                  added_to_mission=st.frames_added, superseded=self.scheduler.superseded),
@@ -415,8 +429,11 @@ def _not_a_mission(path: Path, exc: BaseException) -> CheckpointError:
                            f"({type(exc).__name__}: {exc}); start the run again with another --out")
 
 
-def run_replay(config: Config, recording, out, *, progress: bool = True, stop_at: float | None = None) -> dict:
-    return Replay(config, recording, out, progress=progress, stop_at=stop_at).run()
+def run_replay(config: Config, recording, out, *, progress: bool = True, stop_at: float | None = None,
+               overwrite: bool = False, keep: tuple[str, ...] = ()) -> dict:
+    """Replay into `out`, a new or empty folder (`overwrite`: an earlier run's is replaced; `keep`: names of the
+    caller's own files there, see `run.claim_folder`)."""
+    return Replay(config, recording, out, progress=progress, stop_at=stop_at, overwrite=overwrite, keep=keep).run()
 
 
 def resume_replay(out, *, progress: bool = True, stop_at: float | None = None) -> dict:

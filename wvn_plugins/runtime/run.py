@@ -6,12 +6,14 @@
   counted, but MAX_CONSECUTIVE_PLUGIN_ERRORS in a row mean the pipeline is broken, not
   the input: the run stops.
 - `StopSignals`: SIGINT and SIGTERM ask a run to stop at its next safe point.
-- `RunOutputs`: the output folder (checked before a run starts), its file names, and
-  writing them atomically.
+- `RunOutputs`: the output folder (claimed before a run starts: `claim_folder`), its
+  file names, and writing them atomically.
 """
 
 from __future__ import annotations
 
+import fnmatch
+import shutil
 import signal
 import threading
 from collections import Counter, defaultdict
@@ -129,7 +131,8 @@ def training_section(learner: Learner, **extra) -> Training:
     """The learner's curves (one entry per step) and counts as metrics.json has them."""
     curves = {key: list(learner.curves.get(key, [])) for key in ("step", "t", "loss_total", "loss_trav", "loss_reco",
                                                               "threshold")}
-    return Training(**{**curves, **extra}, steps=learner.trainer.steps, threshold_kept=learner.threshold_kept)
+    return Training(**{**curves, **extra}, steps=learner.trainer.steps,
+                    threshold_unchanged_steps=learner.threshold_kept)
 
 
 def step_event(step: StepResult) -> TrainingStepEvent:
@@ -169,12 +172,79 @@ class StopSignals:
         self.requested = signal.Signals(signum).name
 
 
-class RunOutputs:
-    """A run's output folder: checked when the run is set up, written atomically at its end."""
+RUN_FILES = (MODEL, METRICS, CHECKPOINT)  # a folder holding one of these holds a run's outputs
 
-    def __init__(self, out: str | Path):
+
+def claim_folder(path: Path, *, overwrite: bool = False, markers: tuple[str, ...] = RUN_FILES,
+                 keep: tuple[str, ...] = (), option: str = "--out") -> Path | None:
+    """Make `path` the folder a run writes into, empty but for `keep`; returns the outermost folder this call
+    created (None: it existed), for `release_folder`.
+
+    A folder that already holds files is refused: the new run's files would sit beside the
+    old one's (an old run's overlays beside new metrics). With `overwrite` an earlier wvn
+    output folder (it holds one of `markers`) is emptied first; any other folder is never
+    emptied. `markers` may be patterns ("*_trav.png"). `keep`: names the caller put there itself (a
+    study cell's cell.json).
+    """
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise CheckpointError(f"{option} '{path}' is a file; expected a new or empty folder")
+    held = sorted(p.name for p in path.iterdir() if p.name not in keep) if path.is_dir() else []
+    if held and not overwrite:
+        shown = ", ".join(held[:5]) + (", ..." if len(held) > 5 else "")
+        raise CheckpointError(f"{option} '{path}' already holds files ({shown}); a new run there would mix its "
+                              "outputs with theirs. Choose a new or empty folder, or add --overwrite to replace "
+                              "an earlier run's outputs")
+    if held:
+        if not any(fnmatch.fnmatchcase(name, marker) for name in held for marker in markers):
+            raise CheckpointError(f"{option} '{path}' holds files that no wvn run wrote (none of "
+                                  f"{', '.join(markers)}); --overwrite replaces only an earlier run's outputs. "
+                                  "Choose a new or empty folder")
+        for name in held:
+            entry = path / name
+            shutil.rmtree(entry) if entry.is_dir() and not entry.is_symlink() else entry.unlink()
+    created = next((p for p in reversed([path, *path.parents]) if not p.exists()), None)
+    try:
+        checkpoint.check_writable(path)
+    except CheckpointError:
+        release_folder(path, created)
+        raise
+    return created
+
+
+def release_folder(path: Path, created: Path | None) -> None:
+    """A run that failed to start leaves no folder behind: the empty folders from `path` up to `created` (the
+    outermost one its claim made) are removed; a folder something was written into stays."""
+    if created is None:
+        return
+    for folder in [Path(path), *Path(path).parents]:
+        try:
+            folder.rmdir()
+        except OSError:  # not empty, or already gone
+            return
+        if folder == created:
+            return
+
+
+class RunOutputs:
+    """A run's output folder: claimed when the run is set up (`claim_folder`), written atomically at its end.
+
+    `claimed`: the folder is this run's already (a resumed run's; the live learning process writing beside
+    its feature process), so its files are expected.
+    `abandon()`: the run failed to start; the folder goes if this run created it and wrote nothing.
+    """
+
+    def __init__(self, out: str | Path, *, overwrite: bool = False, claimed: bool = False,
+                 keep: tuple[str, ...] = ()):
         self.path = Path(out)
-        checkpoint.check_writable(self.path)
+        if claimed:
+            checkpoint.check_writable(self.path)
+            self.created: Path | None = None
+        else:
+            self.created = claim_folder(self.path, overwrite=overwrite, keep=keep)
+
+    def abandon(self) -> None:
+        release_folder(self.path, self.created)
 
     @property
     def model(self) -> Path:

@@ -71,7 +71,8 @@ class LiveRun:
 
     def __init__(self, config: Config, source: Source, out: str | Path, *,
                  on_prediction: Callable[[FrameEvent], None] | None = None, duration: float | None = None,
-                 feature_threads: int | None = None, learner_threads: int = 1, send_images: bool = False):
+                 feature_threads: int | None = None, learner_threads: int = 1, send_images: bool = False,
+                 overwrite: bool = False):
         if not isinstance(source, Source):
             raise LiveError(f"source {source!r} does not implement wvn_plugins.data.sources.Source (name, robot, "
                             "cameras, skipped, start, get, finished, close); feed a QueueSource instead")
@@ -81,8 +82,16 @@ class LiveRun:
             raise LiveError(f"feature_threads = {feature_threads}, learner_threads = {learner_threads}; "
                             "expected at least 1 thread per process")
         self.config, self.source = config, source
-        self.outputs = RunOutputs(out)
+        self.outputs = RunOutputs(out, overwrite=overwrite)
         self.out = self.outputs.path
+        try:
+            self._set_up(on_prediction, duration, feature_threads, learner_threads, send_images)
+        except BaseException:
+            self.outputs.abandon()  # a run that cannot start leaves no empty folder behind
+            raise
+
+    def _set_up(self, on_prediction, duration, feature_threads, learner_threads, send_images) -> None:
+        config, source = self.config, self.source
         self.on_prediction, self.duration, self.send_images = on_prediction, duration, send_images
         self.threads = {"feature": feature_threads or config.runtime.threads or os.cpu_count() or 1,
                         "learner": learner_threads}
@@ -102,6 +111,7 @@ class LiveRun:
         self.per_camera: dict[str, Counter] = defaultdict(Counter)
         self.training: dict[str, list] = defaultdict(list)  # curves from the forwarded steps
         self.wall_s = 0.0
+        self.t_start: float | None = None  # the first stamp the source gave: times a person reads count from it
         score = self.pipeline.registry.get("score", config.score.name)
         self.learning_process = Supervisor((config, score, source.robot, self.cameras, self.pipeline.backbone.dim,
                                              str(self.out), source.name, self.threads["learner"]), self._handle)
@@ -119,7 +129,11 @@ class LiveRun:
     def start(self) -> None:
         if self.learning_process.started:
             return
-        ready = self.learning_process.start()
+        try:
+            ready = self.learning_process.start()
+        except BaseException:
+            self.outputs.abandon()
+            raise
         self.model.load_state_dict(msg.tensors(ready.weights))  # the learner's seeded initial weights
 
     def _handle(self, message: msg.FromLearner) -> None:
@@ -218,6 +232,8 @@ class LiveRun:
             event = self.source.get(timeout if n == 0 else 0.0)
             if event is None:
                 break
+            if self.t_start is None:
+                self.t_start = event.t
             if isinstance(event, Frame):
                 self._add_frame(event)
                 continue
@@ -309,7 +325,8 @@ class LiveRun:
         training = report.training if report else schema.Training(**self.training, steps=self.steps_synced)
         timings = {**self.ledger.timing_stats(), **(report.timings_ms if report else {})}
         return schema.RunMetrics(
-            **schema.header(), runtime="live", source=self.source.name, config=self.config.model_dump(),
+            **schema.header(), runtime="live", source=self.source.name, t_start=self.t_start,
+            config=self.config.model_dump(),
             finished=finished,
             interrupted=self._stop in SIGNALS or (self._stop or "").startswith("the learning"),
             stopped_by="end of source" if finished else (self._stop if error is None else "error"),

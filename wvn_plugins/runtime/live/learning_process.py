@@ -163,7 +163,7 @@ class LearnerLoop:
         error = f"the feature process (pid {parent}) is gone (killed or crashed)"
         try:
             self.learner.finish()
-            outputs = RunOutputs(self.out)
+            outputs = RunOutputs(self.out, claimed=True)
             save_model(outputs.model, self.config, self.learner.model, self.learner.trainer.steps, self.source)
             report = self.report("error")
             outputs.write_metrics(schema.RunMetrics(

@@ -18,7 +18,7 @@ from ...core.errors import CheckpointError, ConfigError
 from ...core.files import CHECKPOINT, METRICS
 from ...report.metrics import RunMetrics, read_metrics
 
-CELL, LOG, HELDOUT = "cell.json", "log.txt", "heldout"
+CELL, LOG, HELDOUT, HELDOUT_RESULT = "cell.json", "log.txt", "heldout", "heldout.json"
 
 Status = int | str  # the exit status of the cell's run (0: done), or why it has none (its process died, ...)
 
@@ -76,7 +76,7 @@ def prepare(cell: Cell, out: Path, state: str) -> Path:
 def heldout_result(folder: Path, heldout: str) -> dict | None:
     """The cell's scores on the held-out views, if they were made from `heldout`."""
     try:
-        result = json.loads((folder / "heldout.json").read_text())
+        result = json.loads((folder / HELDOUT_RESULT).read_text())
     except (OSError, ValueError):
         return None
     return result if result.get("heldout") == heldout else None

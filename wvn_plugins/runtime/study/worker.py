@@ -11,7 +11,7 @@ import json
 from pathlib import Path
 
 from ...core.files import CHECKPOINT, MODEL
-from .cells import CELL, HELDOUT, finished_metrics
+from .cells import CELL, HELDOUT, HELDOUT_RESULT, LOG, finished_metrics
 
 
 def run_cell(folder: Path, threads: int) -> int:
@@ -37,15 +37,16 @@ def run_cell(folder: Path, threads: int) -> int:
                 print(f"cannot resume ({exc}); starting afresh")
         if metrics is None:
             config = validate(cell["config"], str(folder / CELL), get_registry())
-            metrics = run_replay(config, cell["recording"], folder, progress=False)
+            metrics = run_replay(config, cell["recording"], folder, progress=False, overwrite=True,
+                                 keep=(CELL, LOG, HELDOUT, HELDOUT_RESULT))
         if not metrics["finished"]:
             print("interrupted; the next invocation resumes from the checkpoint")
             return 130
     if cell["heldout"]:
         heldout = Path(cell["heldout"])
         result = predict_folder(folder / MODEL, heldout / "images", folder / HELDOUT, labels=heldout / "labels",
-                                progress=False)
+                                progress=False, overwrite=True)
         keep = {k: result[k] for k in ("images", "auroc", "accuracy", "labelled_pixels")}
-        (folder / "heldout.json").write_text(json.dumps({"heldout": cell["heldout"], **keep}, indent=1))
+        (folder / HELDOUT_RESULT).write_text(json.dumps({"heldout": cell["heldout"], **keep}, indent=1))
         print(f"held-out: {result['images']} images, AUROC {result['auroc']}, accuracy {result['accuracy']}")
     return 0
