@@ -14,13 +14,14 @@ from collections import Counter, defaultdict
 import torch
 
 from ..config import Config
-from ..plugin.boundary import guarded, plugin_label
+from ..plugin.boundary import check_scored, check_skipped, check_state, guarded, plugin_label
 from ..core.geometry import Pose
 from ..plugin.interfaces import Score
 from .trainer import StepResult, Trainer
 from .mission import MissionGraph
 from .supervision import SupervisionGraph
-from ..core.types import CameraInfo, RobotInfo, RobotState, Segments
+from ..core.errors import InputError, PluginError
+from ..core.types import CameraInfo, RobotInfo, RobotState, ScoredState, Segments
 
 CURVE_KEYS = ("step", "t", "loss_total", "loss_trav", "loss_reco", "threshold")
 
@@ -32,6 +33,7 @@ class Learner:
         self.robot = robot
         self.cameras = cameras
         self.score = score
+        self.score_label = plugin_label("score", score)
         self.supervision = SupervisionGraph(config.supervision, robot.footprint_width, robot.base_height)
         self.mission = MissionGraph(config.mission)
         self.trainer = Trainer(dim, config.learning, device)
@@ -51,10 +53,8 @@ class Learner:
         """Score a state and reproject the footprints it completes; returns the footprints added."""
         self.last_state_t = state.t
         footprints = 0
-        for scored in guarded(plugin_label("score", self.score), self.score.update)(state):
-            for footprint in self.supervision.add(scored):
-                self.mission.reproject(footprint)
-                footprints += 1
+        for scored in self._scored(self.score.update, state):
+            footprints += self._reproject(scored)
         return footprints
 
     def release_memory(self) -> None:
@@ -94,15 +94,29 @@ class Learner:
 
     def finish(self) -> None:
         """End of stream: score what the score still holds back."""
-        for scored in guarded(plugin_label("score", self.score), self.score.flush)():
-            for footprint in self.supervision.add(scored):
-                self.mission.reproject(footprint)
+        for scored in self._scored(self.score.flush):
+            self._reproject(scored)
+
+    def _scored(self, call, *args) -> list:
+        """What the score plugin returned, and the `skipped` the core reads from it, checked at its boundary."""
+        scored = check_scored(self.score_label, guarded(self.score_label, call)(*args))
+        check_skipped(self.score_label, self.score)
+        return scored
+
+    def _reproject(self, scored: ScoredState) -> int:
+        try:
+            footprints = self.supervision.add(scored)
+        except InputError as exc:  # a score out of time order: the plugin's fault, named as such
+            raise PluginError(f"{self.score_label} returned a score the supervision graph refuses: {exc}") from exc
+        for footprint in footprints:
+            self.mission.reproject(footprint)
+        return len(footprints)
 
     # --- checkpoints --------------------------------------------------------------------
 
     def state_dict(self) -> dict:
         return {
-            "score": self.score.state_dict(),
+            "score": check_state(self.score_label, guarded(self.score_label, self.score.state_dict)()),
             "supervision": self.supervision.state_dict(),
             "mission": self.mission.state_dict(),
             "trainer": self.trainer.state_dict(),
@@ -115,7 +129,8 @@ class Learner:
 
     def load_state_dict(self, state: dict) -> None:
         cfg = self.config
-        self.score.load_state_dict(state["score"])
+        guarded(self.score_label, self.score.load_state_dict)(state["score"])
+        check_skipped(self.score_label, self.score)
         self.supervision = SupervisionGraph.from_state_dict(
             state["supervision"], cfg.supervision, self.robot.footprint_width, self.robot.base_height)
         self.mission = MissionGraph.from_state_dict(state["mission"], cfg.mission)

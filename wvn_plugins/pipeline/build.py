@@ -13,7 +13,7 @@ import torch
 from ..config import Config
 from ..core.errors import ConfigError, PluginError, WvnError
 from ..core.threads import torch_threads
-from ..plugin.boundary import check_prediction, guarded, plugin_label
+from ..plugin.boundary import check_attributes, check_prediction, guarded, plugin_label
 from .features import Extraction, FeatureExtractor
 from ..plugin.interfaces import Backbone, Context, InferenceMode, Score, Subsampler
 from ..core.model import TraversabilityModel
@@ -85,9 +85,11 @@ def construct(info: PluginInfo, config: Config, device: torch.device):
     """Build a looked-up plugin with the config's params for its slot (also where no registry is loaded)."""
     slot = info.slot
     try:
-        return info.build(getattr(config, slot).params, Context(device=device, seed=config.learning.seed,
-                                                                   origin=info.origin))
+        plugin = info.build(getattr(config, slot).params, Context(device=device, seed=config.learning.seed,
+                                                                    origin=info.origin))
     except WvnError:
         raise
     except Exception as exc:  # a plugin's own bug: name it and its distribution
         raise PluginError(f"{slot} '{info.name}' ({info.origin}) failed to start: {type(exc).__name__}: {exc}") from exc
+    check_attributes(plugin_label(slot, plugin), plugin)
+    return plugin

@@ -1,21 +1,25 @@
 """The plugin boundary: how messages name a plugin, and the checks of what it returns.
 
 A plugin's own exception (anything but a `WvnError`) becomes a `PluginError` naming the
-plugin and its distribution; what a backbone, subsampler or inference mode returns is
-checked against its slot's contract (`interfaces.py`) before anything else uses it.
+plugin and its distribution; what a plugin returns, and what it leaves in an attribute
+the core reads (`Backbone.dim`, `Subsampler.needs_features`, `Score.skipped`, what
+`state_dict()` returns), is checked against its slot's contract (`interfaces.py`) before
+anything else uses it.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any, Callable
 
 import numpy as np
 import torch
 
 from ..core.errors import PluginError, WvnError
-from ..core.types import Features, Prediction
-from .interfaces import Backbone
+from ..core.geometry import Pose
+from ..core.types import Features, Prediction, ScoredState
+from .interfaces import Backbone, Plugin, Score, Subsampler
 
 
 def plugin_label(slot: str, plugin: object) -> str:
@@ -99,3 +103,74 @@ def check_prediction(name: str, prediction: object, size: tuple[int, int]) -> No
         if not bool(((array >= 0) & (array <= 1)).all()):  # NaN fails both comparisons
             raise PluginError(f"{name} returned {field} with values from {np.nanmin(array)} to {np.nanmax(array)}"
                               f"{' and NaN' if np.isnan(array).any() else ''}; expected {expected}")
+
+
+def check_attributes(label: str, plugin: Plugin) -> None:
+    """What the core reads from a plugin it has just built: a backbone's `dim`, a subsampler's
+    `needs_features`, a score's `skipped`."""
+    if isinstance(plugin, Backbone):
+        dim = getattr(plugin, "dim", None)
+        if not (isinstance(dim, int) and not isinstance(dim, bool) and dim > 0):
+            raise PluginError(f"{label} has dim = {dim!r}; expected its feature size E, an int > 0 "
+                              "(set by the class or by __init__)")
+    if isinstance(plugin, Subsampler) and not isinstance(plugin.needs_features, bool):
+        raise PluginError(f"{label} has needs_features = {plugin.needs_features!r}; expected True or False")
+    if isinstance(plugin, Score):
+        check_skipped(label, plugin)
+
+
+def check_skipped(label: str, score: Score) -> dict[str, int]:
+    """A score's `skipped`: the states it could not use, by cause (the core reports them as 'score_<cause>')."""
+    skipped = getattr(score, "skipped", {})
+    if not (isinstance(skipped, Mapping) and all(isinstance(cause, str) and isinstance(n, int)
+                                                 and not isinstance(n, bool) and n >= 0
+                                                 for cause, n in skipped.items())):
+        raise PluginError(f"{label} has skipped = {skipped!r} ({type(skipped).__name__}); expected a dict of "
+                          "cause -> count of states it could not use, e.g. {'non_finite': 2} (Score.skipped)")
+    return dict(skipped)
+
+
+def check_scored(label: str, scored: object) -> list[ScoredState]:
+    """What a score's `update` or `flush` returned: a list of `ScoredState` with a finite t, a Pose and tau in
+    [0, 1]."""
+    expected = "a list of ScoredState(t, T_world_base, tau) with a finite t, a Pose and tau in [0, 1]"
+    if not isinstance(scored, (list, tuple)):
+        raise PluginError(f"{label} returned a {type(scored).__name__}; expected {expected}")
+    for item in scored:
+        if not isinstance(item, ScoredState):
+            raise PluginError(f"{label} returned a list holding a {type(item).__name__}; expected {expected}")
+        tau, t = item.tau, item.t
+        if not (isinstance(t, (int, float)) and math.isfinite(t)):
+            raise PluginError(f"{label} returned a score at t = {t!r}; expected {expected}")
+        if not (isinstance(tau, (int, float)) and 0.0 <= tau <= 1.0):  # NaN fails both comparisons
+            raise PluginError(f"{label} returned tau = {tau!r} at t = {t} s; expected {expected}")
+        if not isinstance(item.T_world_base, Pose):
+            raise PluginError(f"{label} returned a pose of type {type(item.T_world_base).__name__} at t = {t} s; "
+                              f"expected {expected}")
+    return list(scored)
+
+
+PLAIN = (str, int, float, bool, type(None), torch.Tensor)
+PLAIN_WORDS = "plain data (dict, list, str, int, float, bool, None) and tensors"
+
+
+def check_state(label: str, state: object) -> dict:
+    """What a plugin's `state_dict()` returned: a dict of plain data and tensors, which a checkpoint loads
+    without running code (torch.load(weights_only=True))."""
+    if not isinstance(state, dict):
+        raise PluginError(f"{label}: state_dict() returned a {type(state).__name__}; expected a dict of {PLAIN_WORDS}")
+    _check_plain(label, state, "")
+    return state
+
+
+def _check_plain(label: str, value: object, where: str) -> None:
+    if isinstance(value, (dict, list, tuple)):
+        items = value.items() if isinstance(value, dict) else enumerate(value)
+        for key, item in items:
+            if not isinstance(key, (str, int)):
+                raise PluginError(f"{label}: state_dict() has the key {key!r} in '{where}'; expected str or int keys")
+            _check_plain(label, item, f"{where}.{key}" if where else str(key))
+    elif not isinstance(value, PLAIN):
+        raise PluginError(f"{label}: state_dict() holds a {type(value).__name__} at '{where}'; expected "
+                          f"{PLAIN_WORDS}, so that a checkpoint loads without running code (a numpy array: "
+                          "torch.from_numpy)")

@@ -102,8 +102,15 @@ class Score(Plugin):
 
     `update` takes samples in time order and returns the scores that became known with
     this sample: none, one, or several (a score may wait for a later sample to pair
-    streams by time). `flush` returns what is still pending when the stream ends.
+    streams by time), each a `ScoredState` with a finite `t` in time order, a `Pose` and
+    `tau` in [0, 1]. `flush` returns what is still pending when the stream ends.
+    `skipped`, if the score sets it, counts the states it could not use by cause
+    (``{"non_finite": 2}``); the runtime reports them as ``score_<cause>``. The core
+    checks all of this after every call (`plugin.boundary`) and reports a violation as
+    the plugin's fault, naming it and its distribution.
     """
+
+    skipped: dict[str, int]
 
     def update(self, state: RobotState) -> list[ScoredState]:
         raise NotImplementedError

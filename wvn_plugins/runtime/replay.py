@@ -38,6 +38,7 @@ from ..data.recording import Recording
 from ..learning.learner import Learner
 from ..learning.model_file import save_model
 from ..pipeline.build import Pipeline, build_pipeline
+from ..plugin.boundary import check_state, guarded, plugin_label
 from ..report import metrics as schema
 from ..report import plots as report
 from ..report.evaluate import score_frame
@@ -165,6 +166,7 @@ class Replay:
         return replay
 
     def save_checkpoint(self) -> None:
+        label = plugin_label("subsampler", self.pipeline.subsampler)
         payload = {
             "config": self.config.model_dump(),
             "recording": str(self.recording.path.resolve()),
@@ -172,7 +174,7 @@ class Replay:
             "inference_model": self.inference_model.state_dict(),
             "scheduler": self.scheduler.state_dict(),  # with the frames waiting their turn
             "frames": self.framer.state_dict(),  # the frames waiting for odometry
-            "subsampler": self.pipeline.subsampler.state_dict(),
+            "subsampler": check_state(label, guarded(label, self.pipeline.subsampler.state_dict)()),
             "replay": self.state.to_state(),
         }
         checkpoint.save_atomic(payload, self.outputs.checkpoint, "wvn-mission")

@@ -27,6 +27,7 @@ from ..core.files import CHECKPOINT, CURVES, METRICS, MODEL
 from ..core.errors import CheckpointError, PluginError, RecordingError, WvnError
 from ..core.types import RobotState, RunSummary, TrainingStepEvent
 from ..data.recording import skipped_row_cause, unreadable_cause
+from ..plugin.boundary import check_skipped
 from ..report.metrics import RunMetrics, TimingStats, Training
 
 if TYPE_CHECKING:
@@ -121,7 +122,11 @@ def failure_message(where: str, t: float, exc: BaseException) -> str:
 def learner_skips(learner: Learner) -> Counter[str]:
     """What the learner skipped, with the score plugin's own skips as 'score_<cause>'."""
     skipped = Counter(learner.skipped)
-    for cause, n in getattr(learner.score, "skipped", {}).items():
+    try:
+        score_skipped = check_skipped(learner.score_label, learner.score)
+    except PluginError:  # counted as a plugin_error where it went wrong; its counts are lost
+        score_skipped = {}
+    for cause, n in score_skipped.items():
         if n:
             skipped[f"score_{cause}"] += n
     return skipped
