@@ -177,38 +177,51 @@ def cmd_plugins(args) -> int:
     from .plugin.registry import get_registry
 
     registry = get_registry()
+    listed = {slot: sorted([*plugins.values(), *(info for (s, _), infos in registry.clashes.items() if s == slot
+                                                   for info in infos)], key=lambda i: (i.name, i.distribution))
+              for slot, plugins in registry.plugins.items()}
     if args.json:
-        out = {
+        out: dict[str, object] = {
             slot: [
                 {
                     "name": info.name, "distribution": info.distribution, "version": info.version,
-                    "summary": info.cls.summary(),
+                    "summary": info.cls.summary(), "clash": (slot, info.name) in registry.clashes,
                     "params": {k: {"type": _type(f.annotation), "default": f.default, "help": f.description or ""}
                                for k, f in info.cls.Params.model_fields.items()},
                 }
-                for info in sorted(plugins.values(), key=lambda i: i.name)
+                for info in infos
             ]
-            for slot, plugins in registry.plugins.items()
+            for slot, infos in listed.items()
         }
         out["failed"] = [{"distribution": f.distribution, "entry_point": f.entry_point, "cause": f.cause}
                          for f in registry.failures]
+        out["unmatched"] = registry.unmatched
+        out["clashes"] = [{"slot": slot, "name": name, "distributions": sorted(i.distribution for i in infos)}
+                          for (slot, name), infos in registry.clashes.items()]
         print(json.dumps(out, indent=2, default=repr))
         return 0
-    for slot, plugins in registry.plugins.items():
+    for slot, infos in listed.items():
         print(f"{slot}:")
-        if not plugins:
+        if not infos:
             print("  (none)")
-        for info in sorted(plugins.values(), key=lambda i: i.name):
-            print(f"  {info.name}  [{info.distribution} {info.version}]  {info.cls.summary()}")
+        for info in infos:
+            clash = "  [CLASH: unusable, see below]" if (slot, info.name) in registry.clashes else ""
+            print(f"  {info.name}  [{info.distribution} {info.version}]  {info.cls.summary()}{clash}")
             for key, field in info.cls.Params.model_fields.items():
                 print(f"      {key}: {_type(field.annotation)} = {field.default!r}  {field.description or ''}".rstrip())
         print()
+    if registry.clashes:
+        print("name clashes (a config naming one of these fails; everything else works):")
+        for slot, name in registry.clashes:
+            print(f"  {registry.clash_message(slot, name)}")
     if registry.failures:
         print("failed to load:")
         for f in registry.failures:
             print(f"  {f.distribution} {f.version} (entry point '{f.entry_point}'): {f.cause}")
     if registry.skipped:
         print(f"not loaded (WVN_DISABLE_PLUGIN_AUTOLOAD / WVN_LOAD_PLUGINS): {', '.join(registry.skipped)}")
+    if registry.unmatched:
+        print(registry.unmatched_message())
     return 0
 
 

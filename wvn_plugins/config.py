@@ -171,13 +171,31 @@ def load_config(source: str | Path | dict, overrides: Sequence[str] = (), regist
         raise ConfigError(
             f"config '{source}' is neither a YAML file nor a preset; presets: {', '.join(presets())}."
         )
+    set_params: dict[str, dict] = {}  # slot -> the params given with --set so far
     for item in overrides:
         key, sep, value = item.partition("=")
         if not sep or not key.strip():
             raise ConfigError(f"override '{item}': expected KEY.PATH=VALUE, e.g. learning.lr=0.001")
-        _set_path(raw, key.strip().split("."), _yaml_value(value, item))
-        origins[tuple(key.strip().split("."))] = f"--set {item}"
+        keys, parsed = key.strip().split("."), _yaml_value(value, item)
+        if len(keys) == 2 and keys[0] in SLOTS and keys[1] == "name":
+            _rename_slot(raw, origins, keys[0], parsed, set_params.get(keys[0], {}))
+        _set_path(raw, keys, parsed)
+        if len(keys) > 2 and keys[0] in SLOTS and keys[1] == "params":
+            _set_path(set_params.setdefault(keys[0], {}), keys[2:], parsed)
+        origins[tuple(keys)] = f"--set {item}"
     return validate(raw, label, registry, origins)
+
+
+def _rename_slot(raw: dict, origins: dict, slot: str, name: Any, set_params: dict) -> None:
+    """`--set SLOT.name=NAME` naming another plugin: its params start afresh, as with `extends`
+    (README: "a new plugin starts its params afresh"), keeping only those given with --set."""
+    entry = raw.get(slot)
+    old = entry.get("name") if isinstance(entry, dict) else entry
+    if old == name:
+        return
+    raw[slot] = {"name": name, "params": copy.deepcopy(set_params)}
+    for path in [p for p in origins if p[:2] == (slot, "params") and not origins[p].startswith("--set ")]:
+        del origins[path]
 
 
 def validate(raw: Any, label: str, registry, origins: dict[tuple, str] | None = None) -> Config:

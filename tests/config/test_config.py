@@ -73,6 +73,22 @@ def test_overrides_from_the_command_line(tmp_path):
     assert "expected KEY.PATH=VALUE" in error_of("offline", "learning.lr")
 
 
+def test_set_naming_another_plugin_starts_its_params_afresh():
+    config = load_config("offline", ["subsampler.name=random"])
+    assert config.subsampler.name == "random" and "n_segments" not in config.subsampler.params
+    # params given with --set stay, before or after the name
+    before = load_config("offline", ["subsampler.params.n=7", "subsampler.name=random"])
+    after = load_config("offline", ["subsampler.name=random", "subsampler.params.n=7"])
+    assert before.subsampler.params["n"] == after.subsampler.params["n"] == 7
+    # the same name again keeps the preset's params
+    same = load_config("offline", ["subsampler.name=slic"])
+    assert same.subsampler.params["n_segments"] == 100
+    # a param of the old plugin given with --set is an error that names the new plugin and the --set
+    message = error_of("offline", "subsampler.params.n_segments=64", "subsampler.name=random")
+    assert "unknown key 'subsampler.params.n_segments' (--set subsampler.params.n_segments=64)" in message
+    assert "valid keys of plugin 'random': n" in message
+
+
 def test_unknown_plugin_lists_available_and_says_it_may_not_be_installed(tmp_path):
     path = write(tmp_path, "extends: offline\nbackbone: {name: dinov9}\n")
     message = error_of(path)

@@ -132,12 +132,38 @@ def test_load_plugins_restricts_to_named_distributions(site):
     assert "wvn-broken 0.0.1" in result.stdout
 
 
-def test_two_plugins_claiming_one_name_is_an_error_naming_both(site):
-    result = wvn(site, "plugins", WVN_LOAD_PLUGINS="wvn-dupe")
-    assert result.returncode == 2
-    assert "subsampler 'slic' is claimed by two plugins" in result.stderr
-    assert "'wvn-plugins'" in result.stderr and "'wvn-dupe' 9.9" in result.stderr
-    assert "Traceback" not in result.stderr
+def test_load_plugins_naming_nothing_installed_says_so_with_the_nearest_name(site, tmp_path):
+    hint = ("WVN_LOAD_PLUGINS names 'wvn-gird' (did you mean 'wvn-grid'?), 'nothing-like-it', which no installed "
+            "plugin distribution is; installed plugin distributions: wvn-broken, wvn-dupe, wvn-grid")
+    listing = wvn(site, "plugins", WVN_LOAD_PLUGINS="wvn-gird,nothing-like-it")
+    assert listing.returncode == 0 and hint in listing.stdout and hint in listing.stderr
+    assert json.loads(wvn(site, "plugins", "--json", WVN_LOAD_PLUGINS="wvn-gird").stdout)["unmatched"] == ["wvn-gird"]
+    config = tmp_path / "grid.yaml"
+    config.write_text("extends: offline\nsubsampler: grid\n")
+    check = wvn(site, "config", "check", str(config), WVN_LOAD_PLUGINS="wvn-gird")
+    assert check.returncode == 2 and "subsampler 'grid' is not available" in check.stderr
+    assert "'wvn-gird' (did you mean 'wvn-grid'?)" in check.stderr.split("wvn: error:")[1]
+    # names that are installed, in any spelling pip accepts, and the project itself, are no typo
+    fine = wvn(site, "plugins", WVN_LOAD_PLUGINS="WVN_Grid,wvn-plugins")
+    assert "WVN_LOAD_PLUGINS names" not in fine.stdout + fine.stderr and "grid  [wvn-grid 1.2.3]" in fine.stdout
+
+
+def test_two_plugins_claiming_one_name_fail_only_where_the_name_is_used(site, tmp_path):
+    listing = wvn(site, "plugins", WVN_LOAD_PLUGINS="wvn-dupe")
+    assert listing.returncode == 0, listing.stderr
+    assert "slic  [wvn-dupe 9.9]  Claims a built-in name.  [CLASH: unusable, see below]" in listing.stdout
+    assert "slic  [wvn-plugins " in listing.stdout and "random  [wvn-plugins " in listing.stdout
+    clash = "subsampler 'slic' is claimed by 2 plugins: distribution 'wvn-dupe' 9.9 and distribution 'wvn-plugins' "
+    assert clash in listing.stdout
+    as_json = json.loads(wvn(site, "plugins", "--json", WVN_LOAD_PLUGINS="wvn-dupe").stdout)
+    assert as_json["clashes"] == [{"slot": "subsampler", "name": "slic", "distributions": ["wvn-dupe", "wvn-plugins"]}]
+    uses_slic = wvn(site, "config", "check", "offline", WVN_LOAD_PLUGINS="wvn-dupe")
+    assert uses_slic.returncode == 2 and clash in uses_slic.stderr
+    assert "Traceback" not in uses_slic.stderr
+    other = tmp_path / "random.yaml"
+    other.write_text("extends: offline\nsubsampler: random\n")
+    works = wvn(site, "config", "check", str(other), WVN_LOAD_PLUGINS="wvn-dupe")
+    assert works.returncode == 0 and "subsampler=random" in works.stdout, works.stderr
 
 
 def test_config_selecting_third_party_plugin_validates_and_builds(site, tmp_path):
@@ -212,14 +238,19 @@ def test_plugin_name_must_be_an_identifier():
     assert "expected a lower-case identifier" in registry.failures[0].cause
 
 
-def test_same_name_twice_in_process_raises_with_both_distributions():
+def test_same_name_twice_in_process_is_a_clash_that_only_its_users_meet():
     class A(Subsampler):
         name = "same"
 
+    class B(Subsampler):
+        name = "other"
+
     registry = PluginRegistry()
     registry.add(_registering(A), "first-dist", "1.0")
+    registry.add(_registering(A, B), "second-dist", "2.0")
+    assert registry.get("subsampler", "other").distribution == "second-dist"
     with pytest.raises(PluginError, match="'first-dist' 1.0 and distribution 'second-dist' 2.0"):
-        registry.add(_registering(A), "second-dist", "2.0")
+        registry.get("subsampler", "same")
 
 
 def test_observer_errors_are_reported_not_raised():

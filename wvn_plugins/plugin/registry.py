@@ -6,17 +6,24 @@ module imports none of them by name. Environment variables:
 - ``WVN_DISABLE_PLUGIN_AUTOLOAD=1``: load only this project's own distribution
   (``wvn-plugins``, the built-ins); no third-party entry point is imported.
 - ``WVN_LOAD_PLUGINS=dist-a,dist-b``: load only these third-party distributions
-  (the built-ins always load). An empty value loads none.
+  (the built-ins always load). An empty value loads none. A name that no installed
+  plugin distribution has is reported (`unmatched`, a warning on stderr), with the
+  nearest installed name.
 
 A plugin that fails to import or to register is recorded with its distribution and
 the cause (`PluginRegistry.failures`) and the others load on. Two classes claiming
-one name in one slot is a `PluginError` naming both distributions.
+one name in one slot are recorded as a clash (`PluginRegistry.clashes`): the name is
+unusable, and only what asks for it fails, with a `PluginError` naming both
+distributions; every other plugin and command works.
 """
 
 from __future__ import annotations
 
+import difflib
+import multiprocessing
 import os
 import re
+import sys
 import traceback
 from dataclasses import dataclass
 from importlib.metadata import entry_points
@@ -81,6 +88,9 @@ class PluginRegistry:
         self.plugins: dict[str, dict[str, PluginInfo]] = {slot: {} for slot in SLOTS}
         self.failures: list[LoadFailure] = []
         self.skipped: list[str] = []  # distributions not loaded because of the env vars
+        self.unmatched: list[str] = []  # names in WVN_LOAD_PLUGINS that no installed plugin distribution has
+        self.installed: list[str] = []  # third-party distributions with entry points in the group, loaded or not
+        self.clashes: dict[tuple[str, str], list[PluginInfo]] = {}  # (slot, name) -> every plugin claiming it
 
     @property
     def hook(self):
@@ -90,7 +100,7 @@ class PluginRegistry:
     def add(self, plugin: object, distribution: str, version: str = "", name: str | None = None) -> None:
         """Register a plugin module or object and collect the classes it registers.
 
-        A failure inside its registration hooks is recorded, not raised; a name clash is raised.
+        A failure inside its registration hooks is recorded, not raised; so is a name clash (`clashes`).
         """
         name = name or f"{distribution}:{getattr(plugin, '__name__', id(plugin))}"
         try:
@@ -101,34 +111,40 @@ class PluginRegistry:
                     if impl.plugin is plugin:
                         impl.function(register=lambda cls, slot=slot: found.append((slot, cls)))
             classes = [(slot, _check_class(slot, cls)) for slot, cls in found]
-        except PluginError:
-            self.manager.unregister(plugin)
-            raise
         except Exception as exc:  # a broken plugin must not take the others down
             if self.manager.is_registered(plugin):
                 self.manager.unregister(plugin)
             self.failures.append(_failure(distribution, version, name, exc))
             return
-        new = [PluginInfo(slot, cls.name, cls, distribution, version) for slot, cls in classes]
-        for i, info in enumerate(new):
-            known = self.plugins[info.slot].get(info.name) or next(
-                (other for other in new[:i] if (other.slot, other.name) == (info.slot, info.name)), None)
-            if known is not None:
-                self.manager.unregister(plugin)
-                raise PluginError(
-                    f"{info.slot} '{info.name}' is claimed by two plugins: distribution "
-                    f"'{known.distribution}' {known.version} and distribution '{distribution}' "
-                    f"{version}. Uninstall one of them, or load only one with "
-                    "WVN_LOAD_PLUGINS=<distribution,...>."
-                )
-        for info in new:
+        for slot, cls in classes:
+            self._claim(PluginInfo(slot, cls.name, cls, distribution, version))
+
+    def _claim(self, info: PluginInfo) -> None:
+        key = (info.slot, info.name)
+        if key in self.clashes:
+            self.clashes[key].append(info)
+        elif info.name in self.plugins[info.slot]:
+            self.clashes[key] = [self.plugins[info.slot].pop(info.name), info]
+        else:
             self.plugins[info.slot][info.name] = info
+
+    def clash_message(self, slot: str, name: str) -> str:
+        claims = " and ".join(f"distribution '{i.distribution}' {i.version}".rstrip()
+                              for i in sorted(self.clashes[(slot, name)], key=lambda i: i.distribution))
+        return (f"{slot} '{name}' is claimed by {len(self.clashes[(slot, name)])} plugins: {claims}. Uninstall all "
+                "but one of them, or load only one with WVN_LOAD_PLUGINS=<distribution,...>.")
 
     def load_entry_points(self) -> None:
         disabled = os.environ.get("WVN_DISABLE_PLUGIN_AUTOLOAD", "").strip() not in ("", "0")
         allowed = os.environ.get("WVN_LOAD_PLUGINS")
         allowed_set = None if allowed is None else {canonical(d) for d in allowed.split(",") if d.strip()}
-        for ep in sorted(entry_points(group=ENTRY_POINT_GROUP), key=lambda e: (e.dist.name if e.dist else "", e.name)):
+        found = sorted(entry_points(group=ENTRY_POINT_GROUP), key=lambda e: (e.dist.name if e.dist else "", e.name))
+        self.installed = sorted({ep.dist.name for ep in found if ep.dist is not None
+                                 and canonical(ep.dist.name) != OWN_DISTRIBUTION})
+        if allowed is not None:
+            known = {canonical(d) for d in self.installed} | {OWN_DISTRIBUTION}
+            self.unmatched = [d.strip() for d in allowed.split(",") if d.strip() and canonical(d) not in known]
+        for ep in found:
             dist = ep.dist.name if ep.dist is not None else "(unknown distribution)"
             version = ep.dist.version if ep.dist is not None else ""
             own = canonical(dist) == OWN_DISTRIBUTION
@@ -144,6 +160,8 @@ class PluginRegistry:
             self.add(module, dist, version, name=f"{dist}:{ep.name}")
 
     def get(self, slot: str, name: str) -> PluginInfo:
+        if (slot, name) in self.clashes:
+            raise PluginError(self.clash_message(slot, name))
         try:
             return self.plugins[slot][name]
         except KeyError:
@@ -160,7 +178,22 @@ class PluginRegistry:
             msg += f" These plugin distributions failed to load: {broken}."
         if self.skipped:
             msg += f" Not loaded because of WVN_DISABLE_PLUGIN_AUTOLOAD/WVN_LOAD_PLUGINS: {', '.join(self.skipped)}."
+        if self.unmatched:
+            msg += f" {self.unmatched_message()}"
         return msg
+
+    def unmatched_message(self) -> str:
+        """What WVN_LOAD_PLUGINS names that is not installed, the plugin distributions that are, and the
+        nearest of those to each name (a typo: 'wvn-gird' -> 'wvn-grid')."""
+        installed = self.installed
+        by_canonical = {canonical(d): d for d in installed}
+        names = []
+        for name in self.unmatched:
+            near = difflib.get_close_matches(canonical(name), list(by_canonical), n=1, cutoff=0.6)
+            names.append(f"'{name}'" + (f" (did you mean '{by_canonical[near[0]]}'?)" if near else ""))
+        return (f"WVN_LOAD_PLUGINS names {', '.join(names)}, which no installed plugin distribution is; "
+                f"installed plugin distributions: {', '.join(installed) or '(none besides wvn-plugins)'} "
+                "(the names `pip list` shows; the built-ins of wvn-plugins always load).")
 
     def notify(self, hook_name: str, **kwargs) -> list[str]:
         """Call an observer hook; an observer that raises is reported, not fatal.
@@ -206,4 +239,6 @@ def get_registry() -> PluginRegistry:
         registry = PluginRegistry()
         registry.load_entry_points()
         _default = registry
+        if registry.unmatched and multiprocessing.parent_process() is None:  # once, not in every worker
+            print(f"wvn: warning: {registry.unmatched_message()}", file=sys.stderr)
     return _default
