@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import torch
 
 from ..config import Config
-from ..core.errors import ConfigError, PluginError, WvnError
+from ..core.errors import CheckpointError, ConfigError, PluginError, WvnError
 from ..core.threads import torch_threads
 from ..plugin.boundary import check_attributes, check_prediction, guarded, plugin_label
 from .features import Extraction, FeatureExtractor
@@ -58,6 +58,18 @@ class Pipeline:
             prediction = guarded(label, self.inference.predict)(model, extraction.features, extraction.segments, size)
         check_prediction(label, prediction, size)
         return prediction
+
+    def check_feature_size(self, dim: int, what: str) -> None:
+        """Refuse a network trained on features of size `dim` when this pipeline's backbone gives another E:
+        said at load, with both sizes, instead of a matrix product failing on the first frame. `what`
+        names the file: "model 'PATH'", "checkpoint 'PATH'"."""
+        if dim == self.backbone.dim:
+            return
+        raise CheckpointError(
+            f"{what} takes features of size E={dim}, but {plugin_label('backbone', self.backbone)} with the "
+            f"config saved in it gives E={self.backbone.dim}: the network and the backbone that trained it "
+            "go together. Use the backbone plugin (name, params, version) it was trained with, or train anew "
+            "with this one (`wvn run`).")
 
     def close(self) -> None:
         self.extractor.close()

@@ -43,6 +43,12 @@ def predict_folder(model_path: str | Path, images: str | Path, out: str | Path, 
     except BaseException:
         release_folder(out, created)  # a prediction that cannot start leaves no empty folder behind
         raise
+    try:
+        pipeline.check_feature_size(model.dim, f"model '{model_path}'")
+    except BaseException:
+        pipeline.close()
+        release_folder(out, created)
+        raise
     model = model.to(pipeline.device)
     threshold = float(model.threshold)
     score = LabelScore()

@@ -152,6 +152,7 @@ class Replay:
         try:
             if saved["replay"]["finished"]:
                 raise CheckpointError(f"the run in '{out}' already finished; start a new one with another --out")
+            replay.pipeline.check_feature_size(saved["learner"]["trainer"]["model_config"]["dim"], f"checkpoint '{path}'")
             replay.learner.load_state_dict(saved["learner"])
             replay.inference_model.load_state_dict(saved["inference_model"])
             replay.scheduler.load_state_dict(saved["scheduler"])
