@@ -1,4 +1,4 @@
-"""Milliseconds per training step: 8 nodes x ~100 segments, E = 384 (SPEC section 4 at 10 Hz).
+"""Milliseconds per training step: 8 nodes x ~100 segments, E = 384 (docs/learning.md, at 10 Hz).
 
     .venv/bin/python benchmarks/training.py            # torch's default threads and 1 thread
     from benchmarks.training import main; rows = main()
@@ -52,7 +52,7 @@ def _timed(fn, steps: int, warmup: int) -> np.ndarray:
 
 
 def main(steps: int = 300, warmup: int = 50, threads=(None, 1), dim: int = 384, windows=(1, 20)) -> list[dict]:
-    """`windows`: learning.threshold_window values (1: SPEC's per-batch ROC; 20: the offline preset's)."""
+    """`windows`: learning.threshold_window values (1: this batch's ROC alone, the default; 20: the offline preset's)."""
     nodes = make_nodes(dim=dim)
     default_threads = torch.get_num_threads()
     rows = []

@@ -11,7 +11,7 @@ PACKAGE = ROOT / "wvn_plugins"
 # layer -> level; a layer imports only from lower levels (and itself); layers on one level never import each other
 LEVELS = {"core": 0, "plugin": 1, "data": 1, "report": 1, "config": 2, "pipeline": 3, "learning": 3, "runtime": 4,
           "cli": 5}
-OUTSIDE = {"__init__", "_moved"}  # the face and the old-path aliases: above every layer, imported by none
+OUTSIDE = {"__init__", "_moved", "__main__"}  # the face, the old-path aliases, `python -m`: above every layer, imported by none
 
 
 def layer_of(module: str) -> str:

@@ -45,7 +45,7 @@ _EXPORTS = {
     "RunSummary": "core.types",
     "TraversabilityModel": "core.model",
     "Pose": "core.geometry",
-    # feature-map helpers (the SPEC's bilinear upsampling and segment means)
+    # feature-map helpers (bilinear upsampling and segment means, docs/features.md)
     "segment_means": "core.pooling",
     "upsample": "core.pooling",
     "bilinear_taps": "core.pooling",

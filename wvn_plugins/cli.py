@@ -16,8 +16,8 @@ import sys
 from .core.errors import WvnError
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+def main(argv: list[str] | None = None, prog: str = "wvn") -> int:
+    parser = build_parser(prog)
     args = parser.parse_args(argv)
     debug = args.debug or os.environ.get("WVN_DEBUG", "") not in ("", "0")
     if not hasattr(args, "func"):
@@ -35,23 +35,55 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="wvn",
+class DefaultsFormatter(argparse.HelpFormatter):
+    """Every option's help ends with its default, unless it has none (None, False, []) or says it already."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if action.default in (None, False, [], argparse.SUPPRESS) or "default" in text or "%(default)" in text:
+            return text
+        return f"{text} (default: %(default)s)"
+
+
+class RawDefaultsFormatter(argparse.RawDescriptionHelpFormatter, DefaultsFormatter):
+    """The description and epilog as written (line breaks kept), defaults shown."""
+
+
+class Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose sub-commands show their defaults too (add_parser makes parsers of this class)."""
+
+    def __init__(self, **kwargs) -> None:
+        kwargs.setdefault("formatter_class", DefaultsFormatter)
+        super().__init__(**kwargs)
+
+
+def build_parser(prog: str = "wvn") -> argparse.ArgumentParser:
+    from . import __version__
+
+    parser = Parser(
+        prog=prog,
         description="Online self-supervised visual traversability learning (Wild Visual Navigation) "
-        "with pluggable backbones, segmenters, scores and inference modes.",
+        "with pluggable backbones, segmenters, scores and inference modes. Docs: README.md and docs/.",
     )
+    parser.add_argument("--version", action="version", version=f"wvn-plugins {__version__}")
     parser.add_argument("--debug", action="store_true", help="show tracebacks instead of one-paragraph errors")
     sub = parser.add_subparsers(title="commands", metavar="COMMAND")
 
-    p = sub.add_parser("plugins", help="list every discovered plugin per slot, with its parameters")
+    p = sub.add_parser("plugins", help="list every discovered plugin per slot, with its parameters",
+                       description="List the plugins of every slot (backbone, subsampler, score, inference) with "
+                       "their distribution, version and parameters (type, default, help), then the name clashes, "
+                       "the distributions that failed to load and those WVN_LOAD_PLUGINS left out.")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=cmd_plugins)
 
-    p = sub.add_parser("presets", help="list the named pipelines of presets.yaml")
+    p = sub.add_parser("presets", help="list the named pipelines of presets.yaml",
+                       description="List the named pipelines of presets.yaml: the plugin of each slot and a "
+                       "one-line description. A config names one with `extends:` (README, \"Presets\").")
     p.set_defaults(func=cmd_presets)
 
-    config = sub.add_parser("config", help="inspect and validate configs")
+    config = sub.add_parser("config", help="inspect and validate configs",
+                            description="Inspect and validate a config (a YAML file or a preset name) without "
+                            "running anything.")
     config_sub = config.add_subparsers(title="config commands", metavar="ACTION", required=True)
     for name, func, text in (
         ("show", cmd_config_show, "print the fully resolved config (presets merged, defaults filled)"),
@@ -62,9 +94,9 @@ def build_parser() -> argparse.ArgumentParser:
         add_overrides(p)
         p.set_defaults(func=func)
     p = sub.add_parser("run", help="replay a recording: learn online, write model.pt, metrics and pictures",
-                       description="Replay a recording (SPEC section 5) on a simulated clock: the pipeline "
+                       description="Replay a recording (docs/recordings.md) on a simulated clock: the pipeline "
                        "learns online as it would on the robot. Writes OUT/model.pt, metrics.json, "
-                       "learning_curves.png, overlays/ and a resumable checkpoint.pt.")
+                       "learning_curves.png, overlays/ and a resumable checkpoint.pt (docs/outputs.md).")
     p.add_argument("config", nargs="?", help="a YAML file or a preset name (not with --resume)")
     p.add_argument("--recording", help="the recording folder to replay")
     p.add_argument("--out", help="output folder: new or empty (created)")
@@ -92,7 +124,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_live)
 
     p = sub.add_parser("predict", help="run a trained model on a folder of images",
-                       description="Writes <stem>_trav.png and <stem>_conf.png per image (SPEC section 6) "
+                       description="Writes <stem>_trav.png and <stem>_conf.png per image (docs/outputs.md) "
                        "with the backbone, subsampler, inference mode and threshold saved in the model.")
     p.add_argument("--model", required=True, help="a model.pt written by `wvn run`")
     p.add_argument("--images", required=True, help="folder of PNG/JPEG images")
@@ -103,16 +135,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_predict)
 
-    recording = sub.add_parser("recording", help="inspect recordings")
+    recording = sub.add_parser("recording", help="inspect recordings",
+                               description="Inspect recordings (the folder format: docs/recordings.md).")
     recording_sub = recording.add_subparsers(title="recording commands", metavar="ACTION", required=True)
-    p = recording_sub.add_parser("check", help="validate a recording folder strictly and summarise it")
-    p.add_argument("folder")
+    p = recording_sub.add_parser("check", help="validate a recording folder strictly and summarise it",
+                                 description="Read a recording folder strictly (every row of states.csv and of "
+                                 "each index.csv, every image header) and summarise it; the first problem is "
+                                 "an error naming file and line.")
+    p.add_argument("folder", help="a recording folder (docs/recordings.md)")
     p.set_defaults(func=cmd_recording_check)
 
     from .data.worlds import FAMILIES  # pure data: the renderer stays unloaded
 
     p = sub.add_parser("sim", help="write a simulated demonstration recording with ground-truth labels",
-                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       formatter_class=RawDefaultsFormatter,
                        description="Simulate an operator's demonstration drive through a world of one family and "
                        "write it as a recording\nwith a label image per frame and labelled held-out views "
                        "(docs/recordings.md).",
@@ -142,7 +178,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=60.0, help="seconds of demonstration")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_demo)
-    p = sub.add_parser("convert", help="convert a ROS 1 .bag or ROS 2 bag (sqlite3, MCAP) into a recording")
+    p = sub.add_parser("convert", help="convert a ROS 1 .bag or ROS 2 bag (sqlite3, MCAP) into a recording",
+                       description="Convert a ROS 1 .bag or a ROS 2 bag (sqlite3 or MCAP) into a recording "
+                       "folder, with the topics, frames and robot named in --topics (docs/recordings.md).")
     p.add_argument("bag", help="a .bag file or a ROS 2 bag folder")
     p.add_argument("out", help="new output folder")
     p.add_argument("--topics", required=True, help="YAML naming the topics, frames and robot (docs/recordings.md)")

@@ -1,7 +1,7 @@
 """One config, validated on load, before any model is built (DESIGN principle 3).
 
 A config is YAML: one plugin per slot (``name`` + ``params``) and the run parameters of
-SPEC sections 2-4. ``extends:`` names a preset from ``presets.yaml`` or another YAML
+docs/supervision.md and docs/learning.md. ``extends:`` names a preset from ``presets.yaml`` or another YAML
 file (relative to the one that extends it); the extending file overrides any key. When
 it names a different plugin for a slot, that slot's params start afresh. Every problem
 found is reported at once with the key path, the value, what was expected and, where
@@ -22,7 +22,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from pydantic_core import ErrorDetails
 
 from .core.errors import ConfigError, PluginError
-from .plugin.interfaces import SLOTS
+from .plugin.slots import SLOT_NAMES as SLOTS  # not .interfaces: that imports torch, and `wvn presets` needs none
 
 DEVICE = re.compile(r"^(auto|cpu|cuda(:\d+)?|mps)$")
 # PyYAML raises these besides YAMLError on bad tagged values: !!float x, !!int x, !!bool x, !!timestamp x
@@ -41,7 +41,7 @@ class SlotConfig(Section):
 
 
 class SupervisionConfig(Section):
-    """Footprint track: the supervision graph (SPEC section 3)."""
+    """Footprint track: the supervision graph (docs/supervision.md)."""
 
     mode: Literal["distance", "ring"] = Field(
         "distance", description="'distance': window of max_distance (release); 'ring': last n_sup nodes (paper)"
@@ -52,7 +52,7 @@ class SupervisionConfig(Section):
 
 
 class MissionConfig(Section):
-    """Mission graph and reprojection (SPEC section 3)."""
+    """Mission graph and reprojection (docs/supervision.md)."""
 
     d_mis: float = Field(0.2, gt=0, description="camera motion between two mission nodes, m")
     image_max_age: float | None = Field(
@@ -62,7 +62,7 @@ class MissionConfig(Section):
 
 
 class LearningConfig(Section):
-    """Network, losses, confidence, optimiser and threshold (SPEC section 4)."""
+    """Network, losses, confidence, optimiser and threshold (docs/learning.md)."""
 
     hidden: list[int] = Field([256, 32], min_length=1, description="trunk widths; the last is the bottleneck")
     lr: float = Field(1e-3, gt=0, description="Adam learning rate")
@@ -76,10 +76,10 @@ class LearningConfig(Section):
     k_sigma: float = Field(2.0, gt=0, description="scale of the confidence's sigma")
     target_fpr: float = Field(0.15, gt=0, lt=1, description="false-positive rate that sets the threshold")
     threshold_window: int = Field(
-        1, ge=1, description="the threshold's ROC is over the segments of this many latest batches; 1: this batch (SPEC)"
+        1, ge=1, description="the threshold's ROC is over the segments of this many latest batches; 1: this batch alone"
     )
     reduction: Literal["sum", "mean"] = Field(
-        "sum", description="'sum' over segments (paper, SPEC) or 'mean' (release: L_trav over all, L_reco over traversed)"
+        "sum", description="'sum' over segments (paper) or 'mean' (release: L_trav over all, L_reco over traversed)"
     )
     train_rate: float = Field(10.0, gt=0, le=1000, description="training steps per second of recording time")
     seed: int = Field(0, ge=0, lt=2**63, description="seed of every random choice (sampling, init, random segments)")

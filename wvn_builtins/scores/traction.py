@@ -1,4 +1,4 @@
-"""Traction: how closely the robot follows its velocity command (paper Eq. 1-2, SPEC section 2)."""
+"""Traction: how closely the robot follows its velocity command (paper Eq. 1-2, docs/supervision.md)."""
 
 from __future__ import annotations
 

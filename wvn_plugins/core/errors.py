@@ -33,7 +33,7 @@ class PluginError(WvnError):
 
 
 class RecordingError(WvnError):
-    """A recording folder (SPEC section 5) is malformed."""
+    """A recording folder (docs/recordings.md) is malformed."""
 
 
 class InputError(WvnError):

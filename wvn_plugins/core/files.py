@@ -1,4 +1,4 @@
-"""The files of a run's output folder (SPEC section 6), named once."""
+"""The files of a run's output folder (docs/outputs.md), named once."""
 
 MODEL = "model.pt"  # what `wvn run` and `wvn live` write and `wvn predict` loads
 CHECKPOINT = "checkpoint.pt"  # `wvn run --resume` continues from it

@@ -1,4 +1,4 @@
-"""The traversability network and its confidence (SPEC section 4).
+"""The traversability network and its confidence (docs/learning.md).
 
 One module holds everything inference needs, so a single ``state_dict`` carries it
 between processes and into ``model.pt``: the MLP weights, the confidence statistics

@@ -1,6 +1,6 @@
-"""Per-segment mean embeddings (SPEC section 1) without materialising upsampled features.
+"""Per-segment mean embeddings (docs/features.md) without materialising upsampled features.
 
-SPEC: the dense features (E x h x w) are upsampled bilinearly (align_corners=False) to
+The mean: the dense features (E x h x w) are upsampled bilinearly (align_corners=False) to
 the segment map's size H x W and averaged per segment. Bilinear upsampling is linear,
 so each segment's sum is a fixed mix of the feature cells: every pixel adds its four
 bilinear corner weights to its segment's row of an N x (h*w) matrix, and one matmul

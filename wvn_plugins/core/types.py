@@ -1,4 +1,4 @@
-"""What flows between the pipeline stages (SPEC section 1), as typed dataclasses.
+"""What flows between the pipeline stages (docs/features.md), as typed dataclasses.
 
 Data flows one way: recording or robot -> `Frame` and `RobotState` -> `Features` ->
 `Segments` -> mission graph -> labels -> trainer -> model -> `Prediction`.

@@ -13,7 +13,7 @@ robot, cameras, skipped, start, get, finished, close) or, simpler, feeds a
     # on shutdown:
     source.close()
 
-`RecordingPlayback(recording, speed)` plays a recording folder (SPEC section 5) in
+`RecordingPlayback(recording, speed)` plays a recording folder (docs/recordings.md) in
 wall-clock time: each event is handed out when ``(t - t_first) / speed`` seconds have
 passed since `start()`.
 

@@ -2,7 +2,7 @@
 
 Pure data, so that `wvn sim --help` lists the families without loading the renderer
 (`wvn_plugins.sim` builds and draws them). A class id means the same in every family;
-park's ids 0-7 are the original ones. Labels are a class's own (SPEC section 5: 255
+park's ids 0-7 are the original ones. Labels are a class's own (docs/recordings.md: 255
 traversable, 0 untraversable, 127 ignore); traction is a family's: the same class may
 be firmer in one world than in another.
 """
@@ -16,7 +16,7 @@ import yaml
 
 from ..core.errors import InputError
 
-TRAVERSABLE, UNTRAVERSABLE, IGNORE = 255, 0, 127  # SPEC section 5 label values
+TRAVERSABLE, UNTRAVERSABLE, IGNORE = 255, 0, 127  # the label values of docs/recordings.md
 
 CLASS_NAMES = ("grass", "tall_grass", "path", "mud", "trunk", "bush", "wall", "sky",
                "ivy", "brushwood", "leaf_litter", "forest_floor", "bog", "log", "root")

@@ -1,4 +1,4 @@
-"""The four plugin slots as base classes (SPEC section 1).
+"""The four plugin slots as base classes (docs/features.md).
 
 A plugin class has a registered `name`, a `Params` model that declares its parameters
 (type, default, one-line help, range), and a constructor ``(params, context)``. The
@@ -28,6 +28,7 @@ from pydantic import BaseModel, ConfigDict
 
 from ..core.model import TraversabilityModel
 from ..core.types import Features, Prediction, RobotState, ScoredState, Segments
+from .slots import SLOT_NAMES
 
 
 class Params(BaseModel):
@@ -133,9 +134,4 @@ class InferenceMode(Plugin):
         raise NotImplementedError
 
 
-SLOTS: dict[str, type[Plugin]] = {
-    "backbone": Backbone,
-    "subsampler": Subsampler,
-    "score": Score,
-    "inference": InferenceMode,
-}
+SLOTS: dict[str, type[Plugin]] = dict(zip(SLOT_NAMES, (Backbone, Subsampler, Score, InferenceMode)))

@@ -1,4 +1,4 @@
-"""Scoring predictions against ground-truth label images (SPEC section 5).
+"""Scoring predictions against ground-truth label images (docs/recordings.md).
 
 Label pixels: 255 traversable, 0 untraversable, anything else ignored. AUROC is over
 pixels (the threshold-free quality of the traversability image); accuracy uses the

@@ -1,9 +1,9 @@
-"""`wvn predict`: a trained model on a folder of images (SPEC section 6).
+"""`wvn predict`: a trained model on a folder of images (docs/outputs.md).
 
 The model file carries the config it was trained with, so the same backbone,
 subsampler, inference mode and threshold are used. For every image ``<stem>.png|jpg``
 it writes ``<stem>_trav.png`` and ``<stem>_conf.png`` (8-bit, input size, 0..255 for
-0..1). With a labels folder (same stems, SPEC label values) it also scores the
+0..1). With a labels folder (same stems, the label values of docs/recordings.md) it also scores the
 predictions: AUROC over all labelled pixels and accuracy at the model's threshold.
 """
 

@@ -1,4 +1,4 @@
-"""Recordings (SPEC section 5): a validating, streaming reader and an incremental writer.
+"""Recordings (docs/recordings.md): a validating, streaming reader and an incremental writer.
 
 - `reader`: `Recording(path)` checks the whole folder when it opens, then streams states,
   frames and the merged, time-ordered events; with the skip causes of what it leaves out;

@@ -1,4 +1,4 @@
-"""The recording reader (SPEC section 5): validating on open, streaming on demand.
+"""The recording reader (docs/recordings.md): validating on open, streaming on demand.
 
 `Recording(path)` checks the whole folder when it opens (recording.yaml, every index
 row, every image header, every states.csv row) without decoding images, then streams:
@@ -54,7 +54,7 @@ class Recording:
             raise RecordingError(f"recording '{self.path}' is not a folder; expected a folder holding recording.yaml")
         if not _is(meta_path, "file"):
             raise RecordingError(
-                f"{meta_path} is missing; a recording folder holds recording.yaml, states.csv and images/ (SPEC section 5)"
+                f"{meta_path} is missing; a recording folder holds recording.yaml, states.csv and images/ (docs/recordings.md)"
             )
         self.robot, self.cameras = parse_recording_yaml(_load_yaml(meta_path), meta_path)
         self._images = {name: self._index("images", cam) for name, cam in self.cameras.items()}
@@ -217,7 +217,7 @@ class Recording:
                 self._problem("labels", line)(error)  # e.g. its frame's row was skipped: never asked for
 
     def _state_rows(self, report: bool) -> Iterator[tuple[int, list[float], dict[str, float]]]:
-        """(line, the 12 SPEC values, extra columns) per row, each cell checked.
+        """(line, the 12 values of the format, extra columns) per row, each cell checked.
 
         Lenient: a bad row is skipped (and, with `report`, recorded in `problems`); time
         going backwards and non-finite velocities pass, for the runtime to count.

@@ -1,4 +1,4 @@
-"""The recording format of SPEC section 5, shared by the reader and the writer: its names and the
+"""The recording format of docs/recordings.md, shared by the reader and the writer: its names and the
 checks of recording.yaml.
 
 `parse_recording_yaml` is what both sides hold recording.yaml to: the reader to what it

@@ -1,4 +1,4 @@
-"""The recording writer (SPEC section 5): the same layout as the reader reads, written incrementally.
+"""The recording writer (docs/recordings.md): the same layout as the reader reads, written incrementally.
 
 The simulator and the bag converter use it; what it writes reads back unchanged.
 """
