@@ -217,6 +217,27 @@ def test_table_numbers_equal_those_recomputed_from_each_cell(scene, third):
         assert f"| {config} | 2/2 | {float(row['auroc_mean']):.3f} ± {float(row['auroc_std']):.3f} |" in md
 
 
+def test_per_cell_lines_and_the_table_name_one_number_alike(scene, first, third):
+    """A finished cell's line shows the table's "AUROC (last 10)", the same number as its cells.csv row;
+    the held-out views' AUROC has its own name."""
+    stdout = first[0].stdout
+    assert "last AUROC" not in stdout
+    with open(scene / "out" / "cells.csv") as f:
+        rows = {f"{r['config']}/{r['recording']}/seed{r['seed']}": r for r in csv.DictReader(f)}
+    shown = 0
+    for line in stdout.splitlines():
+        name = next((n for n in GOOD if f" {n}: done in " in line), None)
+        if name is None:
+            continue
+        row = rows[name]
+        assert f"AUROC (last 10) {float(row['auroc']):.3f}, accuracy (last 10) {float(row['accuracy']):.3f})" in line
+        shown += 1
+    assert shown >= 3, stdout
+    md = (scene / "out" / "study.md").read_text()
+    assert "| config | cells ok | AUROC (last 10) | accuracy (last 10) |" in md and "| held-out AUROC |" in md
+    assert "AUROC, accuracy (last 10): mean of the last 10 evaluations against the recording's labels" in md
+
+
 def test_loss_curves_picture(scene, third):
     picture = cv2.imread(str(scene / "out" / "loss_curves.png"))
     assert picture is not None and picture.shape[1] >= 600

@@ -75,9 +75,17 @@ def _mean(values) -> float | None:
     return statistics.fmean(values) if len(values) else None
 
 
+def column_names(report: ReportSpec) -> dict[str, str]:
+    """What the table and the per-cell lines call each number: the frame scores against the recording's labels
+    are named apart from the held-out views' ("AUROC (last 10)" beside "held-out AUROC")."""
+    return {key: header for key, header, _ in _columns(report)}
+
+
 def _columns(report: ReportSpec) -> list[tuple[str, str, str]]:
     """(key, Markdown header, number format)."""
-    return [("auroc", "AUROC", ".3f"), ("accuracy", "accuracy", ".3f"), ("bootstrap_s", "bootstrap [s]", ".1f"),
+    last = f"(last {report.final})"
+    return [("auroc", f"AUROC {last}", ".3f"), ("accuracy", f"accuracy {last}", ".3f"),
+            ("bootstrap_s", "bootstrap [s]", ".1f"),
             *[(f"loss_{s}", f"loss @{s}", ".3g") for s in report.loss_steps], ("loss_final", "final loss", ".3g"),
             ("steps", "steps", ".0f"), ("ms_per_frame", "ms/frame", ".1f"),
             ("heldout_auroc", "held-out AUROC", ".3f"), ("heldout_accuracy", "held-out accuracy", ".3f")]
@@ -119,8 +127,9 @@ def write_tables(out: Path, title: str, configs: list[str], cells: list[CellResu
                    for k, _, fmt in columns]
             lines.append("| " + " | ".join([name, f"{len(mine)}/{total}", *row]) + " |")
     table = "\n".join(lines)
-    caption = (f"Mean ± std (n-1) over seeds and recordings of the cells that finished. AUROC, accuracy: mean of "
-               f"the last {report.final} evaluations against the recording's labels; bootstrap: recording seconds "
+    caption = (f"Mean ± std (n-1) over seeds and recordings of the cells that finished. AUROC, accuracy (last "
+               f"{report.final}): mean of the last {report.final} evaluations against the recording's labels; "
+               f"bootstrap: recording seconds "
                f"until the AUROC reached {report.bootstrap_auroc} and stayed there for {report.bootstrap_hold} more "
                f"evaluations (cells that got there / cells with labels); loss @N: mean total loss of the "
                f"{report.loss_window} steps ending at step N; ms/frame: wall time per processed frame, all included.")

@@ -12,7 +12,7 @@ import os
 from pathlib import Path
 
 from ...core.errors import ConfigError
-from ...report.study import CellResult, write_tables
+from ...report.study import CellResult, ReportSpec, cell_values, column_names, write_tables
 from .cells import LOG, Backend, Cell, Status, cell_state, finished_metrics, heldout_result, last_line
 from .pool import ProcessPool
 from .spec import Study, load_study, simulate_missing
@@ -35,7 +35,7 @@ def run_study(path: str | Path, out: str | Path | None = None, workers: int = 1,
     echo(f"study {study.path}: {len(study.cells)} cells ({len(spec.configs)} configs x {len(spec.seeds)} seeds x "
          f"{len(spec.recordings)} recordings); skipped: {len(study.cells) - len(todo)} done; running {len(todo)} "
          f"with {workers} workers x {threads} torch threads -> {out}")
-    failed = _run(backend or ProcessPool(workers, threads), todo, states, out, echo)
+    failed = _run(backend or ProcessPool(workers, threads), todo, states, out, echo, study)
     files = write_results(study, out)
     echo(files["table"])
     echo("wrote: " + ", ".join(str(files[k]) for k in ("csv", "md", "cells", "curves")))
@@ -45,7 +45,7 @@ def run_study(path: str | Path, out: str | Path | None = None, workers: int = 1,
             "failed": failed, "out": out, **files}
 
 
-def _run(backend: Backend, todo: list[Cell], states: dict[str, str], out: Path, echo) -> dict[str, str]:
+def _run(backend: Backend, todo: list[Cell], states: dict[str, str], out: Path, echo, study: Study) -> dict[str, str]:
     """The cells on the backend, a line as each ends; returns why each failed cell failed."""
     failed: dict[str, str] = {}
     ended = 0
@@ -56,7 +56,8 @@ def _run(backend: Backend, todo: list[Cell], states: dict[str, str], out: Path, 
         folder = cell.folder(out)
         how = {"new": "done", "resume": "resumed, done", "heldout": "held-out views predicted"}[states[cell.name]]
         if rc == 0:
-            echo(f"[{ended}/{len(todo)}] {cell.name}: {how} in {seconds:.1f} s{_brief(folder)}")
+            brief = _brief(folder, study.spec.report, study.starts[cell.recording])
+            echo(f"[{ended}/{len(todo)}] {cell.name}: {how} in {seconds:.1f} s{brief}")
         else:
             why = rc if isinstance(rc, str) else f"exit status {rc}"
             failed[cell.name] = f"{why}: {last_line(folder / LOG)} (log: {folder / LOG})"
@@ -66,12 +67,15 @@ def _run(backend: Backend, todo: list[Cell], states: dict[str, str], out: Path, 
     return failed
 
 
-def _brief(folder: Path) -> str:
+def _brief(folder: Path, report: ReportSpec, start: float) -> str:
+    """The cell's steps and its numbers under the names and definitions of the table's columns."""
     metrics = finished_metrics(folder)
     if metrics is None:
         return ""
-    ev = metrics.evaluation.auroc if metrics.evaluation else []
-    return f" ({metrics.training.steps} steps" + (f", last AUROC {ev[-1]:.3f})" if ev else ")")
+    values = cell_values(metrics, start, report)
+    names = column_names(report)
+    shown = [f"{names[k]} {values[k]:.3f}" for k in ("auroc", "accuracy") if values[k] is not None]
+    return f" ({metrics.training.steps} steps" + "".join(f", {s}" for s in shown) + ")"
 
 
 def write_results(study: Study, out: Path) -> dict:
