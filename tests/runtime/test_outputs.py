@@ -77,7 +77,7 @@ def test_a_run_that_cannot_start_leaves_no_folder(tmp_path):
 
 def test_resume_still_continues_in_its_own_folder(walk, tmp_path):
     out = tmp_path / "run"
-    assert wvn("run", "offline", "--recording", walk, "--out", out, "--stop-at", "1", *FAST).returncode == 0
+    assert wvn("run", "offline", "--recording", walk, "--out", out, "--stop-at", "3", *FAST).returncode == 0
     result = wvn("run", "--resume", out, "--quiet")
     assert result.returncode == 0, result.stderr
     assert json.loads((out / "metrics.json").read_text())["finished"] is True
@@ -97,7 +97,7 @@ def test_predict_refuses_a_folder_with_files_and_overwrite_replaces_an_earlier_p
     assert refused.returncode == 2 and f"--out '{out}' already holds files" in refused.stderr
     replaced = wvn(*args, "--overwrite")
     assert replaced.returncode == 0, replaced.stderr
-    assert sorted(p.name for p in out.iterdir()) == ["a_conf.png", "a_trav.png", "predictions.json"]
+    assert sorted(p.name for p in out.iterdir()) == ["a_conf.png", "a_trav.png", "a_trav_color.png", "predictions.json"]
     missing = tmp_path / "never" / "pred"
     failed = wvn("predict", "--model", tmp_path / "no-model.pt", "--images", images, "--out", missing)
     assert failed.returncode == 2 and not (tmp_path / "never").exists()
