@@ -33,24 +33,58 @@ def overlay(image: np.ndarray, traversability: np.ndarray, threshold: float, alp
     return (alpha * colours + (1 - alpha) * image.astype(np.float32)).astype(np.uint8)
 
 
-def save_overlay(path: Path, image: np.ndarray, traversability: np.ndarray, confidence: np.ndarray,
-                 threshold: float, title: str = "", label: np.ndarray | None = None) -> None:
-    panels = [("image", image), (f"traversability (threshold {threshold:.2f})", overlay(image, traversability, threshold)),
-              ("confidence", confidence)]
-    if label is not None:
-        panels.append(("ground truth", label))
-    fig, axes = plt.subplots(1, len(panels), figsize=(3.2 * len(panels), 3.0))
-    for ax, (name, picture) in zip(axes, panels):
-        if picture.ndim == 2:
-            ax.imshow(picture, cmap="gray" if name == "ground truth" else "viridis", vmin=0,
-                      vmax=255 if picture.dtype == np.uint8 else 1)
-        else:
-            ax.imshow(picture)
-        ax.set_title(name, fontsize=8)
+# Ground truth as the overlays show it: the label values of docs/recordings.md and their colours.
+LABEL_KEY = (("traversable (255)", (49, 54, 149)), ("untraversable (0)", (192, 26, 38)), ("ignored (other)", (150, 150, 150)))
+
+
+def colorize_label(label: np.ndarray) -> np.ndarray:
+    """H x W uint8 label -> H x W x 3 uint8: blue traversable (255), red untraversable (0), grey ignored."""
+    out = np.empty((*label.shape, 3), np.uint8)
+    out[:] = LABEL_KEY[2][1]
+    out[label == 255] = LABEL_KEY[0][1]
+    out[label == 0] = LABEL_KEY[1][1]
+    return out
+
+
+def overlay_figure(image: np.ndarray, traversability: np.ndarray, confidence: np.ndarray, threshold: float,
+                   title: str = "", label: np.ndarray | None = None) -> Figure:
+    """The image; traversability over it with a colour bar marking the threshold; confidence with its colour
+    bar; and, with a label, the ground truth with its key."""
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
+    from matplotlib.patches import Patch
+
+    n = 3 + (label is not None)
+    fig, axes = plt.subplots(1, n, figsize=(3.2 * n, 3.6), layout="constrained")
+    for ax in axes:
         ax.axis("off")
+    axes[0].imshow(image)
+    axes[0].set_title("image", fontsize=8)
+    axes[1].imshow(overlay(image, traversability, threshold))
+    axes[1].set_title("traversability", fontsize=8)
+    clipped = float(np.clip(threshold, 1e-3, 1 - 1e-3))
+    bar = fig.colorbar(ScalarMappable(TwoSlopeNorm(vmin=0.0, vcenter=clipped, vmax=1.0), TRAV_CMAP), ax=axes[1],
+                       orientation="horizontal", fraction=0.06, pad=0.04)
+    bar.set_ticks([0.0, clipped, 1.0], labels=["0", f"threshold {threshold:.2f}", "1"], fontsize=7)
+    bar.ax.axvline(clipped, color="k", lw=1.2)
+    axes[2].imshow(confidence, cmap="viridis", vmin=0, vmax=1)
+    axes[2].set_title("confidence", fontsize=8)
+    bar = fig.colorbar(ScalarMappable(Normalize(0.0, 1.0), "viridis"), ax=axes[2], orientation="horizontal",
+                       fraction=0.06, pad=0.04)
+    bar.set_ticks([0.0, 0.5, 1.0], labels=["0 (novel)", "0.5", "1 (familiar)"], fontsize=7)
+    if label is not None:
+        axes[3].imshow(colorize_label(label))
+        axes[3].set_title("ground truth", fontsize=8)
+        axes[3].legend(handles=[Patch(color=(rgb[0] / 255, rgb[1] / 255, rgb[2] / 255), label=name) for name, rgb in LABEL_KEY],
+                       loc="upper center", bbox_to_anchor=(0.5, -0.02), fontsize=7, ncol=1, frameon=False)
     if title:
         fig.suptitle(title, fontsize=9)
-    fig.tight_layout()
+    return fig
+
+
+def save_overlay(path: Path, image: np.ndarray, traversability: np.ndarray, confidence: np.ndarray,
+                 threshold: float, title: str = "", label: np.ndarray | None = None) -> None:
+    fig = overlay_figure(image, traversability, confidence, threshold, title, label)
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
@@ -95,7 +129,12 @@ def learning_curves(metrics: RunMetrics) -> Figure:
         ax.plot(np.asarray(ev["t"]) - t0, ev["accuracy"], ".-", ms=2, lw=0.8, label="accuracy at threshold")
         ax.legend(fontsize=8)
         ax.set(ylim=(0, 1.02))
-    ax.set(title="against ground-truth labels" if evaluation is not None else "no labels in this recording",
-           xlabel=xlabel)
+    if evaluation is not None:
+        title = "against ground-truth labels"
+    elif metrics.runtime == "live":
+        title = "live does not score against labels (wvn run, wvn predict --labels do)"
+    else:
+        title = "no labels in this recording"
+    ax.set(title=title, xlabel=xlabel)
     fig.tight_layout()
     return fig

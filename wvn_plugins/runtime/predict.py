@@ -3,8 +3,10 @@
 The model file carries the config it was trained with, so the same backbone,
 subsampler, inference mode and threshold are used. For every image ``<stem>.png|jpg``
 it writes ``<stem>_trav.png`` and ``<stem>_conf.png`` (8-bit, input size, 0..255 for
-0..1). With a labels folder (same stems, the label values of docs/recordings.md) it also scores the
-predictions: AUROC over all labelled pixels and accuracy at the model's threshold.
+0..1) and ``<stem>_trav_color.png`` (the overlays' colours: red below the threshold,
+blue above). With a labels folder (same stems, the label values of docs/recordings.md)
+it also scores the predictions: AUROC over all labelled pixels and accuracy at the
+model's threshold.
 """
 
 from __future__ import annotations
@@ -68,6 +70,7 @@ def predict_folder(model_path: str | Path, images: str | Path, out: str | Path, 
                 continue
             _write_png(out / f"{file.stem}_trav.png", prediction.traversability)
             _write_png(out / f"{file.stem}_conf.png", prediction.confidence)
+            _write_rgb(out / f"{file.stem}_trav_color.png", report.colorize(prediction.traversability, threshold))
             label = _label(Path(labels), file.stem, image.shape[:2]) if labels else None
             if label is not None:
                 score.add(prediction.traversability, label)
@@ -93,6 +96,11 @@ def predict_folder(model_path: str | Path, images: str | Path, out: str | Path, 
 
 def _write_png(path: Path, values: np.ndarray) -> None:
     if not cv2.imwrite(str(path), np.clip(np.rint(values * 255), 0, 255).astype(np.uint8)):
+        raise WvnError(f"cannot write '{path}'")
+
+
+def _write_rgb(path: Path, rgb: np.ndarray) -> None:
+    if not cv2.imwrite(str(path), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)):
         raise WvnError(f"cannot write '{path}'")
 
 
