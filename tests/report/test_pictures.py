@@ -12,7 +12,7 @@ import pytest
 
 from tests.support import scenes
 from wvn_plugins.report.metrics import read_metrics
-from wvn_plugins.report.plots import LABEL_KEY, colorize, learning_curves, overlay_figure, save_overlay
+from wvn_plugins.report.plots import LABEL_KEY, OverlayWriter, colorize, learning_curves, overlay_figure, save_overlay
 
 WVN = str(Path(sys.executable).with_name("wvn"))
 H, W = 60, 80
@@ -48,6 +48,26 @@ def test_overlay_has_colour_bars_with_the_threshold_and_a_ground_truth_key(tmp_p
     assert cv2.imread(str(tmp_path / "o.png")) is not None
 
 
+def test_the_overlay_writer_draws_the_picture_save_overlay_draws(tmp_path):
+    """Many images of one threshold are drawn over one laid-out background: the same picture, image after
+    image, nothing of the previous one left behind."""
+    image, trav, conf, label = maps()
+    other = (255 - image, trav[:, ::-1].copy(), conf[::-1].copy(), label[::-1].copy())
+    writer = OverlayWriter(0.32)
+    try:
+        for labelled in (True, False):
+            writer.write(tmp_path / "first.png", image, trav, conf, "first.png", label if labelled else None)
+            writer.write(tmp_path / "w.png", *other[:3], "second.png", other[3] if labelled else None)
+            save_overlay(tmp_path / "s.png", *other[:3], 0.32, "second.png", other[3] if labelled else None)
+            fast, slow = (cv2.imread(str(tmp_path / n)).astype(int) for n in ("w.png", "s.png"))
+            assert fast.shape == slow.shape
+            assert np.abs(fast - slow).mean() < 3, labelled  # resampling and antialiasing differ a little
+            first = cv2.imread(str(tmp_path / "first.png")).astype(int)
+            assert np.abs(first - slow).mean() > 3 * np.abs(fast - slow).mean()  # it does show the new image
+    finally:
+        writer.close()
+
+
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     root = tmp_path_factory.mktemp("pictures")
@@ -62,7 +82,7 @@ def test_predict_writes_a_coloured_companion_of_each_traversability_image(run, t
     images = run / "walk" / "images" / "front"
     out = tmp_path / "pred"
     done = subprocess.run([WVN, "predict", "--model", str(run / "run" / "model.pt"), "--images", str(images),
-                           "--out", str(out), "--quiet"], capture_output=True, text=True, timeout=600)
+                           "--out", str(out), "--overlays", "--quiet"], capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     threshold = float(__import__("json").loads((out / "predictions.json").read_text())["threshold"])
     stems = sorted(p.stem for p in images.glob("*.png"))
@@ -70,6 +90,8 @@ def test_predict_writes_a_coloured_companion_of_each_traversability_image(run, t
     trav = cv2.imread(str(out / f"{stems[0]}_trav.png"), cv2.IMREAD_UNCHANGED).astype(np.float32) / 255
     color = cv2.imread(str(out / f"{stems[0]}_trav_color.png"))[..., ::-1]
     assert color.shape == (*trav.shape, 3)
+    overlays = sorted(out.glob("*_overlay.png"))
+    assert len(overlays) == len(stems) and all(cv2.imread(str(p)).shape == (396, 1056, 3) for p in overlays)
     # the same colours as the overlays (up to the 8-bit rounding of _trav.png)
     assert np.abs(color.astype(int) - colorize(trav, threshold).astype(int)).mean() < 4
 

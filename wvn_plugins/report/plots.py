@@ -4,6 +4,7 @@ and learning curves."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -82,11 +83,73 @@ def overlay_figure(image: np.ndarray, traversability: np.ndarray, confidence: np
     return fig
 
 
+OVERLAY_DPI = 110
+
+
 def save_overlay(path: Path, image: np.ndarray, traversability: np.ndarray, confidence: np.ndarray,
                  threshold: float, title: str = "", label: np.ndarray | None = None) -> None:
     fig = overlay_figure(image, traversability, confidence, threshold, title, label)
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=OVERLAY_DPI)
     plt.close(fig)
+
+
+class OverlayWriter:
+    """Overlays of one threshold, many images: the picture of `save_overlay` at about a seventh of its cost.
+
+    The figure (axes, colour bars, key) is laid out and drawn once per image size; each image then only
+    redraws its four pictures and its title over that background (matplotlib's blitting) and is encoded
+    by OpenCV. docs/outputs.md has the measurement.
+    """
+
+    def __init__(self, threshold: float, keep: int = 4):
+        self.threshold = threshold
+        self.keep = keep  # figures kept, one per (image size, with label or not)
+        self._figures: dict[tuple, tuple[Figure, Any, list, Any]] = {}
+
+    def write(self, path: Path, image: np.ndarray, traversability: np.ndarray, confidence: np.ndarray,
+              title: str = "", label: np.ndarray | None = None) -> None:
+        import cv2
+
+        fig, background, pictures, suptitle = self._figure(image.shape[:2], label is not None)
+        fig.canvas.restore_region(background)
+        data = [image, overlay(image, traversability, self.threshold), confidence]
+        if label is not None:
+            data.append(colorize_label(label))
+        for picture, values in zip(pictures, data):
+            picture.set_data(values)
+            picture.axes.draw_artist(picture)
+        suptitle.set_text(title)
+        fig.draw_artist(suptitle)
+        rgba = np.asarray(fig.canvas.buffer_rgba())
+        if not cv2.imwrite(str(path), cv2.cvtColor(rgba, cv2.COLOR_RGBA2BGR)):
+            raise OSError(f"cannot write '{path}'")
+
+    def close(self) -> None:
+        for fig, *_ in self._figures.values():
+            plt.close(fig)
+        self._figures.clear()
+
+    def _figure(self, shape: tuple[int, int], labelled: bool):
+        key = (shape, labelled)
+        if key not in self._figures:
+            if len(self._figures) >= self.keep:
+                plt.close(self._figures.pop(next(iter(self._figures)))[0])
+            blank = np.zeros(shape, np.float32)
+            fig = overlay_figure(np.zeros((*shape, 3), np.uint8), blank, blank, self.threshold, title="placeholder",
+                                 label=np.zeros(shape, np.uint8) if labelled else None)
+            fig.set_dpi(OVERLAY_DPI)
+            fig.canvas.draw()  # the layout, with room for a title
+            fig.set_layout_engine("none")
+            pictures = [ax.get_images()[0] for ax in fig.axes if ax.get_images()]
+            suptitle = next(t for t in fig.texts if t.get_text() == "placeholder")  # the title, fig.suptitle
+            for artist in (*pictures, suptitle):
+                artist.set_visible(False)
+            fig.canvas.draw()
+            background = fig.canvas.copy_from_bbox(fig.bbox)
+            for artist in (*pictures, suptitle):
+                artist.set_visible(True)
+            self._figures[key] = (fig, background, pictures, suptitle)
+        return self._figures[key]
 
 
 def save_learning_curves(path: Path, metrics: RunMetrics) -> None:

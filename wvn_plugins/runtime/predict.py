@@ -54,6 +54,7 @@ def predict_folder(model_path: str | Path, images: str | Path, out: str | Path, 
     model = model.to(pipeline.device)
     threshold = float(model.threshold)
     score = LabelScore()
+    writer = report.OverlayWriter(threshold) if overlays else None  # one layout for all: docs/outputs.md
     failed, started = [], time.monotonic()
     try:
         for file in tqdm(files, desc="predict", unit="image", disable=not progress, leave=False):
@@ -74,11 +75,13 @@ def predict_folder(model_path: str | Path, images: str | Path, out: str | Path, 
             label = _label(Path(labels), file.stem, image.shape[:2]) if labels else None
             if label is not None:
                 score.add(prediction.traversability, label)
-            if overlays:
-                report.save_overlay(out / f"{file.stem}_overlay.png", image, prediction.traversability,
-                                    prediction.confidence, threshold, title=file.name, label=label)
+            if writer is not None:
+                writer.write(out / f"{file.stem}_overlay.png", image, prediction.traversability,
+                             prediction.confidence, title=file.name, label=label)
     finally:
         pipeline.close()
+        if writer is not None:
+            writer.close()
     done = len(files) - len(failed)
     elapsed = time.monotonic() - started
     result = {
