@@ -4,13 +4,14 @@ and learning curves."""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import matplotlib
 
 matplotlib.use("Agg")  # files only; never needs a screen
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
 from matplotlib.colors import LinearSegmentedColormap, TwoSlopeNorm  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
@@ -111,7 +112,7 @@ class OverlayWriter:
         import cv2
 
         fig, background, pictures, suptitle = self._figure(image.shape[:2], label is not None)
-        fig.canvas.restore_region(background)
+        cast(FigureCanvasAgg, fig.canvas).restore_region(background)
         data = [image, overlay(image, traversability, self.threshold), confidence]
         if label is not None:
             data.append(colorize_label(label))
@@ -120,7 +121,7 @@ class OverlayWriter:
             picture.axes.draw_artist(picture)
         suptitle.set_text(title)
         fig.draw_artist(suptitle)
-        rgba = np.asarray(fig.canvas.buffer_rgba())
+        rgba = np.asarray(cast(FigureCanvasAgg, fig.canvas).buffer_rgba())
         if not cv2.imwrite(str(path), cv2.cvtColor(rgba, cv2.COLOR_RGBA2BGR)):
             raise OSError(f"cannot write '{path}'")
 
@@ -145,7 +146,7 @@ class OverlayWriter:
             for artist in (*pictures, suptitle):
                 artist.set_visible(False)
             fig.canvas.draw()
-            background = fig.canvas.copy_from_bbox(fig.bbox)
+            background = cast(FigureCanvasAgg, fig.canvas).copy_from_bbox(fig.bbox)  # matplotlib.use("Agg") above
             for artist in (*pictures, suptitle):
                 artist.set_visible(True)
             self._figures[key] = (fig, background, pictures, suptitle)
