@@ -120,6 +120,7 @@ def build_parser(prog: str = "wvn") -> argparse.ArgumentParser:
     p.add_argument("--speed", type=float, default=1.0, help="playback speed (2 = twice real time)")
     p.add_argument("--duration", type=float, help="stop after this many wall-clock seconds")
     p.add_argument("--learner-threads", type=int, default=1, help="torch threads of the learning process")
+    p.add_argument("--quiet", action="store_true", help="no progress line (one every 10 s on stderr)")
     add_overrides(p)
     p.set_defaults(func=cmd_live)
 
@@ -184,6 +185,7 @@ def build_parser(prog: str = "wvn") -> argparse.ArgumentParser:
     p.add_argument("bag", help="a .bag file or a ROS 2 bag folder")
     p.add_argument("out", help="new output folder")
     p.add_argument("--topics", required=True, help="YAML naming the topics, frames and robot (docs/recordings.md)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_convert)
     p = sub.add_parser("study", help="run a grid of configs x seeds x recordings in parallel; tables and loss curves",
                        description="Run every cell of STUDY.yaml (docs/studies.md) not done yet, in worker processes, "
@@ -331,7 +333,8 @@ def cmd_live(args) -> int:
 
     config = load_config(args.config, args.overrides)
     live = LiveRun(config, RecordingPlayback(args.recording, args.speed), args.out, duration=args.duration,
-                   learner_threads=args.learner_threads, overwrite=args.overwrite)
+                   learner_threads=args.learner_threads, overwrite=args.overwrite,
+                   progress_period=None if args.quiet else 10.0)
     live.start()
     print(f"live: feature process pid {os.getpid()} ({live.threads['feature']} threads), learning process pid "
           f"{live.learner_pid} ({live.threads['learner']}); playing {args.recording} at {args.speed:g}x", flush=True)
@@ -394,7 +397,7 @@ def cmd_demo(args) -> int:
 def cmd_convert(args) -> int:
     from .data.convert import convert
 
-    print(convert(args.bag, args.out, args.topics).summary())
+    print(convert(args.bag, args.out, args.topics, progress=not args.quiet).summary())
     return 0
 
 

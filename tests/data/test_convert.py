@@ -183,6 +183,14 @@ def test_conversion_keeps_images_poses_velocities_and_extrinsics(bag, tmp_path):
         np.testing.assert_array_equal(frame.image, decoded)
 
 
+def test_a_progress_bar_counts_the_odometry_and_image_messages_only_when_asked(bag, tmp_path, capfd):
+    convert(bag, tmp_path / "quiet", TOPICS)
+    assert "convert" not in capfd.readouterr().err
+    convert(bag, tmp_path / "bar", TOPICS, progress=True)
+    err = capfd.readouterr().err
+    assert "convert:   0%|" in err and "0/86" in err  # 76 odometry messages, 5 + 5 images, from the bag's index
+
+
 def test_command_is_the_latest_at_or_before_each_state_until_it_times_out(bag, tmp_path):
     convert(bag, tmp_path / "rec", TOPICS)
     cmds = {round(s.t - T0, 2): (s.cmd, s.extra["cmd_wz"]) for s in Recording(tmp_path / "rec").states()}

@@ -11,6 +11,7 @@ import json
 import math
 import multiprocessing
 import os
+import re
 import select
 import signal
 import subprocess
@@ -205,6 +206,22 @@ def test_an_exception_in_the_feature_process_stops_the_learner_which_saves_its_m
     assert saved["error"] == "RuntimeError: the planner fell over" and saved["processes"]["learner"]["exitcode"] == 0
     assert saved["mission"]["nodes"] > 0  # the learner reported before it stopped
     load_model(out / "model.pt")
+
+
+def test_progress_lines_say_how_far_the_run_is_only_when_asked(walk, tmp_path, capfd):
+    run_live(load_config("offline", FAST + SYNC), RecordingPlayback(walk, speed=2.0), tmp_path / "quiet", duration=1.5)
+    assert "live " not in capfd.readouterr().err
+    metrics = run_live(load_config("offline", FAST + SYNC), RecordingPlayback(walk, speed=2.0), tmp_path / "out",
+                       progress_period=0.5)
+    lines = [line for line in capfd.readouterr().err.splitlines() if line.startswith("live ")]
+    assert len(lines) >= 4, lines  # the 8 s walk at twice real time: about 4 s
+    found = [re.match(r"live (\d+) s: (\d+) frames processed \([\d.]+/s\) of (\d+) received, recording time "
+                      r"([\d.]+) s, (\d+) training steps", line) for line in lines]
+    assert all(found), lines
+    processed, steps, recording = ([float(m.group(i)) for m in found] for i in (2, 5, 4))
+    assert processed == sorted(processed) and steps == sorted(steps) and recording == sorted(recording)
+    assert processed[-1] <= metrics["frames"]["processed"] and 0 < recording[-1] <= 8.0 and steps[-1] > 0
+    assert "threshold " in lines[-1]
 
 
 def test_an_exception_in_the_learning_process_is_reported_with_its_message(walk, tmp_path):

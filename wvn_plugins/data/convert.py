@@ -115,8 +115,9 @@ def load_topics(source: str | Path | dict) -> tuple[Topics, str]:
         raise ConfigError(f"{label}: " + "; ".join(problems)) from None
 
 
-def convert(bag: str | Path, out: str | Path, topics: str | Path | dict) -> ConversionReport:
-    """Convert one ROS 1 ``.bag`` file or ROS 2 bag folder into a recording folder `out`."""
+def convert(bag: str | Path, out: str | Path, topics: str | Path | dict, progress: bool = False) -> ConversionReport:
+    """Convert one ROS 1 ``.bag`` file or ROS 2 bag folder into a recording folder `out`. `progress`: a bar
+    over the odometry and image messages (the second pass; the first reads only the small streams)."""
     from rosbags.highlevel import AnyReader, AnyReaderError
     from rosbags.typesys import Stores, get_typestore
 
@@ -141,7 +142,7 @@ def convert(bag: str | Path, out: str | Path, topics: str | Path | dict) -> Conv
         if not report.commands:
             report.notes.append(f"{spec.command}: no messages, so the command is 0 throughout")
         with RecordingWriter(out, robot=robot, cameras=cameras, extra_columns=("wz", "cmd_wz")) as writer:
-            _second_pass(reader, conns, spec, first, T_child_base, writer, report)
+            _second_pass(reader, conns, spec, first, T_child_base, writer, report, progress)
     finally:
         reader.close()
     return report
@@ -225,13 +226,16 @@ def _first_pass(reader, conns, spec: Topics, report: ConversionReport) -> _First
 
 
 def _second_pass(reader, conns, spec: Topics, first: _FirstPass, T_child_base: Pose, writer: RecordingWriter,
-                 report: ConversionReport) -> None:
+                 report: ConversionReport, progress: bool = False) -> None:
     from rosbags.image import message_to_cvimage
+    from tqdm import tqdm
 
     cameras = {cam.image: name for name, cam in spec.cameras.items()}
     last = {spec.odometry: -math.inf, **{topic: -math.inf for topic in cameras}}
     T_base_child = T_child_base.inverse()
-    for conn, _, msg in _messages(reader, conns, list(last), report):
+    total = sum(c.msgcount for topic in last for c in conns[topic])  # from the bag's index, nothing read
+    for conn, _, msg in tqdm(_messages(reader, conns, list(last), report), total=total, desc="convert", unit="msg",
+                             disable=not progress, leave=False):
         t = _stamp(msg.header.stamp)
         if t <= last[conn.topic]:
             report.skip(f"{conn.topic} at t = {t!r}: not after the previous message's t = {last[conn.topic]!r}")

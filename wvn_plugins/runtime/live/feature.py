@@ -33,7 +33,9 @@ and ``metrics.json`` itself, says so on stderr and exits with status 1.
 
 from __future__ import annotations
 
+import math
 import os
+import sys
 import time
 from collections import Counter, defaultdict
 from pathlib import Path
@@ -65,6 +67,8 @@ class LiveRun:
     if needed); `learner_pid` is then known. `on_prediction(event)` is called in this
     process for every processed frame (a `FrameEvent`); an exception it raises stops
     the run cleanly and is re-raised. `duration`: wall-clock seconds after which to stop.
+    `progress_period`: every this many wall-clock seconds a line on stderr says how far the run is
+    (frames, training steps, threshold, recording time); None: silent. `wvn live` prints one every 10 s.
     Torch threads: `feature_threads` (default ``runtime.threads``, else every core) and
     `learner_threads` (1); measured in docs/live.md.
     """
@@ -72,12 +76,15 @@ class LiveRun:
     def __init__(self, config: Config, source: Source, out: str | Path, *,
                  on_prediction: Callable[[FrameEvent], None] | None = None, duration: float | None = None,
                  feature_threads: int | None = None, learner_threads: int = 1, send_images: bool = False,
-                 overwrite: bool = False):
+                 overwrite: bool = False, progress_period: float | None = None):
         if not isinstance(source, Source):
             raise LiveError(f"source {source!r} does not implement wvn_plugins.data.sources.Source (name, robot, "
                             "cameras, skipped, start, get, finished, close); feed a QueueSource instead")
         if duration is not None and not duration > 0:
             raise LiveError(f"duration = {duration!r}; expected seconds > 0 (or None: until the source ends)")
+        if progress_period is not None and not progress_period > 0:
+            raise LiveError(f"progress_period = {progress_period!r}; expected seconds > 0 (or None: no progress)")
+        self.progress_period = progress_period
         if learner_threads < 1 or (feature_threads is not None and feature_threads < 1):
             raise LiveError(f"feature_threads = {feature_threads}, learner_threads = {learner_threads}; "
                             "expected at least 1 thread per process")
@@ -112,6 +119,7 @@ class LiveRun:
         self.training: dict[str, list] = defaultdict(list)  # curves from the forwarded steps
         self.wall_s = 0.0
         self.t_start: float | None = None  # the first stamp the source gave: times a person reads count from it
+        self._last_t: float | None = None  # the latest one
         score = self.pipeline.registry.get("score", config.score.name)
         self.learning_process = Supervisor((config, score, source.robot, self.cameras, self.pipeline.backbone.dim,
                                              str(self.out), source.name, self.threads["learner"]), self._handle)
@@ -203,11 +211,15 @@ class LiveRun:
         """Until the source ends (True), the duration passes or something stops the run (False)."""
         rate = self.config.runtime.max_frame_rate
         next_slot = started
+        next_progress = started + (self.progress_period or math.inf)
         while True:
             self._receive_events(0.0)
             while self.learning_process.poll(0) is not None:  # weights, steps; raises if the learner died
                 pass
             now = time.monotonic()
+            if now >= next_progress:
+                print(self.progress_line(now - started), file=sys.stderr, flush=True)
+                next_progress += self.progress_period or math.inf
             self._stop = self._stop or self._signals.requested
             if self._stop is not None or (self.duration is not None and now - started >= self.duration):
                 self._stop = self._stop or "duration"
@@ -226,6 +238,19 @@ class LiveRun:
                 continue
             self._receive_events(min(POLL, max(0.0, next_slot - now)) if self.scheduler.pending else POLL)
 
+    def progress_line(self, elapsed: float) -> str:
+        """How far the run is: frames processed (and their rate) of those received, the recording time of the
+        latest event, the training steps forwarded so far and, once there are any, the threshold."""
+        c, steps = self.counts, self.training.get("step", [])
+        line = (f"live {elapsed:.0f} s: {c['frames_processed']} frames processed "
+                f"({c['frames_processed'] / elapsed if elapsed > 0 else 0:.1f}/s) of {c['frames_received']} received")
+        if self.t_start is not None and self._last_t is not None:
+            line += f", recording time {self._last_t - self.t_start:.1f} s"
+        line += f", {steps[-1] if steps else 0} training steps"
+        if steps:
+            line += f", threshold {self.training['threshold'][-1]:.2f}"
+        return line
+
     def _receive_events(self, timeout: float) -> None:
         """Take what the source has (waiting up to `timeout` for the first event) and send the states."""
         for n in range(10_000):
@@ -234,6 +259,7 @@ class LiveRun:
                 break
             if self.t_start is None:
                 self.t_start = event.t
+            self._last_t = event.t
             if isinstance(event, Frame):
                 self._add_frame(event)
                 continue
