@@ -9,6 +9,7 @@ broken cells fail again, the finished ones are skipped); then without the broken
 import csv
 import json
 import os
+import re
 import statistics
 import subprocess
 import sys
@@ -236,6 +237,24 @@ def test_per_cell_lines_and_the_table_name_one_number_alike(scene, first, third)
     md = (scene / "out" / "study.md").read_text()
     assert "| config | cells ok | AUROC (last 10) | accuracy (last 10) |" in md and "| held-out AUROC |" in md
     assert "AUROC, accuracy (last 10): mean of the last 10 evaluations against the recording's labels" in md
+
+
+def test_cell_lines_give_the_time_left_and_status_lines_where_each_running_cell_is(scene):
+    spec = {"configs": {"slic": "offline"}, "seeds": [0, 1], "recordings": {"walk": "walk"},
+            "set": ["runtime.overlays=0", "runtime.eval_period=0.2", "runtime.checkpoint_period=1000"]}
+    (scene / "eta.yaml").write_text(yaml.safe_dump(spec, sort_keys=False))
+    lines = []
+    result = run_study(scene / "eta.yaml", out=scene / "eta", workers=1, echo=lines.append, status_period=0.5)
+    assert (result["ran"], result["failed"]) == (2, {})
+    first = next(line for line in lines if line.startswith("[1/2] "))
+    last = next(line for line in lines if line.startswith("[2/2] "))
+    assert re.search(r"; 1 left, about (\d+ min )?\d+ s more$", first), first
+    assert "left" not in last
+    status = [line for line in lines if " cells ended; running: " in line]
+    assert status, lines
+    assert any(re.search(r"running: slic/walk/seed\d: replay: +\d+%\|.*s of recording", line) for line in status), \
+        status
+    assert all(line.count("slic/walk/seed") == 1 for line in status)  # one worker: one cell at a time
 
 
 def test_loss_curves_picture(scene, third):

@@ -41,11 +41,12 @@ class Cell:
 
 class Backend(Protocol):
     """Runs cells, each through `worker.run_cell` in a process of its own, and calls `done(cell, status,
-    seconds)` in the calling thread as each one ends. Ctrl-C or SIGTERM stops the running cells (once, with
-    SIGTERM: the replay checkpoints) and raises KeyboardInterrupt."""
+    seconds)` in the calling thread as each one ends, and `tick()` (if given) there about every half second
+    while it waits. Ctrl-C or SIGTERM stops the running cells (once, with SIGTERM: the replay checkpoints)
+    and raises KeyboardInterrupt."""
 
     def run(self, cells: list[Cell], states: dict[str, str], out: Path,
-            done: Callable[[Cell, Status, float], None]) -> None: ...
+            done: Callable[[Cell, Status, float], None], tick: Callable[[], None] | None = None) -> None: ...
 
 
 def cell_state(cell: Cell, out: Path) -> str:

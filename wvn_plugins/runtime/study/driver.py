@@ -8,7 +8,9 @@ written from what the cell folders hold, so they always describe every finished 
 
 from __future__ import annotations
 
+import math
 import os
+import time
 from pathlib import Path
 
 from ...core.errors import ConfigError
@@ -19,10 +21,12 @@ from .spec import Study, load_study, simulate_missing
 
 
 def run_study(path: str | Path, out: str | Path | None = None, workers: int = 1, threads: int | None = None,
-              echo=print, backend: Backend | None = None) -> dict:
+              echo=print, backend: Backend | None = None, status_period: float | None = 30.0) -> dict:
     """Run what is not done yet, then write the tables and the picture; returns counts and file paths.
 
-    The cells run on `backend`, by default a `ProcessPool` of `workers` x `threads`."""
+    The cells run on `backend`, by default a `ProcessPool` of `workers` x `threads`. Each cell's line as it
+    ends gives the time left at the rate so far; every `status_period` wall-clock seconds (None: never) a
+    line says where each running cell is (the last line of its log: the replay's progress)."""
     if workers < 1 or (threads is not None and threads < 1):
         raise ConfigError(f"--workers {workers}, --threads {threads}: expected integers >= 1")
     study = load_study(path, out)
@@ -35,7 +39,7 @@ def run_study(path: str | Path, out: str | Path | None = None, workers: int = 1,
     echo(f"study {study.path}: {len(study.cells)} cells ({len(spec.configs)} configs x {len(spec.seeds)} seeds x "
          f"{len(spec.recordings)} recordings); skipped: {len(study.cells) - len(todo)} done; running {len(todo)} "
          f"with {workers} workers x {threads} torch threads -> {out}")
-    failed = _run(backend or ProcessPool(workers, threads), todo, states, out, echo, study)
+    failed = _run(backend or ProcessPool(workers, threads), todo, states, out, echo, study, status_period)
     files = write_results(study, out)
     echo(files["table"])
     echo("wrote: " + ", ".join(str(files[k]) for k in ("csv", "md", "cells", "curves")))
@@ -45,26 +49,67 @@ def run_study(path: str | Path, out: str | Path | None = None, workers: int = 1,
             "failed": failed, "out": out, **files}
 
 
-def _run(backend: Backend, todo: list[Cell], states: dict[str, str], out: Path, echo, study: Study) -> dict[str, str]:
-    """The cells on the backend, a line as each ends; returns why each failed cell failed."""
+def _run(backend: Backend, todo: list[Cell], states: dict[str, str], out: Path, echo, study: Study,
+         status_period: float | None = None) -> dict[str, str]:
+    """The cells on the backend, a line as each ends (and where the running ones are, every `status_period`
+    seconds); returns why each failed cell failed."""
     failed: dict[str, str] = {}
     ended = 0
+    begin = time.monotonic()
+    ended_names: set[str] = set()
+    next_status = [begin + status_period if status_period else math.inf]
+
+    def tick() -> None:
+        now = time.monotonic()
+        if now < next_status[0]:
+            return
+        next_status[0] = now + (status_period or math.inf)
+        running = [cell for cell in todo if cell.name not in ended_names and _started_since(cell.folder(out), begin)]
+        if running:
+            echo(f"{now - begin:.0f} s, {ended}/{len(todo)} cells ended; running: " +
+                 "; ".join(f"{cell.name}: {last_line(cell.folder(out) / LOG)}" for cell in running))
 
     def done(cell: Cell, rc: Status, seconds: float) -> None:
         nonlocal ended
         ended += 1
+        ended_names.add(cell.name)
         folder = cell.folder(out)
         how = {"new": "done", "resume": "resumed, done", "heldout": "held-out views predicted"}[states[cell.name]]
         if rc == 0:
             brief = _brief(folder, study.spec.report, study.starts[cell.recording])
-            echo(f"[{ended}/{len(todo)}] {cell.name}: {how} in {seconds:.1f} s{brief}")
+            echo(f"[{ended}/{len(todo)}] {cell.name}: {how} in {seconds:.1f} s{brief}{_eta(begin, ended, len(todo))}")
         else:
             why = rc if isinstance(rc, str) else f"exit status {rc}"
             failed[cell.name] = f"{why}: {last_line(folder / LOG)} (log: {folder / LOG})"
-            echo(f"[{ended}/{len(todo)}] {cell.name}: FAILED after {seconds:.1f} s, {failed[cell.name]}")
+            echo(f"[{ended}/{len(todo)}] {cell.name}: FAILED after {seconds:.1f} s, {failed[cell.name]}"
+                 f"{_eta(begin, ended, len(todo))}")
 
-    backend.run(todo, states, out, done)
+    backend.run(todo, states, out, done, tick)
     return failed
+
+
+def _eta(begin: float, ended: int, total: int) -> str:
+    """"; 3 left, about 2 min 10 s more" at the rate cells have ended so far (all workers together)."""
+    left = total - ended
+    if left <= 0:
+        return ""
+    seconds = (time.monotonic() - begin) / ended * left
+    return f"; {left} left, about {_duration(seconds)} more"
+
+
+def _duration(seconds: float) -> str:
+    minutes, rest = divmod(round(seconds), 60)
+    hours, minutes = divmod(minutes, 60)
+    return f"{hours} h {minutes} min" if hours else f"{minutes} min {rest} s" if minutes else f"{rest} s"
+
+
+def _started_since(folder: Path, begin: float) -> bool:
+    """The cell's log was written since `begin` (wall-clock, as time.monotonic counts): it is running."""
+    try:
+        age = time.time() - (folder / LOG).stat().st_mtime
+    except OSError:
+        return False
+    return age <= time.monotonic() - begin
 
 
 def _brief(folder: Path, report: ReportSpec, start: float) -> str:

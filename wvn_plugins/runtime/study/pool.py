@@ -38,7 +38,7 @@ class ProcessPool:
         self.workers, self.threads = workers, threads
 
     def run(self, cells: list[Cell], states: dict[str, str], out: Path,
-            done: Callable[[Cell, Status, float], None]) -> None:
+            done: Callable[[Cell, Status, float], None], tick: Callable[[], None] | None = None) -> None:
         env = {**os.environ, "PYTHONUNBUFFERED": "1",
                **{k: str(self.threads) for k in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")}}
         pending = deque(cells)
@@ -92,7 +92,7 @@ class ProcessPool:
         try:
             with StopSignals() as signals:  # SIGTERM stops the study like Ctrl-C
                 for _ in range(len(cells)):
-                    done(*_next_done(finished, feeders, signals))
+                    done(*_next_done(finished, feeders, signals, tick))
         except KeyboardInterrupt:
             with lock:
                 stopping.set()
@@ -105,12 +105,15 @@ class ProcessPool:
             feeder.join()
 
 
-def _next_done(finished: queue.Queue, feeders: list[threading.Thread], signals: StopSignals):
-    """The next (cell, status, seconds) a feeder thread reports."""
+def _next_done(finished: queue.Queue, feeders: list[threading.Thread], signals: StopSignals,
+               tick: Callable[[], None] | None = None):
+    """The next (cell, status, seconds) a feeder thread reports; `tick()` every half second meanwhile."""
     while True:
         try:
             return finished.get(timeout=0.5)
         except queue.Empty:
+            if tick is not None:
+                tick()
             if signals.requested:
                 raise KeyboardInterrupt from None
             if not any(feeder.is_alive() for feeder in feeders):

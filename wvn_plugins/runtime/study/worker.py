@@ -8,6 +8,7 @@ bit the uninterrupted run), then predicts its held-out views; it returns the exi
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 from ...core.files import CHECKPOINT, MODEL
@@ -28,16 +29,19 @@ def run_cell(folder: Path, threads: int) -> int:
     from ..replay import resume_replay, run_replay
 
     cell = json.loads((folder / CELL).read_text())
+    # The replay's progress bar goes into the cell's log (stderr is the log here), a line every 10 s: the
+    # study's status lines show its last one. tqdm reads TQDM_* variables as its defaults.
+    os.environ["TQDM_MININTERVAL"] = "10"
     if finished_metrics(folder) is None:
         metrics = None
         if (folder / CHECKPOINT).is_file():
             try:
-                metrics = resume_replay(folder, progress=False)
+                metrics = resume_replay(folder, progress=True)
             except CheckpointError as exc:
                 print(f"cannot resume ({exc}); starting afresh")
         if metrics is None:
             config = validate(cell["config"], str(folder / CELL), get_registry())
-            metrics = run_replay(config, cell["recording"], folder, progress=False, overwrite=True,
+            metrics = run_replay(config, cell["recording"], folder, progress=True, overwrite=True,
                                  keep=(CELL, LOG, HELDOUT, HELDOUT_RESULT))
         if not metrics["finished"]:
             print("interrupted; the next invocation resumes from the checkpoint")
