@@ -226,9 +226,13 @@ def test_progress_lines_say_how_far_the_run_is_only_when_asked(walk, tmp_path, c
 
 def test_an_exception_in_the_learning_process_is_reported_with_its_message(walk, tmp_path):
     out = tmp_path / "out"
-    (out / "model.pt").mkdir(parents=True)  # where the learner writes its model: it cannot
+
+    def block(event) -> None:  # once the run has its (new, empty) folder: where the learner writes its model,
+        (out / "model.pt").mkdir(exist_ok=True)  # a folder, so it cannot
+
     with pytest.raises(LiveError) as info:
-        run_live(load_config("offline", FAST), RecordingPlayback(walk, speed=1.0), out, duration=0.5)
+        run_live(load_config("offline", FAST), RecordingPlayback(walk, speed=1.0), out, duration=1.0,
+                 on_prediction=block)
     message = str(info.value)
     assert "the learning process (pid" in message and "failed: CheckpointError: cannot write wvn-model" in message
     assert str(out / "model.pt") in message and no_children_left()
