@@ -1,4 +1,4 @@
-"""Milliseconds per training step: 8 nodes x ~100 segments, E = 384 (SPEC section 4 at 10 Hz).
+"""Milliseconds per training step: 8 nodes x ~100 segments, E = 384 (docs/learning.md, at 10 Hz).
 
     .venv/bin/python benchmarks/training.py            # torch's default threads and 1 thread
     from benchmarks.training import main; rows = main()
@@ -73,7 +73,7 @@ OFFLINE_DIM = 14  # the `multiscale` backbone's E in the offline preset
 
 def main(steps: int = 300, warmup: int = 50, threads=(None, 1), dim: int = 384, windows=(1, 20),
          memories=(4096, 1024)) -> list[dict]:
-    """`windows`: learning.threshold_window values (1: SPEC's per-batch ROC; 20: the offline preset's);
+    """`windows`: learning.threshold_window values (1: this batch's ROC alone, the default; 20: the offline preset's);
     `memories`: memory sizes of novelty `nearest` at E = `dim` (4096 in the offline preset)."""
     nodes = make_nodes(dim=dim)
     small = make_nodes(dim=OFFLINE_DIM)
@@ -95,7 +95,8 @@ def main(steps: int = 300, warmup: int = 50, threads=(None, 1), dim: int = 384, 
             x = torch.cat([node.embeddings for node in nodes[:8]])
             traversed = torch.cat([node.labels for node in nodes[:8]]) > 0
             trav, conf = Trainer(dim, LearningConfig()).model.score(x)
-            parts.append(("threshold", "window 1", dim, False, _timed(lambda: select_threshold(trav, traversed, conf, 0.15), steps, warmup)))
+            threshold = _timed(lambda: select_threshold(trav, traversed, conf, 0.15), steps, warmup)
+            parts.append(("threshold", "window 1", dim, False, threshold))
             for part, learning, e, budget, ms in parts:
                 rows.append({
                     "part": part,

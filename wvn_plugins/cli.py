@@ -16,8 +16,8 @@ import sys
 from .core.errors import WvnError
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+def main(argv: list[str] | None = None, prog: str = "wvn") -> int:
+    parser = build_parser(prog)
     args, extra = parser.parse_known_args(argv)
     if extra:  # only `wvn ros1` takes more: ROS remappings NAME:=VALUE (roslaunch appends __name:= and __log:=)
         if not (hasattr(args, "remap") and all(":=" in arg for arg in extra)):
@@ -39,23 +39,55 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="wvn",
+class DefaultsFormatter(argparse.HelpFormatter):
+    """Every option's help ends with its default, unless it has none (None, False, []) or says it already."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if action.default in (None, False, [], argparse.SUPPRESS) or "default" in text or "%(default)" in text:
+            return text
+        return f"{text} (default: %(default)s)"
+
+
+class RawDefaultsFormatter(argparse.RawDescriptionHelpFormatter, DefaultsFormatter):
+    """The description and epilog as written (line breaks kept), defaults shown."""
+
+
+class Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose sub-commands show their defaults too (add_parser makes parsers of this class)."""
+
+    def __init__(self, **kwargs) -> None:
+        kwargs.setdefault("formatter_class", DefaultsFormatter)
+        super().__init__(**kwargs)
+
+
+def build_parser(prog: str = "wvn") -> argparse.ArgumentParser:
+    from . import __version__
+
+    parser = Parser(
+        prog=prog,
         description="Online self-supervised visual traversability learning (Wild Visual Navigation) "
-        "with pluggable backbones, segmenters, scores and inference modes.",
+        "with pluggable backbones, segmenters, scores and inference modes. Docs: README.md and docs/.",
     )
+    parser.add_argument("--version", action="version", version=f"wvn-plugins {__version__}")
     parser.add_argument("--debug", action="store_true", help="show tracebacks instead of one-paragraph errors")
     sub = parser.add_subparsers(title="commands", metavar="COMMAND")
 
-    p = sub.add_parser("plugins", help="list every discovered plugin per slot, with its parameters")
+    p = sub.add_parser("plugins", help="list every discovered plugin per slot, with its parameters",
+                       description="List the plugins of every slot (backbone, subsampler, score, inference) with "
+                       "their distribution, version and parameters (type, default, help), then the name clashes, "
+                       "the distributions that failed to load and those WVN_LOAD_PLUGINS left out.")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=cmd_plugins)
 
-    p = sub.add_parser("presets", help="list the named pipelines of presets.yaml")
+    p = sub.add_parser("presets", help="list the named pipelines of presets.yaml",
+                       description="List the named pipelines of presets.yaml: the plugin of each slot and a "
+                       "one-line description. A config names one with `extends:` (README, \"Presets\").")
     p.set_defaults(func=cmd_presets)
 
-    config = sub.add_parser("config", help="inspect and validate configs")
+    config = sub.add_parser("config", help="inspect and validate configs",
+                            description="Inspect and validate a config (a YAML file or a preset name) without "
+                            "running anything.")
     config_sub = config.add_subparsers(title="config commands", metavar="ACTION", required=True)
     for name, func, text in (
         ("show", cmd_config_show, "print the fully resolved config (presets merged, defaults filled)"),
@@ -69,14 +101,16 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("--origin", action="store_true",
                            help="a preset's values, one a line, each with where it comes from (paper, release or this project)")
     p = sub.add_parser("run", help="replay a recording: learn online, write model.pt, metrics and pictures",
-                       description="Replay a recording (SPEC section 5) on a simulated clock: the pipeline "
+                       description="Replay a recording (docs/recordings.md) on a simulated clock: the pipeline "
                        "learns online as it would on the robot. Writes OUT/model.pt, metrics.json, "
-                       "learning_curves.png, overlays/ and a resumable checkpoint.pt.")
+                       "learning_curves.png, overlays/ and a resumable checkpoint.pt (docs/outputs.md).")
     p.add_argument("config", nargs="?", help="a YAML file or a preset name (not with --resume)")
     p.add_argument("--recording", help="the recording folder to replay")
-    p.add_argument("--out", help="output folder (created)")
+    p.add_argument("--out", help="output folder: new or empty (created)")
+    add_overwrite(p)
     p.add_argument("--resume", metavar="OUT", help="continue the run whose checkpoint is in OUT")
-    p.add_argument("--stop-at", type=float, metavar="T", help="stop at recording time T (resumable later)")
+    p.add_argument("--stop-at", type=float, metavar="T",
+                   help="stop T seconds after the recording's first stamp (resumable later)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_overrides(p)
     p.set_defaults(func=cmd_run)
@@ -88,10 +122,12 @@ def build_parser() -> argparse.ArgumentParser:
                        "Ctrl-C stops it cleanly (exit status 130).")
     p.add_argument("config", help="a YAML file or a preset name")
     p.add_argument("--recording", required=True, help="the recording folder to play")
-    p.add_argument("--out", required=True, help="output folder (created)")
+    p.add_argument("--out", required=True, help="output folder: new or empty (created)")
+    add_overwrite(p)
     p.add_argument("--speed", type=float, default=1.0, help="playback speed (2 = twice real time)")
     p.add_argument("--duration", type=float, help="stop after this many wall-clock seconds")
     p.add_argument("--learner-threads", type=int, default=1, help="torch threads of the learning process")
+    p.add_argument("--quiet", action="store_true", help="no progress line (one every 10 s on stderr)")
     add_overrides(p)
     p.set_defaults(func=cmd_live)
 
@@ -110,26 +146,31 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_ros1)
 
     p = sub.add_parser("predict", help="run a trained model on a folder of images",
-                       description="Writes <stem>_trav.png and <stem>_conf.png per image (SPEC section 6) "
+                       description="Writes <stem>_trav.png and <stem>_conf.png per image (docs/outputs.md) "
                        "with the backbone, subsampler, inference mode and threshold saved in the model.")
     p.add_argument("--model", required=True, help="a model.pt written by `wvn run`")
     p.add_argument("--images", required=True, help="folder of PNG/JPEG images")
-    p.add_argument("--out", required=True, help="output folder (created)")
+    p.add_argument("--out", required=True, help="output folder: new or empty (created)")
+    add_overwrite(p, "an earlier prediction's")
     p.add_argument("--labels", help="folder of label PNGs with the same stems: also report AUROC and accuracy")
     p.add_argument("--overlays", action="store_true", help="also write <stem>_overlay.png pictures")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_predict)
 
-    recording = sub.add_parser("recording", help="inspect recordings")
+    recording = sub.add_parser("recording", help="inspect recordings",
+                               description="Inspect recordings (the folder format: docs/recordings.md).")
     recording_sub = recording.add_subparsers(title="recording commands", metavar="ACTION", required=True)
-    p = recording_sub.add_parser("check", help="validate a recording folder strictly and summarise it")
-    p.add_argument("folder")
+    p = recording_sub.add_parser("check", help="validate a recording folder strictly and summarise it",
+                                 description="Read a recording folder strictly (every row of states.csv and of "
+                                 "each index.csv, every image header) and summarise it; the first problem is "
+                                 "an error naming file and line.")
+    p.add_argument("folder", help="a recording folder (docs/recordings.md)")
     p.set_defaults(func=cmd_recording_check)
 
     from .data.worlds import FAMILIES  # pure data: the renderer stays unloaded
 
     p = sub.add_parser("sim", help="write a simulated demonstration recording with ground-truth labels",
-                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       formatter_class=RawDefaultsFormatter,
                        description="Simulate an operator's demonstration drive through a world of one family and "
                        "write it as a recording\nwith a label image per frame and labelled held-out views "
                        "(docs/recordings.md).",
@@ -159,10 +200,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=60.0, help="seconds of demonstration")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_demo)
-    p = sub.add_parser("convert", help="convert a ROS 1 .bag or ROS 2 bag (sqlite3, MCAP) into a recording")
+    p = sub.add_parser("convert", help="convert a ROS 1 .bag or ROS 2 bag (sqlite3, MCAP) into a recording",
+                       description="Convert a ROS 1 .bag or a ROS 2 bag (sqlite3 or MCAP) into a recording "
+                       "folder, with the topics, frames and robot named in --topics (docs/recordings.md).")
     p.add_argument("bag", help="a .bag file or a ROS 2 bag folder")
     p.add_argument("out", help="new output folder")
     p.add_argument("--topics", required=True, help="YAML naming the topics, frames and robot (docs/recordings.md)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_convert)
     p = sub.add_parser("study", help="run a grid of configs x seeds x recordings in parallel; tables and loss curves",
                        description="Run every cell of STUDY.yaml (docs/studies.md) not done yet, in worker processes, "
@@ -173,6 +217,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, help="torch threads per cell (default: CPU cores // workers)")
     p.set_defaults(func=cmd_study)
     return parser
+
+
+def add_overwrite(parser: argparse.ArgumentParser, whose: str = "an earlier run's") -> None:
+    parser.add_argument("--overwrite", action="store_true",
+                        help=f"replace {whose} outputs in --out (a folder that holds files is refused otherwise)")
 
 
 def add_overrides(parser: argparse.ArgumentParser) -> None:
@@ -189,38 +238,51 @@ def cmd_plugins(args) -> int:
     from .plugin.registry import get_registry
 
     registry = get_registry()
+    listed = {slot: sorted([*plugins.values(), *(info for (s, _), infos in registry.clashes.items() if s == slot
+                                                   for info in infos)], key=lambda i: (i.name, i.distribution))
+              for slot, plugins in registry.plugins.items()}
     if args.json:
-        out = {
+        out: dict[str, object] = {
             slot: [
                 {
                     "name": info.name, "distribution": info.distribution, "version": info.version,
-                    "summary": info.cls.summary(),
+                    "summary": info.cls.summary(), "clash": (slot, info.name) in registry.clashes,
                     "params": {k: {"type": _type(f.annotation), "default": f.default, "help": f.description or ""}
                                for k, f in info.cls.Params.model_fields.items()},
                 }
-                for info in sorted(plugins.values(), key=lambda i: i.name)
+                for info in infos
             ]
-            for slot, plugins in registry.plugins.items()
+            for slot, infos in listed.items()
         }
         out["failed"] = [{"distribution": f.distribution, "entry_point": f.entry_point, "cause": f.cause}
                          for f in registry.failures]
+        out["unmatched"] = registry.unmatched
+        out["clashes"] = [{"slot": slot, "name": name, "distributions": sorted(i.distribution for i in infos)}
+                          for (slot, name), infos in registry.clashes.items()]
         print(json.dumps(out, indent=2, default=repr))
         return 0
-    for slot, plugins in registry.plugins.items():
+    for slot, infos in listed.items():
         print(f"{slot}:")
-        if not plugins:
+        if not infos:
             print("  (none)")
-        for info in sorted(plugins.values(), key=lambda i: i.name):
-            print(f"  {info.name}  [{info.distribution} {info.version}]  {info.cls.summary()}")
+        for info in infos:
+            clash = "  [CLASH: unusable, see below]" if (slot, info.name) in registry.clashes else ""
+            print(f"  {info.name}  [{info.distribution} {info.version}]  {info.cls.summary()}{clash}")
             for key, field in info.cls.Params.model_fields.items():
                 print(f"      {key}: {_type(field.annotation)} = {field.default!r}  {field.description or ''}".rstrip())
         print()
+    if registry.clashes:
+        print("name clashes (a config naming one of these fails; everything else works):")
+        for slot, name in registry.clashes:
+            print(f"  {registry.clash_message(slot, name)}")
     if registry.failures:
         print("failed to load:")
         for f in registry.failures:
             print(f"  {f.distribution} {f.version} (entry point '{f.entry_point}'): {f.cause}")
     if registry.skipped:
         print(f"not loaded (WVN_DISABLE_PLUGIN_AUTOLOAD / WVN_LOAD_PLUGINS): {', '.join(registry.skipped)}")
+    if registry.unmatched:
+        print(registry.unmatched_message())
     return 0
 
 
@@ -280,9 +342,9 @@ def cmd_run(args) -> int:
     from .runtime.replay import resume_replay, run_replay
 
     if args.resume:
-        if args.config or args.recording or args.overrides:
+        if args.config or args.recording or args.overrides or args.overwrite:
             raise ConfigError("--resume OUT continues with the config and recording saved in OUT; "
-                              "give no CONFIG, --recording or --set with it")
+                              "give no CONFIG, --recording, --set or --overwrite with it")
         out = Path(args.resume)
         metrics = resume_replay(out, progress=not args.quiet, stop_at=args.stop_at)
     else:
@@ -293,9 +355,11 @@ def cmd_run(args) -> int:
                               "(or wvn run --resume OUT)")
         config = load_config(args.config, args.overrides)
         out = Path(args.out)
-        metrics = run_replay(config, args.recording, out, progress=not args.quiet, stop_at=args.stop_at)
+        metrics = run_replay(config, args.recording, out, progress=not args.quiet, stop_at=args.stop_at,
+                             overwrite=args.overwrite)
     print(summary(RunMetrics.model_validate(metrics), out))
-    return 130 if metrics["interrupted"] and args.stop_at is None else 0
+    status = 130 if metrics["interrupted"] and args.stop_at is None else 0
+    return 1 if untrained(metrics, out) and status == 0 else status
 
 
 def cmd_live(args) -> int:
@@ -309,13 +373,15 @@ def cmd_live(args) -> int:
 
     config = load_config(args.config, args.overrides)
     live = LiveRun(config, RecordingPlayback(args.recording, args.speed), args.out, duration=args.duration,
-                   learner_threads=args.learner_threads)
+                   learner_threads=args.learner_threads, overwrite=args.overwrite,
+                   progress_period=None if args.quiet else 10.0)
     live.start()
     print(f"live: feature process pid {os.getpid()} ({live.threads['feature']} threads), learning process pid "
           f"{live.learner_pid} ({live.threads['learner']}); playing {args.recording} at {args.speed:g}x", flush=True)
     metrics = live.run()
     print(summary(RunMetrics.model_validate(metrics), Path(args.out)))
-    return 130 if metrics["interrupted"] else 0
+    status = 130 if metrics["interrupted"] else 0
+    return 1 if untrained(metrics, Path(args.out)) and status == 0 else status
 
 
 def cmd_ros1(args) -> int:
@@ -337,7 +403,7 @@ def cmd_predict(args) -> int:
     from .runtime.predict import predict_folder
 
     result = predict_folder(args.model, args.images, args.out, labels=args.labels, overlays=args.overlays,
-                            progress=not args.quiet)
+                            progress=not args.quiet, overwrite=args.overwrite)
     line = f"{result['images']} images -> {args.out} at {result['frames_per_s']:.1f} images/s; threshold " \
            f"{result['threshold']:.3f}"
     if result["auroc"] is not None:
@@ -386,7 +452,7 @@ def cmd_demo(args) -> int:
 def cmd_convert(args) -> int:
     from .data.convert import convert
 
-    print(convert(args.bag, args.out, args.topics).summary())
+    print(convert(args.bag, args.out, args.topics, progress=not args.quiet).summary())
     return 0
 
 
@@ -394,6 +460,21 @@ def cmd_study(args) -> int:
     from .runtime.study import run_study
 
     return 1 if run_study(args.study, out=args.out, workers=args.workers, threads=args.threads)["failed"] else 0
+
+
+def untrained(metrics: dict, out) -> bool:
+    """A run that ended without a single training step says so (and exits 1 unless interrupted): its model.pt
+    is untrained."""
+    if metrics["training"]["steps"]:
+        return False
+    learning, mission = metrics["config"]["learning"], metrics["mission"]
+    start = metrics["t_start"] if metrics["t_start"] is not None else 0.0
+    reached = (metrics["mission"]["curve"]["t"] or [start])[-1] - start
+    print(f"wvn: no training step ran, so {out}/model.pt is untrained: the mission graph reached "
+          f"{mission['valid_nodes'] if mission['valid_nodes'] is not None else '?'} valid nodes in {reached:.1f} s "
+          f"and training starts once more than learning.min_valid_nodes = {learning['min_valid_nodes']} exist "
+          "(a longer drive, or a later --stop-at)", file=sys.stderr)
+    return True
 
 
 def _type(annotation) -> str:

@@ -9,6 +9,7 @@ broken cells fail again, the finished ones are skipped); then without the broken
 import csv
 import json
 import os
+import re
 import statistics
 import subprocess
 import sys
@@ -215,6 +216,45 @@ def test_table_numbers_equal_those_recomputed_from_each_cell(scene, third):
         assert int(row["bootstrapped"]) == sum(v["bootstrap_s"] is not None for v in mine)
         md = (scene / "out" / "study.md").read_text()
         assert f"| {config} | 2/2 | {float(row['auroc_mean']):.3f} ± {float(row['auroc_std']):.3f} |" in md
+
+
+def test_per_cell_lines_and_the_table_name_one_number_alike(scene, first, third):
+    """A finished cell's line shows the table's "AUROC (last 10)", the same number as its cells.csv row;
+    the held-out views' AUROC has its own name."""
+    stdout = first[0].stdout
+    assert "last AUROC" not in stdout
+    with open(scene / "out" / "cells.csv") as f:
+        rows = {f"{r['config']}/{r['recording']}/seed{r['seed']}": r for r in csv.DictReader(f)}
+    shown = 0
+    for line in stdout.splitlines():
+        name = next((n for n in GOOD if f" {n}: done in " in line), None)
+        if name is None:
+            continue
+        row = rows[name]
+        assert f"AUROC (last 10) {float(row['auroc']):.3f}, accuracy (last 10) {float(row['accuracy']):.3f})" in line
+        shown += 1
+    assert shown >= 3, stdout
+    md = (scene / "out" / "study.md").read_text()
+    assert "| config | cells ok | AUROC (last 10) | accuracy (last 10) |" in md and "| held-out AUROC |" in md
+    assert "AUROC, accuracy (last 10): mean of the last 10 evaluations against the recording's labels" in md
+
+
+def test_cell_lines_give_the_time_left_and_status_lines_where_each_running_cell_is(scene):
+    spec = {"configs": {"slic": "offline"}, "seeds": [0, 1], "recordings": {"walk": "walk"},
+            "set": ["runtime.overlays=0", "runtime.eval_period=0.2", "runtime.checkpoint_period=1000"]}
+    (scene / "eta.yaml").write_text(yaml.safe_dump(spec, sort_keys=False))
+    lines = []
+    result = run_study(scene / "eta.yaml", out=scene / "eta", workers=1, echo=lines.append, status_period=0.5)
+    assert (result["ran"], result["failed"]) == (2, {})
+    first = next(line for line in lines if line.startswith("[1/2] "))
+    last = next(line for line in lines if line.startswith("[2/2] "))
+    assert re.search(r"; 1 left, about (\d+ min )?\d+ s more$", first), first
+    assert "left" not in last
+    status = [line for line in lines if " cells ended; running: " in line]
+    assert status, lines
+    assert any(re.search(r"running: slic/walk/seed\d: replay: +\d+%\|.*s of recording", line) for line in status), \
+        status
+    assert all(line.count("slic/walk/seed") == 1 for line in status)  # one worker: one cell at a time
 
 
 def test_loss_curves_picture(scene, third):

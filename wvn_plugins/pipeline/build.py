@@ -12,10 +12,10 @@ import numpy as np
 import torch
 
 from ..config import Config
-from ..core.errors import ConfigError, PluginError, WvnError
+from ..core.errors import CheckpointError, ConfigError, PluginError, WvnError
 from ..core.images import Box, whole
 from ..core.threads import torch_threads
-from ..plugin.boundary import check_prediction, guarded, plugin_label
+from ..plugin.boundary import check_attributes, check_prediction, guarded, plugin_label
 from .features import Extraction, FeatureExtractor
 from ..plugin.interfaces import Backbone, Context, InferenceMode, Score, Subsampler
 from ..core.model import TraversabilityModel
@@ -68,6 +68,18 @@ class Pipeline:
         check_prediction(label, prediction, seen)
         return prediction if seen == tuple(size) else outside_unknown(prediction, region, size)
 
+    def check_feature_size(self, dim: int, what: str) -> None:
+        """Refuse a network trained on features of size `dim` when this pipeline's backbone gives another E:
+        said at load, with both sizes, instead of a matrix product failing on the first frame. `what`
+        names the file: "model 'PATH'", "checkpoint 'PATH'"."""
+        if dim == self.backbone.dim:
+            return
+        raise CheckpointError(
+            f"{what} takes features of size E={dim}, but {plugin_label('backbone', self.backbone)} with the "
+            f"config saved in it gives E={self.backbone.dim}: the network and the backbone that trained it "
+            "go together. Use the backbone plugin (name, params, version) it was trained with, or train anew "
+            "with this one (`wvn run`).")
+
     def close(self) -> None:
         self.extractor.close()
 
@@ -104,9 +116,11 @@ def construct(info: PluginInfo, config: Config, device: torch.device):
     """Build a looked-up plugin with the config's params for its slot (also where no registry is loaded)."""
     slot = info.slot
     try:
-        return info.build(getattr(config, slot).params, Context(device=device, seed=config.learning.seed,
-                                                                   origin=info.origin))
+        plugin = info.build(getattr(config, slot).params, Context(device=device, seed=config.learning.seed,
+                                                                    origin=info.origin))
     except WvnError:
         raise
     except Exception as exc:  # a plugin's own bug: name it and its distribution
         raise PluginError(f"{slot} '{info.name}' ({info.origin}) failed to start: {type(exc).__name__}: {exc}") from exc
+    check_attributes(plugin_label(slot, plugin), plugin)
+    return plugin

@@ -1,4 +1,4 @@
-"""The four plugin slots as base classes (SPEC section 1).
+"""The four plugin slots as base classes (docs/features.md).
 
 A plugin class has a registered `name`, a `Params` model that declares its parameters
 (type, default, one-line help, range), and a constructor ``(params, context)``. The
@@ -28,6 +28,7 @@ from pydantic import BaseModel, ConfigDict
 
 from ..core.model import TraversabilityModel
 from ..core.types import Features, Prediction, RobotState, ScoredState, Segments
+from .slots import SLOT_NAMES
 
 
 class Params(BaseModel):
@@ -102,8 +103,15 @@ class Score(Plugin):
 
     `update` takes samples in time order and returns the scores that became known with
     this sample: none, one, or several (a score may wait for a later sample to pair
-    streams by time). `flush` returns what is still pending when the stream ends.
+    streams by time), each a `ScoredState` with a finite `t` in time order, a `Pose` and
+    `tau` in [0, 1]. `flush` returns what is still pending when the stream ends.
+    `skipped`, if the score sets it, counts the states it could not use by cause
+    (``{"non_finite": 2}``); the runtime reports them as ``score_<cause>``. The core
+    checks all of this after every call (`plugin.boundary`) and reports a violation as
+    the plugin's fault, naming it and its distribution.
     """
+
+    skipped: dict[str, int]
 
     def update(self, state: RobotState) -> list[ScoredState]:
         raise NotImplementedError
@@ -126,9 +134,4 @@ class InferenceMode(Plugin):
         raise NotImplementedError
 
 
-SLOTS: dict[str, type[Plugin]] = {
-    "backbone": Backbone,
-    "subsampler": Subsampler,
-    "score": Score,
-    "inference": InferenceMode,
-}
+SLOTS: dict[str, type[Plugin]] = dict(zip(SLOT_NAMES, (Backbone, Subsampler, Score, InferenceMode)))

@@ -1,10 +1,12 @@
-"""`wvn predict`: a trained model on a folder of images (SPEC section 6).
+"""`wvn predict`: a trained model on a folder of images (docs/outputs.md).
 
 The model file carries the config it was trained with, so the same backbone,
 subsampler, inference mode and threshold are used. For every image ``<stem>.png|jpg``
 it writes ``<stem>_trav.png`` and ``<stem>_conf.png`` (8-bit, input size, 0..255 for
-0..1). With a labels folder (same stems, SPEC label values) it also scores the
-predictions: AUROC over all labelled pixels and accuracy at the model's threshold.
+0..1) and ``<stem>_trav_color.png`` (the overlays' colours: red below the threshold,
+blue above). With a labels folder (same stems, the label values of docs/recordings.md)
+it also scores the predictions: AUROC over all labelled pixels and accuracy at the
+model's threshold.
 """
 
 from __future__ import annotations
@@ -17,28 +19,42 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from ..core import checkpoint
 from ..report import plots as report
 from ..core.errors import RecordingError, WvnError
 from ..report.evaluate import LabelScore
 from ..learning.model_file import load_model
 from ..pipeline.build import build_pipeline
+from .run import claim_folder, release_folder
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
+PREDICTIONS = "predictions.json"
 
 
 def predict_folder(model_path: str | Path, images: str | Path, out: str | Path, labels: str | Path | None = None,
-                   overlays: bool = False, progress: bool = True) -> dict:
+                   overlays: bool = False, progress: bool = True, overwrite: bool = False) -> dict:
+    """Predict every image of `images` into `out`, a new or empty folder (`overwrite`: an earlier prediction's
+    folder is replaced)."""
     images, out = Path(images), Path(out)
     files = sorted(p for p in images.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES) if images.is_dir() else []
     if not files:
         raise RecordingError(f"--images '{images}' holds no PNG or JPEG images; expected a folder of <stem>.png/.jpg")
     config, model, payload = load_model(model_path)
-    checkpoint.check_writable(out)
-    pipeline = build_pipeline(config)
+    created = claim_folder(out, overwrite=overwrite, markers=(PREDICTIONS, "*_trav.png"))
+    try:
+        pipeline = build_pipeline(config)
+    except BaseException:
+        release_folder(out, created)  # a prediction that cannot start leaves no empty folder behind
+        raise
+    try:
+        pipeline.check_feature_size(model.dim, f"model '{model_path}'")
+    except BaseException:
+        pipeline.close()
+        release_folder(out, created)
+        raise
     model = model.to(pipeline.device)
     threshold = float(model.threshold)
     score = LabelScore()
+    writer = report.OverlayWriter(threshold) if overlays else None  # one layout for all: docs/outputs.md
     failed, started = [], time.monotonic()
     try:
         for file in tqdm(files, desc="predict", unit="image", disable=not progress, leave=False):
@@ -55,14 +71,17 @@ def predict_folder(model_path: str | Path, images: str | Path, out: str | Path, 
                 continue
             _write_png(out / f"{file.stem}_trav.png", prediction.traversability)
             _write_png(out / f"{file.stem}_conf.png", prediction.confidence)
+            _write_rgb(out / f"{file.stem}_trav_color.png", report.colorize(prediction.traversability, threshold))
             label = _label(Path(labels), file.stem, image.shape[:2]) if labels else None
             if label is not None:
                 score.add(prediction.traversability, label)
-            if overlays:
-                report.save_overlay(out / f"{file.stem}_overlay.png", image, prediction.traversability,
-                                    prediction.confidence, threshold, title=file.name, label=label)
+            if writer is not None:
+                writer.write(out / f"{file.stem}_overlay.png", image, prediction.traversability,
+                             prediction.confidence, title=file.name, label=label)
     finally:
         pipeline.close()
+        if writer is not None:
+            writer.close()
     done = len(files) - len(failed)
     elapsed = time.monotonic() - started
     result = {
@@ -72,7 +91,7 @@ def predict_folder(model_path: str | Path, images: str | Path, out: str | Path, 
         "accuracy": score.accuracy(threshold) if labels else None,
         "labelled_pixels": score.pixels,
     }
-    (out / "predictions.json").write_text(json.dumps(result, indent=1))
+    (out / PREDICTIONS).write_text(json.dumps(result, indent=1))
     if done == 0:
         raise RecordingError(f"no image in '{images}' could be predicted; first problem: {failed[0]}")
     return result
@@ -80,6 +99,11 @@ def predict_folder(model_path: str | Path, images: str | Path, out: str | Path, 
 
 def _write_png(path: Path, values: np.ndarray) -> None:
     if not cv2.imwrite(str(path), np.clip(np.rint(values * 255), 0, 255).astype(np.uint8)):
+        raise WvnError(f"cannot write '{path}'")
+
+
+def _write_rgb(path: Path, rgb: np.ndarray) -> None:
+    if not cv2.imwrite(str(path), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)):
         raise WvnError(f"cannot write '{path}'")
 
 

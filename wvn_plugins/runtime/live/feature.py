@@ -33,8 +33,10 @@ and ``metrics.json`` itself, says so on stderr and exits with status 1.
 
 from __future__ import annotations
 
+import math
 import os
 import queue
+import sys
 import threading
 import time
 from collections import Counter, defaultdict, deque
@@ -85,24 +87,38 @@ class LiveRun:
     if needed); `learner_pid` is then known. `on_prediction(event)` is called in this
     process for every processed frame (a `FrameEvent`); an exception it raises stops
     the run cleanly and is re-raised. `duration`: wall-clock seconds after which to stop.
+    `progress_period`: every this many wall-clock seconds a line on stderr says how far the run is
+    (frames, training steps, threshold, recording time); None: silent. `wvn live` prints one every 10 s.
     Torch threads: `feature_threads` (default ``runtime.threads``, else every core) and
     `learner_threads` (1); measured in docs/live.md.
     """
 
     def __init__(self, config: Config, source: Source, out: str | Path, *,
                  on_prediction: Callable[[FrameEvent], None] | None = None, duration: float | None = None,
-                 feature_threads: int | None = None, learner_threads: int = 1, send_images: bool = False):
+                 feature_threads: int | None = None, learner_threads: int = 1, send_images: bool = False,
+                 overwrite: bool = False, progress_period: float | None = None):
         if not isinstance(source, Source):
             raise LiveError(f"source {source!r} does not implement wvn_plugins.data.sources.Source (name, robot, "
                             "cameras, skipped, start, get, finished, close); feed a QueueSource instead")
         if duration is not None and not duration > 0:
             raise LiveError(f"duration = {duration!r}; expected seconds > 0 (or None: until the source ends)")
+        if progress_period is not None and not progress_period > 0:
+            raise LiveError(f"progress_period = {progress_period!r}; expected seconds > 0 (or None: no progress)")
+        self.progress_period = progress_period
         if learner_threads < 1 or (feature_threads is not None and feature_threads < 1):
             raise LiveError(f"feature_threads = {feature_threads}, learner_threads = {learner_threads}; "
                             "expected at least 1 thread per process")
         self.config, self.source = config, source
-        self.outputs = RunOutputs(out)
+        self.outputs = RunOutputs(out, overwrite=overwrite)
         self.out = self.outputs.path
+        try:
+            self._set_up(on_prediction, duration, feature_threads, learner_threads, send_images)
+        except BaseException:
+            self.outputs.abandon()  # a run that cannot start leaves no empty folder behind
+            raise
+
+    def _set_up(self, on_prediction, duration, feature_threads, learner_threads, send_images) -> None:
+        config, source = self.config, self.source
         self.on_prediction, self.duration, self.send_images = on_prediction, duration, send_images
         self.threads = {"feature": feature_threads or config.runtime.threads or os.cpu_count() or 1,
                         "learner": learner_threads}
@@ -129,6 +145,8 @@ class LiveRun:
         self.loaded: str | None = None
         self._loop_thread: int | None = None
         self._ended = False  # the model file inference uses instead of the learner's weights
+        self.t_start: float | None = None  # the first stamp the source gave: times a person reads count from it
+        self._last_t: float | None = None  # the latest one
         score = self.pipeline.registry.get("score", config.score.name)
         self.learning_process = Supervisor((config, score, source.robot, self.cameras, self.pipeline.backbone.dim,
                                              str(self.out), source.name, self.threads["learner"]), self._handle)
@@ -151,7 +169,11 @@ class LiveRun:
     def start(self) -> None:
         if self.learning_process.started:
             return
-        ready = self.learning_process.start()
+        try:
+            ready = self.learning_process.start()
+        except BaseException:
+            self.outputs.abandon()
+            raise
         self.model.load_state_dict(msg.tensors(ready.weights))  # the learner's seeded initial weights
 
     def _handle(self, message: msg.FromLearner) -> None:
@@ -339,12 +361,16 @@ class LiveRun:
         """Until the source ends (True), the duration passes or something stops the run (False)."""
         rate = self.config.runtime.max_frame_rate
         next_slot = started
+        next_progress = started + (self.progress_period or math.inf)
         while True:
             self._receive_events(0.0)
             while self.learning_process.poll(0) is not None:  # weights, steps; raises if the learner died
                 pass
             self._serve_requests()
             now = time.monotonic()
+            if now >= next_progress:
+                print(self.progress_line(now - started), file=sys.stderr, flush=True)
+                next_progress += self.progress_period or math.inf
             self._stop = self._stop or self._signals.requested
             if self._stop is not None or (self.duration is not None and now - started >= self.duration):
                 self._stop = self._stop or "duration"
@@ -363,12 +389,28 @@ class LiveRun:
                 continue
             self._receive_events(min(POLL, max(0.0, next_slot - now)) if self.scheduler.pending else POLL)
 
+    def progress_line(self, elapsed: float) -> str:
+        """How far the run is: frames processed (and their rate) of those received, the recording time of the
+        latest event, the training steps forwarded so far and, once there are any, the threshold."""
+        c, steps = self.counts, self.training.get("step", [])
+        line = (f"live {elapsed:.0f} s: {c['frames_processed']} frames processed "
+                f"({c['frames_processed'] / elapsed if elapsed > 0 else 0:.1f}/s) of {c['frames_received']} received")
+        if self.t_start is not None and self._last_t is not None:
+            line += f", recording time {self._last_t - self.t_start:.1f} s"
+        line += f", {steps[-1] if steps else 0} training steps"
+        if steps:
+            line += f", threshold {self.training['threshold'][-1]:.2f}"
+        return line
+
     def _receive_events(self, timeout: float) -> None:
         """Take what the source has (waiting up to `timeout` for the first event) and send the states."""
         for n in range(10_000):
             event = self.source.get(timeout if n == 0 else 0.0)
             if event is None:
                 break
+            if self.t_start is None:
+                self.t_start = event.t
+            self._last_t = event.t
             if isinstance(event, Frame):
                 self._add_frame(event)
                 continue
@@ -460,7 +502,8 @@ class LiveRun:
         training = report.training if report else schema.Training(**self.training, steps=self.steps_synced)
         timings = {**self.ledger.timing_stats(), **(report.timings_ms if report else {})}
         return schema.RunMetrics(
-            **schema.header(), runtime="live", source=self.source.name, config=self.config.model_dump(),
+            **schema.header(), runtime="live", source=self.source.name, t_start=self.t_start,
+            config=self.config.model_dump(),
             finished=finished,
             interrupted=self._stop in SIGNALS or (self._stop or "").startswith("the learning"),
             stopped_by="end of source" if finished else (self._stop if error is None else "error"),

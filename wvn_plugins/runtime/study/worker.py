@@ -8,10 +8,11 @@ bit the uninterrupted run), then predicts its held-out views; it returns the exi
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 from ...core.files import CHECKPOINT, MODEL
-from .cells import CELL, HELDOUT, finished_metrics
+from .cells import CELL, HELDOUT, HELDOUT_RESULT, LOG, finished_metrics
 
 
 def run_cell(folder: Path, threads: int) -> int:
@@ -28,24 +29,28 @@ def run_cell(folder: Path, threads: int) -> int:
     from ..replay import resume_replay, run_replay
 
     cell = json.loads((folder / CELL).read_text())
+    # The replay's progress bar goes into the cell's log (stderr is the log here), a line every 10 s: the
+    # study's status lines show its last one. tqdm reads TQDM_* variables as its defaults.
+    os.environ["TQDM_MININTERVAL"] = "10"
     if finished_metrics(folder) is None:
         metrics = None
         if (folder / CHECKPOINT).is_file():
             try:
-                metrics = resume_replay(folder, progress=False)
+                metrics = resume_replay(folder, progress=True)
             except CheckpointError as exc:
                 print(f"cannot resume ({exc}); starting afresh")
         if metrics is None:
             config = validate(cell["config"], str(folder / CELL), get_registry())
-            metrics = run_replay(config, cell["recording"], folder, progress=False)
+            metrics = run_replay(config, cell["recording"], folder, progress=True, overwrite=True,
+                                 keep=(CELL, LOG, HELDOUT, HELDOUT_RESULT))
         if not metrics["finished"]:
             print("interrupted; the next invocation resumes from the checkpoint")
             return 130
     if cell["heldout"]:
         heldout = Path(cell["heldout"])
         result = predict_folder(folder / MODEL, heldout / "images", folder / HELDOUT, labels=heldout / "labels",
-                                progress=False)
+                                progress=False, overwrite=True)
         keep = {k: result[k] for k in ("images", "auroc", "accuracy", "labelled_pixels")}
-        (folder / "heldout.json").write_text(json.dumps({"heldout": cell["heldout"], **keep}, indent=1))
+        (folder / HELDOUT_RESULT).write_text(json.dumps({"heldout": cell["heldout"], **keep}, indent=1))
         print(f"held-out: {result['images']} images, AUROC {result['auroc']}, accuracy {result['accuracy']}")
     return 0
