@@ -10,6 +10,7 @@ import pytest
 import torch
 
 from tests.support import scenes
+from tests.support.waiting import wait_for
 from wvn_plugins.config import load_config
 from wvn_plugins.core import checkpoint
 from wvn_plugins.core.errors import CheckpointError
@@ -21,16 +22,6 @@ from wvn_plugins.runtime.live import LiveError, LiveRun
 from wvn_plugins.runtime.live.learning_process import CHECKPOINT
 
 CONFIG = ["runtime.overlays=0", "runtime.checkpoint_period=1000", "runtime.weight_sync_period=0.3"]
-
-
-def wait_for(condition, timeout: float, what: str):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = condition()
-        if value:
-            return value
-        time.sleep(0.1)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
 @pytest.fixture(scope="module")

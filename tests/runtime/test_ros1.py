@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.support.waiting import wait_for
 from wvn_plugins.core import checkpoint
 from wvn_plugins.core.errors import InputError
 from wvn_plugins.learning.model_file import load_model
@@ -50,16 +51,6 @@ cameras:
   front: {image: /front/image, camera_info: /front/camera_info}
 """
 WIDTH, HEIGHT = 160, 120
-
-
-def wait_for(condition, timeout: float, what: str):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = condition()
-        if value:
-            return value
-        time.sleep(0.1)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
 def free_port() -> int:
