@@ -25,15 +25,9 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from wvn_plugins.data.sim import simulate  # noqa: E402
+from tests.support.ros1_player import TOPICS  # noqa: E402
 from wvn_plugins.runtime.ros1 import messages as m  # noqa: E402
 
-TOPICS = """\
-odometry: /odom
-command: /cmd_vel
-robot: {footprint_width: 0.4, footprint_length: 0.8}
-cameras:
-  front: {image: /front/image, camera_info: /front/camera_info}
-"""
 
 
 def main(width: int = 320, height: int = 240, duration: float = 20.0) -> dict:

@@ -231,6 +231,16 @@ def train(trainer: Trainer, nodes, steps: int):
     return [trainer.step(nodes, t=0.1 * i) for i in range(steps)]
 
 
+def resumed(trainer: Trainer, dim: int, config: LearningConfig) -> Trainer:
+    """A new trainer loaded from `trainer`'s checkpoint, written and read as a file would be."""
+    buffer = io.BytesIO()
+    torch.save(trainer.state_dict(), buffer)
+    buffer.seek(0)
+    out = Trainer(dim, config)
+    out.load_state_dict(torch.load(buffer, weights_only=True))
+    return out
+
+
 def assert_same_state(a: Trainer, b: Trainer):
     sa, sb = a.model.state_dict(), b.model.state_dict()
     assert sa.keys() == sb.keys()
@@ -256,16 +266,12 @@ def test_resume_from_checkpoint_equals_training_straight_through():
 
     first = Trainer(16, LearningConfig(seed=1))
     train(first, nodes, 10)
-    buffer = io.BytesIO()
-    torch.save(first.state_dict(), buffer)
-    buffer.seek(0)
-    resumed = Trainer(16, LearningConfig(seed=1))
-    resumed.load_state_dict(torch.load(buffer, weights_only=True))
-    assert resumed.steps == 10
-    last = train(resumed, nodes, 10)[-1]
+    again = resumed(first, 16, LearningConfig(seed=1))
+    assert again.steps == 10
+    last = train(again, nodes, 10)[-1]
     assert last.step == 20
-    assert_same_state(resumed, straight)
-    for p, q in zip(resumed.optimizer.state.values(), straight.optimizer.state.values()):
+    assert_same_state(again, straight)
+    for p, q in zip(again.optimizer.state.values(), straight.optimizer.state.values()):
         assert all(torch.equal(p[k], q[k]) for k in p)
 
 
@@ -354,13 +360,9 @@ def test_resume_with_a_threshold_window_equals_training_straight_through():
     expected = train(straight, nodes, 14)
     first = Trainer(16, config)
     train(first, nodes, 7)
-    buffer = io.BytesIO()
-    torch.save(first.state_dict(), buffer)
-    buffer.seek(0)
-    resumed = Trainer(16, config)
-    resumed.load_state_dict(torch.load(buffer, weights_only=True))
-    assert [r.threshold for r in train(resumed, nodes, 7)] == [r.threshold for r in expected[7:]]
-    assert_same_state(resumed, straight)
+    again = resumed(first, 16, config)
+    assert [r.threshold for r in train(again, nodes, 7)] == [r.threshold for r in expected[7:]]
+    assert_same_state(again, straight)
 
 
 # --- nearest novelty, confidence window and quantile (docs/learning.md) ----------------
@@ -476,12 +478,8 @@ def test_resume_with_nearest_novelty_equals_training_straight_through():
     expected = train(straight, nodes, 60)
     first = Trainer(8, config)
     train(first, nodes, 30)
-    buffer = io.BytesIO()
-    torch.save(first.state_dict(), buffer)
-    buffer.seek(0)
-    resumed = Trainer(8, config)
-    resumed.load_state_dict(torch.load(buffer, weights_only=True))
-    assert [(r.threshold, r.conf_mu) for r in train(resumed, nodes, 30)] == [
+    again = resumed(first, 8, config)
+    assert [(r.threshold, r.conf_mu) for r in train(again, nodes, 30)] == [
         (r.threshold, r.conf_mu) for r in expected[30:]]
-    assert_same_state(resumed, straight)
-    assert resumed.memory.offered_count == straight.memory.offered_count
+    assert_same_state(again, straight)
+    assert again.memory.offered_count == straight.memory.offered_count

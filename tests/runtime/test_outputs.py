@@ -2,22 +2,15 @@
 replaces an earlier run's, and a run that cannot start leaves no folder behind."""
 
 import json
-import subprocess
-import sys
-from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 
 from tests.support import scenes
+from tests.support.cli import wvn
 
-WVN = str(Path(sys.executable).with_name("wvn"))
 FAST = ["--set", "runtime.checkpoint_period=1000", "--quiet"]
-
-
-def wvn(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([WVN, *map(str, args)], capture_output=True, text=True, timeout=600)
 
 
 @pytest.fixture(scope="module")

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.support.ros1_player import TOPICS
 from tests.support.waiting import wait_for
 from wvn_plugins.core import checkpoint
 from wvn_plugins.core.errors import InputError
@@ -43,13 +44,6 @@ from std_srvs.srv import SetBool, Trigger  # noqa: E402
 pytestmark = [pytest.mark.slow, pytest.mark.filterwarnings("ignore:notifyAll:DeprecationWarning")]  # rospy's
 ROOT = Path(__file__).resolve().parents[2]
 WVN = str(Path(sys.executable).with_name("wvn"))
-TOPICS = """\
-odometry: /odom
-command: /cmd_vel
-robot: {footprint_width: 0.4, footprint_length: 0.8}
-cameras:
-  front: {image: /front/image, camera_info: /front/camera_info}
-"""
 WIDTH, HEIGHT = 160, 120
 
 

@@ -3,23 +3,16 @@
 The walk here starts at t = 1.7e9 s, as a converted bag's stamps do."""
 
 import json
-import subprocess
-import sys
-from pathlib import Path
 
 import pytest
 
 from tests.support import scenes
+from tests.support.cli import wvn
 from wvn_plugins.report.metrics import read_metrics
 from wvn_plugins.report.plots import learning_curves
 
-WVN = str(Path(sys.executable).with_name("wvn"))
 EPOCH = 1.7e9
 FAST = ["--set", "runtime.checkpoint_period=1000", "--quiet"]
-
-
-def wvn(*args) -> subprocess.CompletedProcess:
-    return subprocess.run([WVN, *map(str, args)], capture_output=True, text=True, timeout=600)
 
 
 @pytest.fixture(scope="module")

@@ -27,6 +27,15 @@ from wvn_plugins.data.recording import Recording
 from wvn_plugins.core.types import Frame
 from wvn_plugins.runtime.ros1 import messages as m
 
+# the topics file the ROS tests and benchmarks/ros1_latency.py give `wvn ros1`, as the player publishes them
+TOPICS = """\
+odometry: /odom
+command: /cmd_vel
+robot: {footprint_width: 0.4, footprint_length: 0.8}
+cameras:
+  front: {image: /front/image, camera_info: /front/camera_info}
+"""
+
 
 def main() -> None:
     parser = argparse.ArgumentParser()

@@ -94,7 +94,7 @@ def score_fast(model, f: torch.Tensor, size: tuple[int, int]) -> tuple[torch.Ten
         logit[pixels] = model.trav_head(z).squeeze(1)
         r_dot_f = (z * projected[:, :k]).sum(1) + projected[:, k]
         reco[pixels] = (z * (z @ gram)).sum(1) + z @ twice_rb + rb_rb - 2 * r_dot_f  # ||r||^2 - 2 r.f
-    if getattr(model, "novelty_kind", "reconstruction") == "nearest":
+    if model.novelty_kind == "nearest":
         per_cell = model.nearest_distance(cells).view(1, 1, h, w)
         novelty = F.interpolate(per_cell, size=size, mode="bilinear", align_corners=False)[0, 0]
     else:

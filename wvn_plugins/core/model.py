@@ -117,7 +117,7 @@ class TraversabilityModel(nn.Module):
         self.conf_sigma.copy_(traversed.std(correction=0))
 
     def confidence(self, loss: torch.Tensor) -> torch.Tensor:
-        """Map reconstruction losses to [0, 1] with the latest batch's mu and sigma.
+        """Map novelty (reconstruction losses or nearest distances) to [0, 1] with the fitted mu and sigma.
 
         gaussian (paper): 1 for L <= mu, else exp(-(L - mu)^2 / (2 (k sigma)^2)).
         linear (release): 1 up to lo = max(mu + (k - 1) sigma, 0), 0 from

@@ -171,8 +171,7 @@ class Trainer:
         if self.memory is None:
             novelty = per_segment.detach()
         else:  # compared with walked segments of other times, then the new ones remembered
-            times = torch.cat([torch.full((len(n.labels),), float(n.t), dtype=torch.float64) for n in nodes])
-            novelty = self.memory.distance(x, times, cfg.memory_gap)
+            novelty = self.memory.distance(x, nodes, cfg.memory_gap)
             self.memory.offer(nodes, x, traversed)
         walked = novelty[traversed]
         self.novelty_window.append(walked[torch.isfinite(walked)])
@@ -255,16 +254,18 @@ class WalkedMemory:
         self.offered_count = 0  # walked segments offered so far
         self.offered: dict[int, torch.Tensor] = {}  # node id -> its segments already offered
 
-    def distance(self, x: torch.Tensor, times: torch.Tensor, gap: float) -> torch.Tensor:
-        """Distance of each row to the nearest remembered segment at least `gap` seconds away in time."""
-        count = int(self.model.memory_count)
+    def distance(self, x: torch.Tensor, nodes: Sequence[NodeLike], gap: float) -> torch.Tensor:
+        """Distance of each row of x (the nodes' segments, in order) to the nearest remembered segment
+        at least `gap` seconds from its node's time."""
+        times = self.times[: int(self.model.memory_count)]
         excluded = []
-        if gap > 0:  # a batch holds a few nodes: the memories to leave out are found per node time
-            moments, of_row = torch.unique(times, return_inverse=True)
-            for i, moment in enumerate(moments.tolist()):
-                near = torch.nonzero((self.times[:count] - moment).abs() < gap).flatten()
-                if len(near):
-                    excluded.append((torch.nonzero(of_row == i).flatten().to(x.device), near.to(x.device)))
+        start = 0
+        for node in nodes:  # a batch holds a few nodes: the memories to leave out are found per node
+            n = len(node.labels)
+            near = torch.nonzero((times - float(node.t)).abs() < gap).flatten()
+            if gap > 0 and len(near):
+                excluded.append((torch.arange(start, start + n, device=x.device), near.to(x.device)))
+            start += n
         return self.model.nearest_distance(x.detach(), excluded)
 
     @torch.no_grad()
