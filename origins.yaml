@@ -36,6 +36,7 @@ defaults:
   learning.k_sigma: "paper Sec. 3.5.3 (k_sigma = 2; release: default.yaml confidence_std_factor 1.0)"
   learning.target_fpr: "paper Sec. 3.5.3 (maximum FPR 0.15; the deployed release publishes no threshold)"
   learning.threshold_window: "project: 1 batch, the SPEC's per-batch ROC (paper Sec. 3.5.2: computed throughout training)"
+  learning.threshold_tau: "paper Sec. 3.5.3 (the ROC's positives: every traversed segment)"
   learning.novelty: "paper Sec. 3.5.1 (the auto-encoder's reconstruction loss); release confidence_generator.py fed the reconstruction loss"
   learning.memory_size: "project: novelty 'nearest' only (docs/learning.md); unused with reconstruction"
   learning.memory_gap: "project: novelty 'nearest' only (docs/learning.md); unused with reconstruction"
@@ -93,6 +94,7 @@ presets:
     subsampler.params.n_segments: "project: 100 asked (about 70 made on the shipped images, docs/features.md); README 'Quality' was measured with it"
     inference.name: "project: segment inference with SLIC segments (docs/features.md, multiscale)"
     mission.reprojection_range: "project: 12 m, benchmarks/quality.py (README 'Quality': 3 m gave AUROC 0.946 / 0.938 at 60 s, 12 m 0.986 / 0.985)"
+    learning.threshold_tau: "project: 0.5, the middle of tau's range; dev worlds (docs/learning.md: low-traction ground below the threshold after 60 s, post hoc on the dev runs)"
     learning.threshold_window: "project: 20 batches, benchmarks/quality.py (README 'Quality': one batch moved the threshold by 0.147 a step)"
     learning.novelty: "project: nearest walked segment, chosen on the dev worlds park and meadow (docs/learning.md: a rarely walked terrain was pulled to 0)"
     learning.memory_size: "project: 4096 walked segments, dev worlds (docs/learning.md; 1024: -0.005 AUROC, 4x cheaper)"
@@ -187,6 +189,7 @@ presets:
     learning.k_sigma: [1.0, "release: default.yaml confidence_std_factor"]
     learning.target_fpr: [0.15, "paper Sec. 3.5.3: the deployed release publishes the raw traversability, no threshold"]
     learning.threshold_window: [1, "project: the SPEC's per-batch ROC; the deployed release computes no threshold"]
+    learning.threshold_tau: [null, "project: the paper's ROC (Sec. 3.5.3, every traversed segment a positive); the deployed release computes no threshold"]
     learning.novelty: [reconstruction, "release: traversability_estimator.py, the confidence of the reconstruction loss (confidence_generator.py)"]
     learning.memory_size: [4096, "project: novelty 'nearest' only; unused with reconstruction, as in the release"]
     learning.memory_gap: [2.0, "project: novelty 'nearest' only; unused with reconstruction, as in the release"]

@@ -58,11 +58,14 @@ presets:
     #   low error, so its unwalked segments counted as sure negatives and pulled it to 0;
     # - confidence fitted over 20 batches and held at 1 up to the 0.9 quantile of the
     #   walked segments' novelty (the paper: this batch, its mean), so that walked-like
-    #   ground is not a negative in half the batches.
+    #   ground is not a negative in half the batches;
+    # - the threshold's ROC counts walked segments with tau < 0.5 (ground walked with poor
+    #   tracking) as negatives, so that the cut separates good ground from bad.
     mission: {<<: *release_mission, reprojection_range: 12.0}
     learning:
       <<: *release_learning
       threshold_window: 20
+      threshold_tau: 0.5
       novelty: nearest
       memory_size: 4096
       memory_gap: 2.0

@@ -105,6 +105,10 @@ class LearningConfig(Section):
         None, gt=0, lt=1, description="confidence 1 up to this quantile of the traversed segments' novelty; null: their mean (paper)"
     )
     target_fpr: float = Field(0.15, gt=0, lt=1, description="false-positive rate that sets the threshold")
+    threshold_tau: float | None = Field(
+        None, gt=0, le=1, description="the threshold's ROC counts a walked segment with tau below this as a negative; "
+        "null: every walked segment is a positive (paper)"
+    )
     threshold_window: int = Field(
         1, ge=1, description="the threshold's ROC is over the segments of this many latest batches; 1: this batch alone"
     )

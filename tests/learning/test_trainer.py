@@ -12,7 +12,8 @@ import pytest
 import torch
 
 from wvn_plugins.config import LearningConfig
-from wvn_plugins.learning.trainer import Trainer, reconstruction_loss, roc_threshold, select_threshold, traversability_loss
+from wvn_plugins.learning.trainer import (Trainer, reconstruction_loss, roc_segments, roc_threshold, select_threshold,
+                                         traversability_loss)
 from wvn_plugins.core.model import TraversabilityModel
 
 
@@ -152,6 +153,45 @@ def test_threshold_on_a_hand_made_roc(target, expected):
     threshold, reason = select_threshold(*threshold_case(), target_fpr=target)
     assert reason is None
     assert threshold == pytest.approx(expected)
+
+
+def test_threshold_tau_makes_poorly_tracked_walked_segments_negatives():
+    # walked ground (tau 0.9) scores 0.85-0.95, walked mud (tau 0.2) 0.2-0.35, sure negatives 0.0-0.05
+    scores = torch.tensor([0.95, 0.9, 0.85, 0.35, 0.3, 0.25, 0.2, 0.05, 0.03, 0.01, 0.0])
+    tau = torch.tensor([0.9, 0.9, 0.9, 0.2, 0.2, 0.2, 0.2, 0, 0, 0, 0])
+    traversed = tau > 0
+    confidence = torch.where(traversed, 1.0, 0.1)
+    paper, _ = roc_threshold(*roc_segments(scores, traversed, confidence), target_fpr=0.15)
+    assert paper == pytest.approx(0.05)  # the top sure negative: the mud is above it, "traversable"
+    s, positive = roc_segments(scores, traversed, confidence, tau, min_tau=0.5)
+    assert positive.tolist() == [True] * 3 + [False] * 8  # the mud joins the negatives
+    firm, _ = roc_threshold(s, positive, target_fpr=0.15)
+    assert firm == pytest.approx(0.3)  # 2 of 8 negatives at or above it: the mud is mostly below
+    assert min(scores[:3]) > firm
+
+
+def test_trainer_with_threshold_tau_puts_the_threshold_between_firm_and_poor_ground():
+    g = torch.Generator().manual_seed(0)
+    centres = 3 * torch.eye(8)
+    nodes = []
+    for i in range(60):  # firm ground walked (tau 0.95), mud walked (tau 0.15), never-walked obstacles
+        x = torch.cat([centres[k] + 0.3 * torch.randn(m, 8, generator=g) for k, m in ((0, 10), (1, 4), (2, 6))])
+        nodes.append(Node(x, torch.cat([torch.full((10,), 0.95), torch.full((4,), 0.15), torch.zeros(6)]),
+                          id=i, t=0.5 * i))
+    probes = [centres[k] + 0.3 * torch.randn(200, 8, generator=g) for k in range(3)]
+    thresholds = {}
+    for min_tau in (None, 0.5):
+        trainer = Trainer(8, LearningConfig(seed=0, threshold_window=20, threshold_tau=min_tau, **NEAREST))
+        train(trainer, nodes, 300)
+        ground, mud, _ = (trainer.model.score(x)[0] for x in probes)
+        thresholds[min_tau] = threshold = trainer.model.threshold.item()
+        share_mud_below = (mud < threshold).float().mean().item()
+        assert (ground >= threshold).float().mean().item() > 0.95
+        if min_tau is None:
+            assert share_mud_below < 0.1  # walked, so a positive: above the threshold
+        else:
+            assert share_mud_below > 0.6  # 15 % of the negatives may be above it: most of them mud
+    assert thresholds[0.5] > thresholds[None]
 
 
 def test_threshold_without_negatives_or_positives_gives_a_reason():

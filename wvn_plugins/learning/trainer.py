@@ -65,15 +65,22 @@ def _reduce(values: torch.Tensor, reduction: str) -> torch.Tensor:
 
 
 def roc_segments(
-    scores: torch.Tensor, traversed: torch.Tensor, confidence: torch.Tensor
+    scores: torch.Tensor, traversed: torch.Tensor, confidence: torch.Tensor,
+    tau: torch.Tensor | None = None, min_tau: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The segments of a batch that enter the ROC: (scores, is_positive), both 1-D numpy.
 
     Positives are traversed segments, negatives untraversed ones with confidence < 0.5;
-    the rest are left out.
+    the rest are left out. With `min_tau`, a traversed segment whose tau is below it (ground
+    walked with poor tracking: mud) is a negative instead: the threshold then separates
+    good ground from bad, not walked from unwalked.
     """
-    positive = traversed.cpu().numpy()
-    keep = positive | (~traversed & (confidence < NEGATIVE_CONFIDENCE)).cpu().numpy()
+    negative = ~traversed & (confidence < NEGATIVE_CONFIDENCE)
+    positive = traversed
+    if min_tau is not None and tau is not None:
+        positive = traversed & (tau >= min_tau)
+        negative = negative | (traversed & (tau < min_tau))
+    positive, keep = positive.cpu().numpy(), (positive | negative).cpu().numpy()
     return scores.detach().cpu().numpy()[keep], positive[keep]
 
 
@@ -181,7 +188,7 @@ class Trainer:
         loss_reco = reconstruction_loss(per_segment, traversed, cfg.reduction)
         loss = cfg.w_trav * loss_trav + cfg.w_reco * loss_reco
 
-        self.roc_window.append(roc_segments(pred, traversed, confidence))
+        self.roc_window.append(roc_segments(pred, traversed, confidence, tau, cfg.threshold_tau))
         scores, positive = map(np.concatenate, zip(*self.roc_window))
         threshold, reason = roc_threshold(scores, positive, cfg.target_fpr)
         if threshold is not None:
