@@ -30,6 +30,7 @@ _EXPORTS = {
     "Subsampler": "plugin.interfaces",
     "Score": "plugin.interfaces",
     "InferenceMode": "plugin.interfaces",
+    "Observer": "plugin.interfaces",
     "load_weights": "plugin.weights",
     # what flows through the slots and hooks
     "CameraInfo": "core.types",
@@ -42,6 +43,8 @@ _EXPORTS = {
     "Prediction": "core.types",
     "FrameEvent": "core.types",
     "TrainingStepEvent": "core.types",
+    "RunStartedEvent": "core.types",
+    "MissionEvent": "core.types",
     "RunSummary": "core.types",
     "TraversabilityModel": "core.model",
     "Pose": "core.geometry",
@@ -50,6 +53,8 @@ _EXPORTS = {
     "upsample": "core.pooling",
     "bilinear_taps": "core.pooling",
     "interpolation_matrix": "core.pooling",
+    # pictures: traversability in the overlays' colours (red below the threshold, blue above)
+    "colorize": "report.plots",
     # errors
     "WvnError": "core.errors",
     "ConfigError": "core.errors",
@@ -72,11 +77,12 @@ if TYPE_CHECKING:  # what type checkers see; at run time __getattr__ imports on 
     from .core.geometry import Pose
     from .core.model import TraversabilityModel
     from .core.pooling import bilinear_taps, interpolation_matrix, segment_means, upsample
-    from .core.types import (CameraInfo, Features, Frame, FrameEvent, Prediction, RobotInfo, RobotState,
-                             RunSummary, ScoredState, Segments, TrainingStepEvent)
+    from .core.types import (CameraInfo, Features, Frame, FrameEvent, MissionEvent, Prediction, RobotInfo, RobotState,
+                             RunStartedEvent, RunSummary, ScoredState, Segments, TrainingStepEvent)
     from .plugin.hookspecs import hookimpl
-    from .plugin.interfaces import Backbone, Context, InferenceMode, Params, Plugin, Score, Subsampler
+    from .plugin.interfaces import Backbone, Context, InferenceMode, Observer, Params, Plugin, Score, Subsampler
     from .plugin.registry import PluginRegistry, get_registry
+    from .report.plots import colorize
     from .plugin.weights import load_weights
 
 

@@ -74,7 +74,7 @@ def build_parser(prog: str = "wvn") -> argparse.ArgumentParser:
     sub = parser.add_subparsers(title="commands", metavar="COMMAND")
 
     p = sub.add_parser("plugins", help="list every discovered plugin per slot, with its parameters",
-                       description="List the plugins of every slot (backbone, subsampler, score, inference) with "
+                       description="List the plugins of every slot (backbone, subsampler, score, inference) and the observers with "
                        "their distribution, version and parameters (type, default, help), then the name clashes, "
                        "the distributions that failed to load and those WVN_LOAD_PLUGINS left out.")
     p.add_argument("--json", action="store_true", help="machine-readable output")
@@ -113,6 +113,7 @@ def build_parser(prog: str = "wvn") -> argparse.ArgumentParser:
                    help="stop T seconds after the recording's first stamp (resumable later)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_overrides(p)
+    add_rerun(p)
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("live", help="the live runtime (two processes) on a recording played in wall-clock time",
@@ -129,6 +130,7 @@ def build_parser(prog: str = "wvn") -> argparse.ArgumentParser:
     p.add_argument("--learner-threads", type=int, default=1, help="torch threads of the learning process")
     p.add_argument("--quiet", action="store_true", help="no progress line (one every 10 s on stderr)")
     add_overrides(p)
+    add_rerun(p)
     p.set_defaults(func=cmd_live)
 
     p = sub.add_parser("ros1", help="the live runtime behind a ROS 1 node (needs ROS 1: make ros1)",
@@ -231,6 +233,31 @@ def add_overrides(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def add_rerun(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--rerun", metavar="FILE.rrd",
+                        help="also write the run as a Rerun recording (the 'rerun' observer; needs "
+                        "pip install 'wvn-plugins[viz]'); same as --set observers.rerun.params.path=FILE.rrd")
+    parser.add_argument("--rerun-connect", metavar="URL", nargs="?", const=RERUN_VIEWER,
+                        help=f"stream the run to a running Rerun viewer instead (default URL {RERUN_VIEWER})")
+
+
+RERUN_VIEWER = "rerun+http://127.0.0.1:9876/proxy"
+
+
+def rerun_overrides(args) -> list[str]:
+    """--rerun and --rerun-connect as the config overrides they stand for."""
+    from pathlib import Path
+
+    if not (args.rerun or args.rerun_connect):
+        return []
+    out = ["observers.rerun.enabled=true"]
+    if args.rerun:
+        out.append(f"observers.rerun.params.path={json.dumps(str(Path(args.rerun).resolve()))}")
+    if args.rerun_connect:
+        out.append(f"observers.rerun.params.connect={json.dumps(args.rerun_connect)}")
+    return out
+
+
 # --- commands --------------------------------------------------------------------------
 
 
@@ -249,11 +276,16 @@ def cmd_plugins(args) -> int:
                     "summary": info.cls.summary(), "clash": (slot, info.name) in registry.clashes,
                     "params": {k: {"type": _type(f.annotation), "default": f.default, "help": f.description or ""}
                                for k, f in info.cls.Params.model_fields.items()},
+                    **({"enabled_by_default": getattr(info.cls, "enabled_by_default", False)} if slot == "observer"
+                       else {}),
                 }
                 for info in infos
             ]
             for slot, infos in listed.items()
         }
+        out["module_observers"] = [{"name": m.name, "distribution": m.distribution, "version": m.version,
+                                    "hooks": list(m.hooks), "enabled_by_default": True}
+                                   for m in registry.module_observers.values()]
         out["failed"] = [{"distribution": f.distribution, "entry_point": f.entry_point, "cause": f.cause}
                          for f in registry.failures]
         out["unmatched"] = registry.unmatched
@@ -263,13 +295,20 @@ def cmd_plugins(args) -> int:
         return 0
     for slot, infos in listed.items():
         print(f"{slot}:")
-        if not infos:
+        if not infos and not (slot == "observer" and registry.module_observers):
             print("  (none)")
         for info in infos:
             clash = "  [CLASH: unusable, see below]" if (slot, info.name) in registry.clashes else ""
+            if slot == "observer" and not clash:
+                clash = ("  [on unless observers.{0}.enabled: false]" if getattr(info.cls, "enabled_by_default", False)
+                         else "  [off unless observers.{0}.enabled: true]").format(info.name)
             print(f"  {info.name}  [{info.distribution} {info.version}]  {info.cls.summary()}{clash}")
             for key, field in info.cls.Params.model_fields.items():
                 print(f"      {key}: {_type(field.annotation)} = {field.default!r}  {field.description or ''}".rstrip())
+        if slot == "observer":
+            for m in registry.module_observers.values():
+                print(f"  {m.name}  [{m.distribution} {m.version}]  hooks {', '.join(m.hooks)}  "
+                      f"[module: on unless observers.{m.name}.enabled: false]")
         print()
     if registry.clashes:
         print("name clashes (a config naming one of these fails; everything else works):")
@@ -342,9 +381,9 @@ def cmd_run(args) -> int:
     from .runtime.replay import resume_replay, run_replay
 
     if args.resume:
-        if args.config or args.recording or args.overrides or args.overwrite:
-            raise ConfigError("--resume OUT continues with the config and recording saved in OUT; "
-                              "give no CONFIG, --recording, --set or --overwrite with it")
+        if args.config or args.recording or args.overrides or args.overwrite or rerun_overrides(args):
+            raise ConfigError("--resume OUT continues with the config and recording saved in OUT (its observers "
+                              "too); give no CONFIG, --recording, --set, --rerun or --overwrite with it")
         out = Path(args.resume)
         metrics = resume_replay(out, progress=not args.quiet, stop_at=args.stop_at)
     else:
@@ -353,7 +392,7 @@ def cmd_run(args) -> int:
         if missing:
             raise ConfigError(f"wvn run needs {', '.join(missing)}: wvn run CONFIG --recording DIR --out OUT "
                               "(or wvn run --resume OUT)")
-        config = load_config(args.config, args.overrides)
+        config = load_config(args.config, [*args.overrides, *rerun_overrides(args)])
         out = Path(args.out)
         metrics = run_replay(config, args.recording, out, progress=not args.quiet, stop_at=args.stop_at,
                              overwrite=args.overwrite)
@@ -371,7 +410,7 @@ def cmd_live(args) -> int:
     from .runtime.live import LiveRun
     from .data.sources import RecordingPlayback
 
-    config = load_config(args.config, args.overrides)
+    config = load_config(args.config, [*args.overrides, *rerun_overrides(args)])
     live = LiveRun(config, RecordingPlayback(args.recording, args.speed), args.out, duration=args.duration,
                    learner_threads=args.learner_threads, overwrite=args.overwrite,
                    progress_period=None if args.quiet else 10.0)

@@ -40,6 +40,11 @@ class SlotConfig(Section):
     params: dict[str, Any] = Field(default_factory=dict, description="the plugin's declared parameters")
 
 
+class ObserverConfig(Section):
+    enabled: bool = Field(True, description="run this observer (an Observer class runs only where enabled)")
+    params: dict[str, Any] = Field(default_factory=dict, description="the observer's declared parameters")
+
+
 class SupervisionConfig(Section):
     """Footprint track: the supervision graph (docs/supervision.md)."""
 
@@ -166,6 +171,9 @@ class Config(Section):
     mission: MissionConfig = Field(default_factory=MissionConfig)
     learning: LearningConfig = Field(default_factory=LearningConfig)
     runtime: RuntimeConfig = Field(default_factory=RuntimeConfig)
+    observers: dict[str, ObserverConfig] = Field(
+        default_factory=dict, description="observer name (see `wvn plugins`) -> enabled and params"
+    )
 
     @field_validator("image_size")
     @classmethod
@@ -304,10 +312,47 @@ def validate(raw: Any, label: str, registry, origins: dict[tuple, str] | None = 
             continue
         if config is not None:
             getattr(config, slot).params = validated
+    problems += _check_observers(raw.get("observers"), config, registry, origins)
     if problems:
         raise problems_error(label, problems)
     assert config is not None  # a Config that failed to validate left its problems above
     return config
+
+
+def _check_observers(entries: Any, config: Config | None, registry, origins: dict) -> list[str]:
+    """Every name under `observers:` is an installed observer, and its params are those it declares."""
+    problems: list[str] = []
+    if not isinstance(entries, dict):
+        return problems  # absent, or already reported by the Config model
+    classes, modules = registry.plugins["observer"], registry.module_observers
+    for name, entry in entries.items():
+        params = entry.get("params") if isinstance(entry, dict) else None
+        path = ("observers", str(name))
+        where = _at(origins, path) or next((f" ({v})" for k, v in origins.items() if k[:2] == path), "")
+        if ("observer", name) in registry.clashes:
+            problems.append(f"observers.{name}{where}: {registry.clash_message('observer', name)}")
+        elif name in classes:
+            if not isinstance(params, (dict, type(None))):
+                continue  # reported by the Config model
+            info = classes[name]
+            try:
+                validated = info.cls.Params.model_validate(params or {}).model_dump()
+            except ValidationError as exc:
+                problems += [describe(err, info.cls.Params, origins, prefix=("observers", str(name), "params"),
+                                      plugin=name) for err in exc.errors()]
+                continue
+            if config is not None:
+                config.observers[name].params = validated
+        elif name in modules:
+            if params:
+                problems.append(f"observers.{name}.params{_at(origins, ('observers', str(name), 'params'))} = "
+                                f"{_show(params)}: observer '{name}' ({modules[name].origin}) is a module of hooks "
+                                "and takes no params; only 'enabled' applies to it.")
+        else:
+            known = ", ".join(sorted({*classes, *modules})) or "(none installed)"
+            problems.append(f"observers.{name}{where}: no observer '{name}' is installed; installed observers: "
+                            f"{known} (`wvn plugins` lists them)")
+    return problems
 
 
 def _is_file(source) -> bool:

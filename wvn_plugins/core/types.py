@@ -119,12 +119,40 @@ class Prediction:
 
 
 @dataclass(frozen=True, eq=False)
+class RunStartedEvent:
+    """A run is set up and about to take its first event (`on_run_started`)."""
+
+    out_dir: str  # the run's output folder: an observer writes its own files here
+    resumed: bool  # `wvn run --resume`: the earlier steps happened in an earlier process
+    runtime: str  # "replay" or "live"
+    config: Mapping[str, Any]  # the validated config, as plain data
+    cameras: Mapping[str, CameraInfo]
+    robot: RobotInfo
+    t_start: float | None  # the recording's first stamp (replay); None in live until the first event
+    labels: bool = False  # the recording has ground-truth labels (evaluation scores will come)
+
+
+@dataclass(frozen=True, eq=False)
 class FrameEvent:
     frame: Frame
     segments: int  # number of segments
     prediction: Prediction | None  # None when inference was skipped for this frame
     added_to_mission: bool
     timings_ms: Mapping[str, float]
+    segment_map: np.ndarray | None = None  # H x W int ids at the backbone's image size (-1: no segment)
+    threshold: float | None = None  # of the weights the prediction was made with
+    scores: Mapping[str, float] | None = None  # with labels, when this frame was scored: "auroc", "accuracy"
+
+
+@dataclass(frozen=True, eq=False)
+class MissionEvent:
+    """Once a second of recording time: the mission graph and the footprints added since the last one."""
+
+    t: float
+    node_positions: np.ndarray  # N x 3 world positions of every mission node's camera, oldest first
+    node_labels: np.ndarray  # N: mean label of a node's painted segments; NaN where nothing is painted yet
+    footprints: np.ndarray  # M x 4 x 3 world polygons of the footprints added since the last event
+    footprint_tau: np.ndarray  # M
 
 
 @dataclass(frozen=True, eq=False)

@@ -20,7 +20,7 @@ from ..core.images import centre_box
 from ..plugin.interfaces import Score
 from .trainer import StepResult, Trainer
 from .mission import MissionGraph
-from .supervision import SupervisionGraph
+from .supervision import Footprint, SupervisionGraph
 from ..core.errors import InputError, PluginError
 from ..core.types import CameraInfo, RobotInfo, RobotState, ScoredState, Segments
 
@@ -44,6 +44,7 @@ class Learner:
         self.skipped: Counter[str] = Counter()
         self.curves: dict[str, list] = defaultdict(list)  # per training step
         self.threshold_kept = 0  # steps that kept the previous threshold (one-class batch)
+        self.fresh_footprints: list[Footprint] = []  # since the runtime last took them (`take_footprints`)
         self._trim_heap = _heap_trimmer()
 
     @property
@@ -114,7 +115,13 @@ class Learner:
             raise PluginError(f"{self.score_label} returned a score the supervision graph refuses: {exc}") from exc
         for footprint in footprints:
             self.mission.reproject(footprint)
+        self.fresh_footprints += footprints
         return len(footprints)
+
+    def take_footprints(self) -> list[Footprint]:
+        """The footprints added since the last call (for observers), and forget them."""
+        taken, self.fresh_footprints = self.fresh_footprints, []
+        return taken
 
     # --- checkpoints --------------------------------------------------------------------
 

@@ -12,6 +12,7 @@ per footprint: the backbone never runs again.
 from __future__ import annotations
 
 import bisect
+import math
 import zlib
 from collections import deque
 from dataclasses import dataclass
@@ -96,6 +97,12 @@ class MissionNode:
     @property
     def packed(self) -> bool:
         return isinstance(self._segments, Packed)
+
+    @property
+    def painted_label(self) -> float:
+        """The mean label of the segments a footprint painted; NaN while none is (what a viewer colours)."""
+        painted = self._count > 0
+        return float(self.labels.numpy()[painted].mean()) if painted.any() else math.nan
 
     def release_image(self) -> None:
         """Free the image and compress the maps: features, segments and labels stay."""

@@ -17,7 +17,8 @@ from ..core.images import Box, whole
 from ..core.threads import torch_threads
 from ..plugin.boundary import check_attributes, check_prediction, guarded, plugin_label
 from .features import Extraction, FeatureExtractor
-from ..plugin.interfaces import Backbone, Context, InferenceMode, Score, Subsampler
+from ..plugin.interfaces import Backbone, Context, InferenceMode, Observer, Score, Subsampler
+from ..plugin.observers import Observers
 from ..core.model import TraversabilityModel
 from ..plugin.registry import PluginInfo, PluginRegistry, get_registry
 from ..core.types import Prediction
@@ -124,3 +125,28 @@ def construct(info: PluginInfo, config: Config, device: torch.device):
         raise PluginError(f"{slot} '{info.name}' ({info.origin}) failed to start: {type(exc).__name__}: {exc}") from exc
     check_attributes(plugin_label(slot, plugin), plugin)
     return plugin
+
+
+def build_observers(config: Config, registry: PluginRegistry | None = None) -> Observers:
+    """The observers of a run: each `Observer` class its config enables (or that is `enabled_by_default` and not
+    named there), built with its params; the module observers but those the config turns off. An observer
+    that cannot be built (its extra is not installed) stops the run before it starts, naming it."""
+    registry = registry or get_registry()
+    built: list[Observer] = []
+    for name, info in sorted(registry.plugins["observer"].items()):
+        entry = config.observers.get(name)
+        cls = info.cls
+        assert issubclass(cls, Observer)  # the registry checked it (`_check_class`)
+        if not (entry.enabled if entry is not None else cls.enabled_by_default):
+            continue
+        try:
+            observer = cls(cls.Params(**(entry.params if entry is not None else {})),
+                           Context(seed=config.learning.seed, origin=info.origin))
+        except WvnError:
+            raise
+        except Exception as exc:  # a plugin's own bug: name it and its distribution
+            raise PluginError(f"observer '{name}' ({info.origin}) failed to start: {type(exc).__name__}: {exc}") from exc
+        built.append(observer)
+    off = frozenset(module.plugin_name for name, module in registry.module_observers.items()
+                    if name in config.observers and not config.observers[name].enabled)
+    return Observers(registry, built, off)

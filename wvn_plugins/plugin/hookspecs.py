@@ -3,15 +3,21 @@
 A plugin is a module (or object) named by an entry point in the group ``wvn_plugins``.
 It implements any of these hooks with ``@hookimpl``. Registration hooks receive a
 `register` callback and call it once per class they provide (classes derive from the
-slot's base class: `Backbone`, `Subsampler`, `Score`, `InferenceMode`). Observer hooks
-are called as the pipeline runs with an event (`FrameEvent`, `TrainingStepEvent`,
-`RunSummary`); implementing one is all a logger or a dashboard needs::
+slot's base class: `Backbone`, `Subsampler`, `Score`, `InferenceMode`, `Observer`).
+
+Observer hooks are called as a run goes with an event (`RunStartedEvent`, `FrameEvent`,
+`TrainingStepEvent`, `MissionEvent`, `RunSummary`); implementing one in a module is all a
+logger needs, and such a module observer runs in every run unless the config says
+``observers: {ENTRY_POINT_NAME: {enabled: false}}``::
 
     from wvn_plugins import hookimpl
 
     @hookimpl
     def on_training_step(event):
         print(event.step, event.losses["total"])
+
+An observer with parameters, or one that should run only where asked for, is an
+`Observer` class registered with `register_observers` (interfaces.py).
 """
 
 from __future__ import annotations
@@ -20,8 +26,8 @@ from typing import Callable
 
 import pluggy
 
-from ..core.types import FrameEvent, RunSummary, TrainingStepEvent
-from .interfaces import Backbone, InferenceMode, Score, Subsampler
+from ..core.types import FrameEvent, MissionEvent, RunStartedEvent, RunSummary, TrainingStepEvent
+from .interfaces import Backbone, InferenceMode, Observer, Score, Subsampler
 
 PROJECT = "wvn_plugins"
 hookspec = pluggy.HookspecMarker(PROJECT)
@@ -49,6 +55,16 @@ def register_inference_modes(register: Callable[[type[InferenceMode]], None]) ->
 
 
 @hookspec
+def register_observers(register: Callable[[type[Observer]], None]) -> None:
+    """Call ``register(cls)`` for each `Observer` subclass this plugin provides (configured under `observers:`)."""
+
+
+@hookspec
+def on_run_started(event: RunStartedEvent) -> None:
+    """A run is set up: its output folder, whether it resumes, its cameras, robot and config."""
+
+
+@hookspec
 def on_frame_processed(event: FrameEvent) -> None:
     """A camera frame went through feature extraction (and inference)."""
 
@@ -56,6 +72,11 @@ def on_frame_processed(event: FrameEvent) -> None:
 @hookspec
 def on_training_step(event: TrainingStepEvent) -> None:
     """The trainer made one optimisation step."""
+
+
+@hookspec
+def on_mission_updated(event: MissionEvent) -> None:
+    """Once a second of recording time: the mission graph's nodes and the footprints added since."""
 
 
 @hookspec

@@ -27,7 +27,8 @@ import torch
 from pydantic import BaseModel, ConfigDict
 
 from ..core.model import TraversabilityModel
-from ..core.types import Features, Prediction, RobotState, ScoredState, Segments
+from ..core.types import (Features, FrameEvent, MissionEvent, Prediction, RobotState, RunStartedEvent, RunSummary,
+                          ScoredState, Segments, TrainingStepEvent)
 from .slots import SLOT_NAMES
 
 
@@ -134,4 +135,33 @@ class InferenceMode(Plugin):
         raise NotImplementedError
 
 
+class Observer(Plugin):
+    """Watches a run: gets its events, changes nothing (a logger, a viewer, a dashboard).
+
+    Unlike a slot, a run has any number of observers. One is configured under
+    ``observers: {NAME: {enabled: ..., params: {...}}}`` and built once per run with its
+    `Params`; it runs only where enabled (`enabled_by_default` when the config does not
+    name it). Each method gets one event (docs/outputs.md, "Observers"); an exception it
+    raises is counted as ``observer_error`` and the run goes on.
+    """
+
+    enabled_by_default: ClassVar[bool] = False  # an observer that writes files runs only where asked for
+
+    def on_run_started(self, event: RunStartedEvent) -> None:
+        """Before the first event: the output folder, whether the run resumes, cameras, robot, config."""
+
+    def on_frame_processed(self, event: FrameEvent) -> None:
+        """A camera frame went through feature extraction (and inference)."""
+
+    def on_training_step(self, event: TrainingStepEvent) -> None:
+        """The trainer made one optimisation step."""
+
+    def on_mission_updated(self, event: MissionEvent) -> None:
+        """Once a second of recording time: the mission graph and the new footprints."""
+
+    def on_run_finished(self, summary: RunSummary) -> None:
+        """The run ended and wrote its outputs (`summary.metrics` is its metrics.json)."""
+
+
+OBSERVER_HOOKS = ("on_run_started", "on_frame_processed", "on_training_step", "on_mission_updated", "on_run_finished")
 SLOTS: dict[str, type[Plugin]] = dict(zip(SLOT_NAMES, (Backbone, Subsampler, Score, InferenceMode)))

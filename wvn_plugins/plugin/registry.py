@@ -34,7 +34,7 @@ from pydantic import BaseModel
 
 from . import hookspecs
 from ..core.errors import PluginError
-from .interfaces import SLOTS, Plugin
+from .interfaces import OBSERVER_HOOKS, SLOTS, Observer, Plugin
 
 ENTRY_POINT_GROUP = "wvn_plugins"
 OWN_DISTRIBUTION = "wvn-plugins"
@@ -43,7 +43,9 @@ REGISTER_HOOKS = {
     "subsampler": "register_subsamplers",
     "score": "register_scores",
     "inference": "register_inference_modes",
+    "observer": "register_observers",
 }
+KINDS: dict[str, type[Plugin]] = {**SLOTS, "observer": Observer}  # what a plugin may register: the slots, observers
 _NAME = re.compile(r"^[a-z][a-z0-9_\-]*$")
 
 
@@ -71,6 +73,22 @@ class PluginInfo:
 
 
 @dataclass(frozen=True)
+class ModuleObserver:
+    """A plugin module that implements observer hooks itself (no `Observer` class): on in every run unless
+    the config's ``observers: {NAME: {enabled: false}}`` turns it off."""
+
+    name: str  # its entry point's name
+    plugin_name: str  # pluggy's name of it
+    distribution: str
+    version: str
+    hooks: tuple[str, ...]
+
+    @property
+    def origin(self) -> str:
+        return f"distribution '{self.distribution}' {self.version}".rstrip()
+
+
+@dataclass(frozen=True)
 class LoadFailure:
     distribution: str
     version: str
@@ -85,7 +103,8 @@ class PluginRegistry:
     def __init__(self) -> None:
         self.manager = pluggy.PluginManager(hookspecs.PROJECT)
         self.manager.add_hookspecs(hookspecs)
-        self.plugins: dict[str, dict[str, PluginInfo]] = {slot: {} for slot in SLOTS}
+        self.plugins: dict[str, dict[str, PluginInfo]] = {kind: {} for kind in KINDS}  # the slots, then "observer"
+        self.module_observers: dict[str, ModuleObserver] = {}  # entry-point name -> a module of observer hooks
         self.failures: list[LoadFailure] = []
         self.skipped: list[str] = []  # distributions not loaded because of the env vars
         self.unmatched: list[str] = []  # names in WVN_LOAD_PLUGINS that no installed plugin distribution has
@@ -118,6 +137,11 @@ class PluginRegistry:
             return
         for slot, cls in classes:
             self._claim(PluginInfo(slot, cls.name, cls, distribution, version))
+        hooks = tuple(h for h in OBSERVER_HOOKS
+                      if any(impl.plugin is plugin for impl in getattr(self.manager.hook, h).get_hookimpls()))
+        if hooks:
+            short = name.rpartition(":")[2]
+            self.module_observers[short] = ModuleObserver(short, name, distribution, version, hooks)
 
     def _claim(self, info: PluginInfo) -> None:
         key = (info.slot, info.name)
@@ -195,13 +219,16 @@ class PluginRegistry:
                 f"installed plugin distributions: {', '.join(installed) or '(none besides wvn-plugins)'} "
                 "(the names `pip list` shows; the built-ins of wvn-plugins always load).")
 
-    def notify(self, hook_name: str, **kwargs) -> list[str]:
-        """Call an observer hook; an observer that raises is reported, not fatal.
+    def notify(self, hook_name: str, skip: frozenset[str] = frozenset(), **kwargs) -> list[str]:
+        """Call an observer hook of every module observer but those named in `skip` (pluggy names); an
+        observer that raises is reported, not fatal.
 
         Returns one "plugin: error" line per failing observer (the runtime counts them).
         """
         problems = []
         for impl in getattr(self.manager.hook, hook_name).get_hookimpls():
+            if impl.plugin_name in skip:
+                continue
             try:
                 impl.function(**kwargs)
             except Exception as exc:
@@ -211,7 +238,7 @@ class PluginRegistry:
 
 def _check_class(slot: str, cls: object) -> type[Plugin]:
     """`cls` itself, once it is known to be a plugin class of that slot."""
-    base = SLOTS[slot]
+    base = KINDS[slot]
     if not (isinstance(cls, type) and issubclass(cls, base)):
         raise TypeError(f"registered {cls!r} as a {slot}, but it is not a subclass of {base.__module__}.{base.__name__}")
     name = getattr(cls, "name", None)

@@ -33,11 +33,11 @@ from ..core import checkpoint
 from ..core.errors import CheckpointError, ConfigError, PluginError, RecordingError
 from ..core.files import CHECKPOINT, OVERLAYS
 from ..core.threads import one_torch_thread, torch_threads
-from ..core.types import Frame, FrameEvent, RobotState
+from ..core.types import Frame, FrameEvent, RobotState, RunStartedEvent
 from ..data.recording import Recording
 from ..learning.learner import Learner
 from ..learning.model_file import save_model
-from ..pipeline.build import Pipeline, build_pipeline
+from ..pipeline.build import Pipeline, build_observers, build_pipeline
 from ..plugin.boundary import check_state, guarded, plugin_label
 from ..report import metrics as schema
 from ..report import plots as report
@@ -118,6 +118,8 @@ class Replay:
         # has every core: it fills the cores the backbone leaves idle between its parallel
         # regions (docs/features.md has the measurement).
         self.pipeline: Pipeline = build_pipeline(config, parallel=True)
+        self.observers = build_observers(config, self.pipeline.registry)
+        self.resumed = False  # continued from a checkpoint (`resume`): observers are told so
         rec = self.recording
         self.learner = Learner(config, rec.robot, rec.cameras, self.pipeline.backbone.dim,
                                self.pipeline.new_score(), self.pipeline.device)
@@ -159,6 +161,7 @@ class Replay:
             replay.framer.load_state_dict(saved["frames"])
             replay.pipeline.subsampler.load_state_dict(saved["subsampler"])
             replay.state = ReplayState.from_state(saved["replay"])
+            replay.resumed = True
         except (CheckpointError, *broken) as exc:
             replay.pipeline.close()
             if isinstance(exc, CheckpointError):
@@ -192,6 +195,10 @@ class Replay:
                    bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s of recording "
                               "[{elapsed}<{remaining}{postfix}]", leave=False)
         interrupted, stopped = False, None
+        rec = self.recording
+        st.ledger.observed(self.observers.notify("on_run_started", event=RunStartedEvent(
+            out_dir=str(self.out), resumed=self.resumed, runtime="replay", config=cfg.model_dump(),
+            cameras=dict(rec.cameras), robot=rec.robot, t_start=self.t0, labels=self.labels)))
         try:
             with StopSignals() as signals:
                 events = self.recording.events(on_error=st.ledger.unreadable, start=st.events_done)
@@ -280,7 +287,9 @@ class Replay:
             self._train()  # the weights handed over hold every step due by now
             self.inference_model.load_state_dict(self.learner.model.state_dict())
             st.next_sync = t + cfg.runtime.weight_sync_period
-        st.ledger.sample_mission(t, self.learner)
+        mission = st.ledger.sample_mission(t, self.learner, observed=self.observers.active)
+        if mission is not None:
+            st.ledger.observed(self.observers.notify("on_mission_updated", event=mission))
 
     def _train(self) -> None:
         """The training steps due by the clock (the last tick whose frames are done)."""
@@ -292,7 +301,7 @@ class Replay:
         # OpenMP workers sleep between regions (OMP_WAIT_POLICY=PASSIVE; docs/learning.md).
         with torch_threads(1):
             for result in self.learner.train_until(st.clock):
-                st.ledger.observed(self.pipeline.registry.notify("on_training_step", event=step_event(result)))
+                st.ledger.observed(self.observers.notify("on_training_step", event=step_event(result)))
                 st.ledger.timings["training_step"].append((time.perf_counter() - begin) * 1000)
                 begin = time.perf_counter()
 
@@ -338,14 +347,19 @@ class Replay:
         st.frames_added += added
         for stage, ms in extraction.timings_ms.items():
             st.ledger.timings[stage].append(ms)
+        scores = None
         if prediction is not None:
             st.frames_inferred += 1
-            self._evaluate(frame, prediction)
-        st.ledger.observed(self.pipeline.registry.notify("on_frame_processed", event=FrameEvent(
-            frame=frame, segments=extraction.segments.count, prediction=prediction, added_to_mission=added,
-            timings_ms=dict(extraction.timings_ms))))
+            scores = self._evaluate(frame, prediction)
+        if self.observers.active:
+            st.ledger.observed(self.observers.notify("on_frame_processed", event=FrameEvent(
+                frame=frame, segments=extraction.segments.count, prediction=prediction, added_to_mission=added,
+                timings_ms=dict(extraction.timings_ms), segment_map=extraction.segments.map.cpu().numpy(),
+                threshold=float(self.inference_model.threshold), scores=scores)))
 
-    def _evaluate(self, frame: Frame, prediction) -> None:
+    def _evaluate(self, frame: Frame, prediction) -> dict[str, float] | None:
+        """Scores the frame against its label when one is due (returned, for observers); writes an overlay when
+        one is due."""
         st = self.state
         threshold = float(self.inference_model.threshold)
         overlay_due = st.overlays_done < len(self.overlay_times) and frame.t >= self.overlay_times[st.overlays_done]
@@ -356,6 +370,7 @@ class Replay:
                 label = self.recording.label_for(frame.camera, frame.t)
             except RecordingError as exc:  # the frame was used; only its evaluation is lost
                 st.ledger.skip("corrupt_label", str(exc))
+        scored = None
         if label is not None and evaluation_due:
             st.next_evaluation = frame.t + self.config.runtime.eval_period
             scores = score_frame(prediction.traversability, label, threshold)
@@ -363,6 +378,7 @@ class Replay:
                 st.evaluation["t"].append(frame.t)
                 st.evaluation["auroc"].append(scores["auroc"])
                 st.evaluation["accuracy"].append(scores["accuracy"])
+                scored = {"auroc": float(scores["auroc"]), "accuracy": float(scores["accuracy"])}
         if overlay_due:
             folder = self.out / OVERLAYS
             folder.mkdir(exist_ok=True)
@@ -373,6 +389,7 @@ class Replay:
                                       f"{self.learner.trainer.steps} steps",
                                 label=label)
             st.overlays_done += 1
+        return scored
 
     def _plugin_failed(self, item: Frame | RobotState, exc: BaseException) -> None:
         where = (f"{item.source or item.camera}" if isinstance(item, Frame)
@@ -397,7 +414,7 @@ class Replay:
         save_model(self.outputs.model, self.config, self.learner.model, self.learner.trainer.steps,
                    str(self.recording.path.resolve()))
         self.outputs.write_metrics(metrics)
-        self.outputs.write_report(metrics, self.pipeline.registry)
+        self.outputs.write_report(metrics, self.observers)
         return metrics
 
     def metrics(self, interrupted: bool = False) -> schema.RunMetrics:

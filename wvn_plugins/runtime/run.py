@@ -25,15 +25,16 @@ import numpy as np
 from ..core import checkpoint
 from ..core.files import CHECKPOINT, CURVES, METRICS, MODEL
 from ..core.errors import CheckpointError, PluginError, RecordingError, WvnError
-from ..core.types import RobotState, RunSummary, TrainingStepEvent
+from ..core.types import MissionEvent, RobotState, RunSummary, TrainingStepEvent
 from ..data.recording import skipped_row_cause, unreadable_cause
 from ..plugin.boundary import check_skipped
 from ..report.metrics import RunMetrics, TimingStats, Training
 
 if TYPE_CHECKING:
     from ..learning.learner import Learner
+    from ..learning.supervision import Footprint
     from ..learning.trainer import StepResult
-    from ..plugin.registry import PluginRegistry
+    from ..plugin.observers import Observers
 
 MAX_CONSECUTIVE_PLUGIN_ERRORS = 20  # then the pipeline is broken, not the frame: stop
 MAX_DETAILS = 20  # skip messages kept per cause
@@ -91,16 +92,19 @@ class Ledger:
             return False
         return True
 
-    def sample_mission(self, t: float | None, learner: Learner) -> None:
-        """Once a second of the run's clock: the mission curve, and the heap handed back to the OS."""
+    def sample_mission(self, t: float | None, learner: Learner, observed: bool = False) -> MissionEvent | None:
+        """Once a second of the run's clock: the mission curve, and the heap handed back to the OS. `observed`:
+        returns what observers get then (`on_mission_updated`); None between samples or when not `observed`."""
         if t is None or (self.next_mission_sample is not None and t < self.next_mission_sample):
-            return
+            return None
         learner.release_memory()
         mission = learner.mission
         self.mission_curve["t"].append(t)
         self.mission_curve["nodes"].append(len(mission))
         self.mission_curve["valid_nodes"].append(len(mission.valid_ids))
         self.next_mission_sample = t + 1.0
+        footprints = learner.take_footprints()  # taken either way: they must not pile up unobserved
+        return mission_event(t, learner, footprints) if observed else None
 
     def timing_stats(self) -> dict[str, TimingStats]:
         """Milliseconds per stage: median, mean, p90, count."""
@@ -138,6 +142,16 @@ def training_section(learner: Learner, **extra) -> Training:
                                                               "threshold")}
     return Training(**{**curves, **extra}, steps=learner.trainer.steps,
                     threshold_unchanged_steps=learner.threshold_kept)
+
+
+def mission_event(t: float, learner: Learner, footprints: list[Footprint]) -> MissionEvent:
+    """The mission graph's nodes now and `footprints`, those added since the last event."""
+    nodes = learner.mission.nodes
+    return MissionEvent(
+        t=t, node_positions=np.array([n.pinhole.T_world_camera.translation for n in nodes]).reshape(-1, 3),
+        node_labels=np.array([n.painted_label for n in nodes], dtype=np.float32),
+        footprints=np.array([f.polygon for f in footprints]).reshape(-1, 4, 3),
+        footprint_tau=np.array([f.tau for f in footprints], dtype=np.float32))
 
 
 def step_event(step: StepResult) -> TrainingStepEvent:
@@ -262,8 +276,9 @@ class RunOutputs:
     def write_metrics(self, metrics: RunMetrics) -> None:
         checkpoint.write_text_atomic(self.path / METRICS, metrics.to_json())
 
-    def write_report(self, metrics: RunMetrics, registry: PluginRegistry) -> None:
-        """The learning curves, then the observers' `on_run_finished`; metrics.json and the model come first."""
+    def write_report(self, metrics: RunMetrics, observers: Observers) -> list[str]:
+        """The learning curves, then the observers' `on_run_finished` (returns their failures); metrics.json and
+        the model come first."""
         from ..report import plots  # matplotlib: never imported by the live learning process
 
         try:
@@ -271,4 +286,5 @@ class RunOutputs:
         except OSError as exc:
             raise CheckpointError(f"cannot write '{self.path / CURVES}': {exc.strerror or exc}; "
                                   f"{self.model} and {METRICS} are written") from exc
-        registry.notify("on_run_finished", summary=RunSummary(out_dir=str(self.path), metrics=metrics.model_dump()))
+        return observers.notify("on_run_finished", summary=RunSummary(out_dir=str(self.path),
+                                                                      metrics=metrics.model_dump()))

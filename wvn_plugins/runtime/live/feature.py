@@ -50,10 +50,10 @@ import torch
 
 from ...config import Config
 from ...core.errors import PluginError, WvnError
-from ...core.types import Frame, FrameEvent, RobotState
+from ...core.types import Frame, FrameEvent, RobotState, RunStartedEvent
 from ...data.sources import Source
 from ...learning.model_file import build_model, load_model, save_model
-from ...pipeline.build import build_pipeline
+from ...pipeline.build import build_observers, build_pipeline
 from ...report import metrics as schema
 from ..run import SIGNALS, Ledger, RunOutputs, StopSignals, failure_message, step_event
 from ..scheduler import CameraScheduler, FramePoser
@@ -125,6 +125,7 @@ class LiveRun:
         self._threads_before = torch.get_num_threads()
         runtime = config.runtime.model_copy(update={"threads": self.threads["feature"]})
         self.pipeline = build_pipeline(config.model_copy(update={"runtime": runtime}))  # sets the threads
+        self.observers = build_observers(config, self.pipeline.registry)
         self.cameras = dict(source.cameras)
         self.scheduler = CameraScheduler({name: cam.weight for name, cam in self.cameras.items()})
         self.ledger = Ledger()
@@ -149,7 +150,8 @@ class LiveRun:
         self._last_t: float | None = None  # the latest one
         score = self.pipeline.registry.get("score", config.score.name)
         self.learning_process = Supervisor((config, score, source.robot, self.cameras, self.pipeline.backbone.dim,
-                                             str(self.out), source.name, self.threads["learner"]), self._handle)
+                                             str(self.out), source.name, self.threads["learner"],
+                                             self.observers.active), self._handle)
 
     @property
     def running(self) -> bool:
@@ -197,6 +199,8 @@ class LiveRun:
                 for key in ("step", "t", "loss_total", "loss_trav", "loss_reco", "threshold"):
                     self.training[key].append(getattr(step, key))
                 self._observers("on_training_step", event=step_event(step))
+        elif isinstance(message, msg.MissionUpdate):
+            self._observers("on_mission_updated", event=message.event)
         elif isinstance(message, msg.Done):
             if message.report.stopped_by != "request" and self._stop is None:
                 self._stop = f"the learning process received {message.report.stopped_by}"
@@ -325,6 +329,9 @@ class LiveRun:
         started = time.monotonic()
         try:
             self.start()
+            self._observers("on_run_started", event=RunStartedEvent(
+                out_dir=str(self.out), resumed=False, runtime="live", config=self.config.model_dump(),
+                cameras=dict(self.cameras), robot=self.source.robot, t_start=None))
             started = time.monotonic()
             self._loop_thread = threading.get_ident()
             with self._signals:
@@ -352,7 +359,7 @@ class LiveRun:
             error.args = (f"{error}; {self._save_last_weights()}",)
         metrics = self.metrics(finished, error)
         self.outputs.write_metrics(metrics)
-        self.outputs.write_report(metrics, self.pipeline.registry)
+        self.outputs.write_report(metrics, self.observers)
         if error is not None:
             raise error
         return metrics.model_dump()
@@ -452,7 +459,9 @@ class LiveRun:
             self.ledger.timings[stage].append(ms)
         self.ledger.timings["frame"].append((time.perf_counter() - begin) * 1000)
         event = FrameEvent(frame=frame, segments=extraction.segments.count, prediction=prediction,
-                           added_to_mission=sent, timings_ms=dict(extraction.timings_ms))
+                           added_to_mission=sent, timings_ms=dict(extraction.timings_ms),
+                           segment_map=extraction.segments.map.cpu().numpy() if self.observers.active else None,
+                           threshold=float(self.model.threshold))
         self._observers("on_frame_processed", event=event)
         if self.on_prediction is not None:
             self.on_prediction(event)
@@ -479,7 +488,7 @@ class LiveRun:
             raise PluginError(f"stopping the live run ({why}); last failure: {message}") from exc
 
     def _observers(self, hook: str, **kwargs) -> None:
-        self.ledger.observed(self.pipeline.registry.notify(hook, **kwargs))
+        self.ledger.observed(self.observers.notify(hook, **kwargs))
 
     def _save_last_weights(self) -> str:
         """The learning process is gone: keep what it handed over last; says what was kept."""

@@ -21,6 +21,7 @@ import traceback
 from collections import Counter
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from ...config import Config
@@ -28,7 +29,7 @@ from ...core import checkpoint
 from ...core.errors import WvnError
 from ...core.files import MODEL
 from ...core.geometry import Pose
-from ...core.types import Segments
+from ...core.types import MissionEvent, Segments
 from ...learning.learner import Learner
 from ...learning.model_file import save_model
 from ...pipeline.build import construct, resolve_device
@@ -42,8 +43,9 @@ STOP_TIMEOUT = 60.0  # s for the messages of the last words to find room
 
 
 def main(config: Config, score_info, robot, cameras, dim: int, out: str, source: str, threads: int,
-         inbox, outbox) -> None:
-    """Entry point of the spawned learning process."""
+         observed: bool, inbox, outbox) -> None:
+    """Entry point of the spawned learning process. `observed`: the feature process has observers, so the
+    mission is sent to it once a second (`msg.MissionUpdate`)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group: the feature process decides
     stop_signal: list[str] = []
     signal.signal(signal.SIGTERM, lambda signum, frame: stop_signal.append("SIGTERM"))
@@ -52,7 +54,7 @@ def main(config: Config, score_info, robot, cameras, dim: int, out: str, source:
         device = resolve_device(config.runtime.device)
         learner = Learner(config, robot, cameras, dim, construct(score_info, config, device), device)
         outbox.put(msg.Ready(os.getpid(), msg.arrays(learner.model.state_dict())))
-        code = LearnerLoop(config, learner, Path(out), source, threads, inbox, outbox, stop_signal).run()
+        code = LearnerLoop(config, learner, Path(out), source, threads, inbox, outbox, stop_signal, observed).run()
     except BaseException as exc:
         outbox.put(msg.Failed(f"{type(exc).__name__}: {exc}", traceback.format_exc()))
         outbox.close()
@@ -67,8 +69,10 @@ def main(config: Config, score_info, robot, cameras, dim: int, out: str, source:
 
 class LearnerLoop:
     def __init__(self, config: Config, learner: Learner, out: Path, source: str, threads: int, inbox, outbox,
-                 stop_signal: list[str]):
+                 stop_signal: list[str], observed: bool = False):
         self.config, self.learner, self.out, self.source = config, learner, out, source
+        self.observed = observed
+        self.unsent: MissionEvent | None = None  # a mission update the outbox had no room for
         self.threads, self.inbox, self.outbox, self.stop_signal = threads, inbox, outbox, stop_signal
         self.parent = mp.parent_process()
         self.started = time.monotonic()
@@ -129,7 +133,13 @@ class LearnerLoop:
                     synced_steps = steps
                     self.counts["syncs_sent"] += 1
                 next_sync = now + period
-            self.ledger.sample_mission(learner.last_state_t, learner)
+            mission = self.ledger.sample_mission(learner.last_state_t, learner, observed=self.observed)
+            if mission is not None:
+                if self.unsent is not None:  # the last one found no room: its footprints go with this one
+                    mission = dataclasses.replace(
+                        mission, footprints=np.concatenate([self.unsent.footprints, mission.footprints]),
+                        footprint_tau=np.concatenate([self.unsent.footprint_tau, mission.footprint_tau]))
+                self.unsent = None if self._offer(msg.MissionUpdate(mission)) else mission
 
     def _handle(self, message: msg.ToLearner) -> None:
         if isinstance(message, msg.States):
@@ -166,7 +176,7 @@ class LearnerLoop:
             error = f"{type(exc).__name__}: {exc}"
         self.outbox.put(msg.Saved(path, steps, error), timeout=STOP_TIMEOUT)
 
-    def _offer(self, message: msg.Steps | msg.Weights) -> bool:
+    def _offer(self, message: msg.Steps | msg.Weights | msg.MissionUpdate) -> bool:
         try:
             self.outbox.put_nowait(message)
             return True

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from ...core.types import RobotState
+from ...core.types import MissionEvent, RobotState
 from ...learning.trainer import StepResult
 from ...report.metrics import Mission, TimingStats, Training
 
@@ -78,6 +78,13 @@ class Steps:
 
 
 @dataclass(frozen=True)
+class MissionUpdate:
+    """For the observers (`on_mission_updated`): sent only when the feature process has any."""
+
+    event: MissionEvent
+
+
+@dataclass(frozen=True)
 class LearnerReport:
     """The learning process's part of metrics.json."""
 
@@ -116,7 +123,7 @@ class Failed:
 
 
 ToLearner = States | ExtractedFrame | Stop | Save | Pause
-FromLearner = Ready | Weights | Steps | Saved | Done | Failed
+FromLearner = Ready | Weights | Steps | MissionUpdate | Saved | Done | Failed
 
 
 def arrays(state_dict: dict[str, torch.Tensor]) -> Arrays:

@@ -1,0 +1,190 @@
+"""The `rerun` observer: a whole run in one Rerun recording (https://rerun.io), time-synchronised.
+
+Needs the optional extra: ``pip install 'wvn-plugins[viz]'`` (rerun-sdk). Entity paths (docs/outputs.md,
+"Rerun"), all on the timeline ``recording`` (seconds since the recording's first stamp):
+
+- ``world``: the world frame, z up; ``world/path``: the base's path; ``world/robot``: the base pose
+- ``world/robot/<camera>``: the camera's mounting and pinhole (its frustum in 3D), with ``image``,
+  ``traversability`` (red below the threshold, blue above, the overlays' colours) and ``confidence``
+  (viridis) at the camera's own resolution
+- ``cameras/<camera>/segments``: the segment map at the backbone's image size
+- ``world/footprints/<n>``: the footprints of second n, coloured by their tau (red 0, blue 1)
+- ``world/mission/nodes``: the mission graph's nodes, coloured by the mean label painted into them
+  (grey: none yet)
+- ``curves/loss/{total,trav,reco}``, ``curves/threshold`` (also on the timeline ``step``),
+  ``curves/auroc``, ``curves/accuracy``, ``timings/<stage>`` (ms per frame)
+
+Further 3D layers (a map, a planned path) go under ``world/`` the same way: `_strip` draws any path.
+"""
+
+from __future__ import annotations
+
+import math
+import uuid
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from matplotlib import colormaps
+from pydantic import Field
+
+from wvn_plugins import (FrameEvent, MissionEvent, Observer, Params, PluginError, RunStartedEvent, RunSummary,
+                         TrainingStepEvent, colorize, hookimpl)
+
+INSTALL = "pip install 'wvn-plugins[viz]'"
+PATH_STEP = 0.05  # m: the base's path keeps a point each time the base moved this far
+GREY = (150, 150, 150)
+
+
+def _import_rerun():
+    try:
+        import rerun
+    except ImportError as exc:
+        raise PluginError(f"observer 'rerun' needs rerun-sdk, which is not installed here ({exc}); install the "
+                          f"extra: {INSTALL}") from None
+    return rerun
+
+
+class RerunObserver(Observer):
+    """The run as a Rerun recording: images, predictions, robot, footprints, mission graph, curves."""
+
+    name = "rerun"
+
+    class Params(Params):
+        path: str = Field("run.rrd", description="the .rrd file to write, relative to the run's output folder")
+        connect: str | None = Field(
+            None, description="stream to a running Rerun viewer at this URL (rerun+http://HOST:9876/proxy) "
+            "instead of writing path")
+        image_every: int = Field(1, ge=1, description="log the images of every n-th processed frame of a camera")
+        jpeg_quality: int = Field(85, ge=1, le=100, description="JPEG quality of the logged camera images")
+
+    def __init__(self, params=None, context=None):
+        super().__init__(params, context)
+        self.rr = _import_rerun()  # at build time: a missing extra stops the run before it starts
+        self.stream: Any = None
+        self.t0: float | None = None
+        self.frames: dict[str, int] = {}
+        self.path: list[np.ndarray] = []
+        self.second = 0
+        self.written: Path | None = None  # the file this run writes (None: streamed)
+
+    # --- the hooks ---------------------------------------------------------------------------
+
+    def on_run_started(self, event: RunStartedEvent) -> None:
+        rr, params = self.rr, self.params
+        out = Path(event.out_dir).resolve()
+        # one recording id per output folder: a resumed run's file joins the first one's in the viewer
+        stream = rr.RecordingStream("wvn-plugins", recording_id=str(uuid.uuid5(uuid.NAMESPACE_URL, out.as_uri())))
+        if params.connect:
+            stream.connect_grpc(params.connect)
+        else:
+            self.written = _new_file(out / params.path if not Path(params.path).is_absolute() else Path(params.path),
+                                     event.resumed)
+            self.written.parent.mkdir(parents=True, exist_ok=True)
+            stream.save(self.written)
+        self.stream, self.t0 = stream, event.t_start
+        stream.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        for name, camera in event.cameras.items():
+            stream.log(f"world/robot/{name}", rr.Transform3D(translation=camera.T_base_camera.matrix[:3, 3],
+                                                             mat3x3=camera.T_base_camera.matrix[:3, :3]), static=True)
+            stream.log(f"world/robot/{name}", rr.Pinhole(image_from_camera=np.asarray(camera.K),
+                                                         resolution=[camera.width, camera.height],
+                                                         camera_xyz=rr.ViewCoordinates.RDF), static=True)
+        for key, colour in (("total", (20, 20, 20)), ("trav", (31, 119, 180)), ("reco", (255, 127, 14))):
+            stream.log(f"curves/loss/{key}", rr.SeriesLines(colors=[colour], names=[key]), static=True)
+
+    def on_frame_processed(self, event: FrameEvent) -> None:
+        rr, stream, frame = self.rr, self.stream, event.frame
+        if stream is None:
+            return
+        self._time(frame.t)
+        if frame.T_world_base is not None:
+            matrix = frame.T_world_base.matrix
+            stream.log("world/robot", rr.Transform3D(translation=matrix[:3, 3], mat3x3=matrix[:3, :3]))
+            if not self.path or np.linalg.norm(matrix[:3, 3] - self.path[-1]) >= PATH_STEP:
+                self.path.append(matrix[:3, 3].copy())
+        for stage, ms in event.timings_ms.items():
+            stream.log(f"timings/{stage}", rr.Scalars(float(ms)))
+        for key, value in (event.scores or {}).items():
+            if value is not None and math.isfinite(value):
+                stream.log(f"curves/{key}", rr.Scalars(float(value)))
+        n = self.frames.get(frame.camera, 0)
+        self.frames[frame.camera] = n + 1
+        if n % self.params.image_every:
+            return
+        camera = f"world/robot/{frame.camera}"
+        stream.log(f"{camera}/image", rr.Image(frame.image).compress(jpeg_quality=self.params.jpeg_quality))
+        if event.prediction is not None:
+            threshold = 0.5 if event.threshold is None else event.threshold
+            stream.log(f"{camera}/traversability", rr.Image(colorize(event.prediction.traversability, threshold))
+                       .compress(jpeg_quality=self.params.jpeg_quality))
+            confidence = colormaps["viridis"](np.clip(event.prediction.confidence, 0, 1))[..., :3]
+            stream.log(f"{camera}/confidence", rr.Image((confidence * 255).astype(np.uint8))
+                       .compress(jpeg_quality=self.params.jpeg_quality))
+        if event.segment_map is not None:
+            stream.log(f"cameras/{frame.camera}/segments",
+                       rr.SegmentationImage(np.where(event.segment_map < 0, 0, event.segment_map + 1).astype(np.uint16)))
+
+    def on_training_step(self, event: TrainingStepEvent) -> None:
+        if self.stream is None:
+            return
+        self._time(event.t)
+        self.stream.set_time("step", sequence=event.step)  # live: several steps can share one stream time
+        for key, value in event.losses.items():
+            if math.isfinite(value):
+                self.stream.log(f"curves/loss/{key}", self.rr.Scalars(float(value)))
+        self.stream.log("curves/threshold", self.rr.Scalars(float(event.threshold)))
+        self.stream.reset_time()  # the frames that follow are on the recording's time line alone
+
+    def on_mission_updated(self, event: MissionEvent) -> None:
+        rr, stream = self.rr, self.stream
+        if stream is None:
+            return
+        self._time(event.t)
+        if len(self.path) >= 2:
+            self._strip("world/path", np.array(self.path), (60, 60, 60))
+        if len(event.footprints):
+            quads = np.asarray(event.footprints, np.float32)
+            colours = colorize(np.repeat(event.footprint_tau, 4)[None, :], 0.5)[0]
+            triangles = (np.arange(len(quads))[:, None, None] * 4 + np.array([[0, 1, 2], [0, 2, 3]])).reshape(-1, 3)
+            # each second's footprints are an entity of their own: the earlier ones stay in view
+            stream.log(f"world/footprints/{self.second}", rr.Mesh3D(vertex_positions=quads.reshape(-1, 3),
+                                                                   triangle_indices=triangles, vertex_colors=colours))
+            self.second += 1
+        if len(event.node_positions):
+            labels = np.asarray(event.node_labels, np.float32)
+            colours = np.where(np.isnan(labels)[:, None], np.array(GREY, np.uint8),
+                               colorize(np.nan_to_num(labels)[None, :], 0.5)[0])
+            stream.log("world/mission/nodes", rr.Points3D(event.node_positions, colors=colours, radii=0.04))
+
+    def on_run_finished(self, summary: RunSummary) -> None:
+        if self.stream is not None:
+            self.stream.flush()
+            self.stream.disconnect()
+            self.stream = None
+
+    # --- helpers --------------------------------------------------------------------------------
+
+    def _time(self, t: float) -> None:
+        """The recording's own clock: seconds since its first stamp (live: since the first event seen)."""
+        if self.t0 is None:
+            self.t0 = t
+        self.stream.set_time("recording", duration=max(0.0, t - self.t0))
+
+    def _strip(self, entity: str, points: np.ndarray, colour: tuple[int, int, int]) -> None:
+        self.stream.log(entity, self.rr.LineStrips3D([points], colors=[colour], radii=0.02))
+
+
+def _new_file(path: Path, resumed: bool) -> Path:
+    """`path`, or for a resumed run the first free `<stem>.resumed-N.rrd` beside it (the earlier file is kept)."""
+    if not resumed or not path.exists():
+        return path
+    n = 1
+    while (candidate := path.with_name(f"{path.stem}.resumed-{n}{path.suffix}")).exists():
+        n += 1
+    return candidate
+
+
+@hookimpl
+def register_observers(register):
+    register(RerunObserver)
