@@ -7,7 +7,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test lint bench setup clean ros1
+.PHONY: demo test lint bench setup clean ros1 chromium
 
 setup: $(STAMP)
 
@@ -55,6 +55,26 @@ ros1:
 	$(ROS1_CHECK) || { echo "make ros1: installed, but roscore or rospy's modules are still missing" \
 		"(/usr/bin/python3 -c 'import rospy')" >&2; exit 1; }; \
 	echo "make ros1: ROS 1 installed (roscore: $$(command -v roscore))"
+
+# Headless Chromium from Debian's repositories, for tests/report/test_html.py (the report opened in a browser, its
+# screenshot taken, its console read). Idempotent: when chromium is on PATH it installs nothing (and needs no root);
+# else apt-get, as root or through sudo.
+CHROMIUM_PACKAGES := chromium fonts-dejavu-core
+chromium:
+	@if command -v chromium >/dev/null; then echo "make chromium: $$(command -v chromium) is installed; nothing to do"; \
+		exit 0; fi; \
+	command -v apt-get >/dev/null || { echo "make chromium: no apt-get here; install Chromium by your system's means" \
+		"(the report tests skip without it)" >&2; exit 1; }; \
+	if [ "$$(id -u)" = 0 ]; then sudo=; elif command -v sudo >/dev/null; then sudo=sudo; else \
+		echo "make chromium: apt-get needs root, and there is no sudo; run it as root: apt-get install" \
+		"$(CHROMIUM_PACKAGES)" >&2; exit 1; fi; \
+	set -x; \
+	$$sudo env DEBIAN_FRONTEND=noninteractive apt-get update -o Acquire::Retries=3 && \
+	$$sudo env DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends -o Acquire::Retries=3 \
+		$(CHROMIUM_PACKAGES) || { set +x; echo "make chromium: apt-get failed (above)" >&2; exit 1; }; \
+	set +x; \
+	command -v chromium >/dev/null || { echo "make chromium: installed, but chromium is still not on PATH" >&2; exit 1; }; \
+	echo "make chromium: installed $$(command -v chromium)"
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .hypothesis

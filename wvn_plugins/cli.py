@@ -210,6 +210,14 @@ def build_parser(prog: str = "wvn") -> argparse.ArgumentParser:
     p.add_argument("--topics", required=True, help="YAML naming the topics, frames and robot (docs/recordings.md)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_convert)
+    p = sub.add_parser("report", help="write OUT/report.html: one self-contained page of a run or a study",
+                       description="Write FOLDER/report.html from a run's output folder (wvn run, wvn live) or a "
+                       "study's: the summary table, learning curves, overlays over time, scores against labels and "
+                       "the config (a study: its tables and loss curves). Pictures and style are inline: the page "
+                       "fetches nothing and opens offline.")
+    p.add_argument("folder", help="the --out of wvn run, wvn live or wvn study")
+    p.add_argument("--heldout", metavar="DIR", help="also show the scores of `wvn predict --labels --out DIR`")
+    p.set_defaults(func=cmd_report)
     p = sub.add_parser("study", help="run a grid of configs x seeds x recordings in parallel; tables and loss curves",
                        description="Run every cell of STUDY.yaml (docs/studies.md) not done yet, in worker processes, "
                        "and write OUT/study.csv, study.md, cells.csv and loss_curves.png.")
@@ -492,6 +500,14 @@ def cmd_convert(args) -> int:
     from .data.convert import convert
 
     print(convert(args.bag, args.out, args.topics, progress=not args.quiet).summary())
+    return 0
+
+
+def cmd_report(args) -> int:
+    from .report.html import write_report
+
+    path = write_report(args.folder, heldout=args.heldout)
+    print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB, self-contained: open it in any browser)")
     return 0
 
 
