@@ -14,6 +14,7 @@ from wvn_plugins import Observer, hookimpl
 from wvn_plugins.cli import main as wvn
 from wvn_plugins.config import load_config
 from wvn_plugins.data.sources import RecordingPlayback
+from wvn_plugins.learning.model_file import load_model
 from wvn_plugins.plugin.registry import get_registry
 from wvn_plugins.runtime.live import LiveRun
 from wvn_plugins.runtime.replay import Replay, resume_replay
@@ -90,6 +91,9 @@ def test_observers_learn_the_output_folder_at_the_start_and_whether_the_run_resu
     assert started.resumed is True and started.out_dir == str(out)
     assert len(resumed.of("frame")) == second["frames"]["processed"] - first["frames"]["processed"] > 0
     assert resumed.of("finished")[0].out_dir == str(out)
+    get_registry().plugins["observer"].pop("witness")  # a model is used where its observers are not installed
+    config, _, _ = load_model(out / "model.pt")
+    assert config.observers == {}
 
 
 # --- the rerun observer ------------------------------------------------------------------------------

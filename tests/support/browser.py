@@ -73,8 +73,12 @@ class _Pipe:
             self.events.append(message)
 
 
-def open_page(url: str, width: int = 1280, timeout: float = 60.0) -> PageResult:
-    """Load `url` (a file:// page), wait for its load event, and return its screenshot and console."""
+def open_page(url: str, width: int = 1280, timeout: float = 60.0, *, height: int | None = None, settle: float = 0.0,
+              flags: tuple[str, ...] = ("--disable-gpu",)) -> PageResult:
+    """Load `url`, wait for its load event (and `settle` seconds more), and return its screenshot and console.
+
+    The screenshot is of the whole page, or of the first `height` pixels. `flags`: the browser's rendering (the
+    default draws without a GPU; a WebGL page needs ``--use-angle=swiftshader --enable-unsafe-swiftshader``)."""
     executable = chromium()
     assert executable, f"chromium is not installed ({INSTALL})"
     deadline = time.monotonic() + timeout
@@ -87,7 +91,7 @@ def open_page(url: str, width: int = 1280, timeout: float = 60.0) -> PageResult:
     profile = tempfile.mkdtemp(prefix="wvn-chromium-")
     # fds 3 and 4 of the browser are the pipe's ends
     browser = subprocess.Popen(
-        [executable, "--headless", "--remote-debugging-pipe", "--no-sandbox", "--disable-gpu", "--no-first-run",
+        [executable, "--headless", "--remote-debugging-pipe", "--no-sandbox", *flags, "--no-first-run",
          "--hide-scrollbars", f"--user-data-dir={profile}", "about:blank"],
         stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
         pass_fds=(3, 4), preexec_fn=lambda: (os.dup2(high_r, 3), os.dup2(high_w, 4)))
@@ -99,14 +103,16 @@ def open_page(url: str, width: int = 1280, timeout: float = 60.0) -> PageResult:
         session = pipe.call("Target.attachToTarget", deadline, targetId=target, flatten=True)["sessionId"]
         for domain in ("Page", "Runtime", "Log"):
             pipe.call(f"{domain}.enable", deadline, session)
-        pipe.call("Emulation.setDeviceMetricsOverride", deadline, session, width=width, height=900,
+        pipe.call("Emulation.setDeviceMetricsOverride", deadline, session, width=width, height=height or 900,
                   deviceScaleFactor=1, mobile=False)
         pipe.call("Page.navigate", deadline, session, url=url)
         pipe.wait_for("Page.loadEventFired", deadline)
-        height = pipe.call("Runtime.evaluate", deadline, session, expression="document.documentElement.scrollHeight",
-                           returnByValue=True)["result"]["value"]
-        pipe.call("Emulation.setDeviceMetricsOverride", deadline, session, width=width, height=int(height),
-                  deviceScaleFactor=1, mobile=False)
+        time.sleep(settle)
+        if height is None:  # the whole page
+            full = pipe.call("Runtime.evaluate", deadline, session, expression="document.documentElement.scrollHeight",
+                             returnByValue=True)["result"]["value"]
+            pipe.call("Emulation.setDeviceMetricsOverride", deadline, session, width=width, height=int(full),
+                      deviceScaleFactor=1, mobile=False)
         shot = pipe.call("Page.captureScreenshot", deadline, session, format="png")["data"]
         title = pipe.call("Runtime.evaluate", deadline, session, expression="document.title",
                           returnByValue=True)["result"]["value"]

@@ -34,6 +34,13 @@ from wvn_plugins import (FrameEvent, MissionEvent, Observer, Params, PluginError
 INSTALL = "pip install 'wvn-plugins[viz]'"
 PATH_STEP = 0.05  # m: the base's path keeps a point each time the base moved this far
 GREY = (150, 150, 150)
+# colours by lookup of 256 levels: a colour map over every pixel costs ~10 ms a frame, a lookup ~1 ms
+LEVELS = np.linspace(0.0, 1.0, 256, dtype=np.float32)
+VIRIDIS = (colormaps["viridis"](LEVELS)[:, :3] * 255).astype(np.uint8)
+
+
+def _levels(values: np.ndarray) -> np.ndarray:
+    return np.rint(np.clip(values, 0.0, 1.0) * 255).astype(np.uint8)
 
 
 def _import_rerun():
@@ -67,6 +74,7 @@ class RerunObserver(Observer):
         self.path: list[np.ndarray] = []
         self.second = 0
         self.written: Path | None = None  # the file this run writes (None: streamed)
+        self._trav_lut, self._lut_threshold = VIRIDIS, math.nan
 
     # --- the hooks ---------------------------------------------------------------------------
 
@@ -75,13 +83,14 @@ class RerunObserver(Observer):
         out = Path(event.out_dir).resolve()
         # one recording id per output folder: a resumed run's file joins the first one's in the viewer
         stream = rr.RecordingStream("wvn-plugins", recording_id=str(uuid.uuid5(uuid.NAMESPACE_URL, out.as_uri())))
+        layout = blueprint(list(event.cameras))
         if params.connect:
-            stream.connect_grpc(params.connect)
+            stream.connect_grpc(params.connect, default_blueprint=layout)
         else:
             self.written = _new_file(out / params.path if not Path(params.path).is_absolute() else Path(params.path),
                                      event.resumed)
             self.written.parent.mkdir(parents=True, exist_ok=True)
-            stream.save(self.written)
+            stream.save(self.written, default_blueprint=layout)
         self.stream, self.t0 = stream, event.t_start
         stream.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         for name, camera in event.cameras.items():
@@ -115,15 +124,16 @@ class RerunObserver(Observer):
         camera = f"world/robot/{frame.camera}"
         stream.log(f"{camera}/image", rr.Image(frame.image).compress(jpeg_quality=self.params.jpeg_quality))
         if event.prediction is not None:
-            threshold = 0.5 if event.threshold is None else event.threshold
-            stream.log(f"{camera}/traversability", rr.Image(colorize(event.prediction.traversability, threshold))
-                       .compress(jpeg_quality=self.params.jpeg_quality))
-            confidence = colormaps["viridis"](np.clip(event.prediction.confidence, 0, 1))[..., :3]
-            stream.log(f"{camera}/confidence", rr.Image((confidence * 255).astype(np.uint8))
-                       .compress(jpeg_quality=self.params.jpeg_quality))
+            threshold = 0.5 if event.threshold is None else float(event.threshold)
+            if threshold != self._lut_threshold:  # the colour map of this threshold, once per threshold
+                self._trav_lut, self._lut_threshold = colorize(LEVELS[None, :], threshold)[0], threshold
+            for layer, values, lut in (("traversability", event.prediction.traversability, self._trav_lut),
+                                       ("confidence", event.prediction.confidence, VIRIDIS)):
+                stream.log(f"{camera}/{layer}", rr.Image(lut[_levels(values)])
+                           .compress(jpeg_quality=self.params.jpeg_quality))
         if event.segment_map is not None:
             stream.log(f"cameras/{frame.camera}/segments",
-                       rr.SegmentationImage(np.where(event.segment_map < 0, 0, event.segment_map + 1).astype(np.uint16)))
+                       rr.SegmentationImage((event.segment_map + 1).astype(np.uint16)))  # -1 (no segment): 0
 
     def on_training_step(self, event: TrainingStepEvent) -> None:
         if self.stream is None:
@@ -173,6 +183,27 @@ class RerunObserver(Observer):
 
     def _strip(self, entity: str, points: np.ndarray, colour: tuple[int, int, int]) -> None:
         self.stream.log(entity, self.rr.LineStrips3D([points], colors=[colour], radii=0.02))
+
+
+def blueprint(cameras: list[str]):
+    """The viewer's layout: the world in 3D above the curves, each camera's image and maps beside."""
+    import rerun.blueprint as rrb
+
+    def camera_views(name: str) -> list:
+        base = f"world/robot/{name}"
+        return [rrb.Spatial2DView(origin=base, contents=f"{base}/{layer}", name=f"{name} {layer}")
+                for layer in ("image", "traversability", "confidence")] + \
+            [rrb.Spatial2DView(origin=f"cameras/{name}/segments", name=f"{name} segments")]
+
+    curves = rrb.Horizontal(rrb.TimeSeriesView(origin="curves/loss", name="training loss"),
+                            rrb.TimeSeriesView(origin="curves", contents=["curves/threshold", "curves/auroc",
+                                                                          "curves/accuracy"], name="threshold, AUROC"),
+                            rrb.TimeSeriesView(origin="timings", name="ms per frame"))
+    return rrb.Blueprint(
+        rrb.Horizontal(rrb.Vertical(rrb.Spatial3DView(origin="world", name="world"), curves, row_shares=[3, 2]),
+                       rrb.Grid(*[view for name in cameras for view in camera_views(name)], grid_columns=2),
+                       column_shares=[3, 2]),
+        rrb.TimePanel(timeline="recording"), collapse_panels=True)
 
 
 def _new_file(path: Path, resumed: bool) -> Path:

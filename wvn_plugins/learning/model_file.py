@@ -50,7 +50,9 @@ def load_model(path: str | Path) -> tuple[Config, TraversabilityModel, dict[str,
 
     payload = checkpoint.load(Path(path), KIND, versions=READS)
     try:
-        config = validate(payload["config"], f"config saved in {path}", get_registry())
+        # the observers watched the training: a model is used where they may not be installed
+        watched = {key: value for key, value in payload["config"].items() if key != "observers"}
+        config = validate(watched, f"config saved in {path}", get_registry())
         saved = payload["model"]
         dim = saved["dim"] if payload["version"] >= 2 else saved["describe"]["dim"]
         model = build_model(dim, config.learning)

@@ -378,7 +378,7 @@ class Replay:
                 st.evaluation["t"].append(frame.t)
                 st.evaluation["auroc"].append(scores["auroc"])
                 st.evaluation["accuracy"].append(scores["accuracy"])
-                scored = {"auroc": float(scores["auroc"]), "accuracy": float(scores["accuracy"])}
+                scored = {key: float(scores[key]) for key in ("auroc", "accuracy") if scores[key] is not None}
         if overlay_due:
             folder = self.out / OVERLAYS
             folder.mkdir(exist_ok=True)
