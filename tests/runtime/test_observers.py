@@ -70,7 +70,7 @@ def walk(tmp_path_factory):
 
 def test_observers_learn_the_output_folder_at_the_start_and_whether_the_run_resumes(witness, walk, tmp_path):
     out = tmp_path / "run"
-    config = load_config("offline", [*FAST, "observers.witness.enabled=true"])
+    config = load_config("offline", [*FAST, "observers.witness.enabled=true", "observers.rerun.enabled=true"])
     first = Replay(config, walk, out, progress=False, stop_at=2.0).run()
     (observer,) = witness.built
     (started,) = observer.of("started")
@@ -91,6 +91,9 @@ def test_observers_learn_the_output_folder_at_the_start_and_whether_the_run_resu
     assert started.resumed is True and started.out_dir == str(out)
     assert len(resumed.of("frame")) == second["frames"]["processed"] - first["frames"]["processed"] > 0
     assert resumed.of("finished")[0].out_dir == str(out)
+    # the rerun observer kept its first file and wrote the rest beside it, as one recording
+    assert recording_id(out / "run.rrd") == recording_id(out / "run.resumed-1.rrd")
+    assert read_rrd(out / "run.resumed-1.rrd")[1][0] > 2.0 > read_rrd(out / "run.rrd")[1][1]
     get_registry().plugins["observer"].pop("witness")  # a model is used where its observers are not installed
     config, _, _ = load_model(out / "model.pt")
     assert config.observers == {}
@@ -122,6 +125,15 @@ def read_rrd(path, index: str = "recording"):
     times = [t.total_seconds() if index == "recording" else t for t in table.column(index).to_pylist()
              if t is not None]
     return rows, (min(times), max(times))
+
+
+def recording_id(path) -> str:
+    import rerun as rr
+
+    with rr.server.Server(host="127.0.0.1", datasets={"run": [str(path)]}) as server:
+        client = server.client()
+        (segment,) = client.get_dataset("run").segment_ids()
+    return segment
 
 
 def test_the_rerun_observer_writes_the_run_on_the_recordings_time_line(walk, tmp_path):
