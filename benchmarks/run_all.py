@@ -8,6 +8,9 @@ ratios measured in the same run (the end-to-end ratio, the per-node flatness), n
 absolute numbers across days.
 
     .venv/bin/python benchmarks/run_all.py [--quick] [--only features training]
+
+With --only, the other benchmarks' sections and target rows of the existing file are kept and
+the header names what was rerun, at which commit.
 """
 
 from __future__ import annotations
@@ -43,6 +46,7 @@ BENCHES = [
     # counts (frames, steps) may differ between runs, e.g. a frame skipped: not a different row
     Bench("end_to_end", 3, {}, {"presets": ("offline", "paper-slic"), "seconds": 4.0}, key=("preset", "device")),
     Bench("long_mission", 1, {}, {"minutes": 3}),
+    Bench("cli", 1, {"runs": 5}, {"runs": 2}),
     # make bench: the dev and test worlds at 60 and 240 s (the full 5 x 4 grid: benchmarks/quality.py alone)
     Bench("quality", 1, {"seeds": (0, 1), "durations": (60, 240), "workers": 2},
           {"worlds": ("park", "photo"), "seeds": (0,), "durations": (60,)}, key=("world", "seed", "duration")),
@@ -141,7 +145,8 @@ def targets(results: dict[str, list[dict]]) -> list[tuple[str, bool, str]]:
         for key, text in (("rss_flat", "resident memory bounded over the mission"),
                           ("time_flat", "per-frame time flat from first to last minute")):
             if key in row:
-                out.append((text, bool(row[key]), row.get(key.replace("flat", "note"), "")))
+                where = ", live" if row.get("runtime") == "live" else ""
+                out.append((text + where, bool(row[key]), row.get(key.replace("flat", "note"), "")))
     for row in results.get("quality", []):
         a, world = median(row["auroc"]), f"{row['world']} ({row['split']}) seed {row['seed']}"
         if row["duration"] == 60 and row["split"] == "test":
@@ -171,6 +176,30 @@ def machine() -> list[str]:
     ]
 
 
+def kept_with(old: str, new: list[str], rerun: list[str]) -> list[str]:
+    """The lines of `old` with the sections of `rerun` and their target rows taken from `new`, the rest kept."""
+    def split(lines: list[str]) -> tuple[list[str], dict[str, list[str]]]:
+        starts = [i for i, line in enumerate(lines) if line.startswith("## ")]
+        return lines[:starts[0]], {lines[a][3:]: lines[a:b] for a, b in zip(starts, starts[1:] + [len(lines)])}
+
+    def target(line: str) -> str | None:
+        return line.split(" | ")[0] if line.startswith("| ") and not line.startswith(("| target ", "| ---")) else None
+
+    head, sections = split(old.rstrip("\n").split("\n") + [""])
+    new_head, fresh = split(new + [""])
+    rows = {target(line): line for line in fresh.pop("Targets") if target(line)}
+    targets = [rows.pop(target(line), line) if target(line) else line for line in sections["Targets"]]
+    end = max(i for i, line in enumerate(targets) if line.startswith("|")) + 1
+    sections["Targets"] = targets[:end] + list(rows.values()) + targets[end:]
+    sections.update(fresh)
+    mark = f"- rerun with --only {' '.join(rerun)}:"
+    commit = next(line for line in new_head if line.startswith("- commit"))
+    head = [line for line in head if not line.startswith(mark)]
+    at = max(i for i, line in enumerate(head) if line.startswith("- ")) + 1
+    head = head[:at] + [f"{mark} {commit[2:]}"] + head[at:]
+    return (head + [line for section in sections.values() for line in section])[:-1]
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer repeats and smaller sizes (a smoke run)")
@@ -197,6 +226,8 @@ def main() -> int:
         doc = (ROOT / "benchmarks" / f"{name}.py").read_text().split('"""')[1].strip().splitlines()[0]
         text += ["", f"## {name}", "", f"{doc} `benchmarks/{name}.py`, {repeats} run(s), "
                  f"{durations[name]:.0f} s; floats are median (min-max) over runs.", "", markdown_table(rows)]
+    if args.only and args.out.is_file():
+        text = kept_with(args.out.read_text(), text, list(results))
     args.out.write_text("\n".join(text) + "\n")
     print(f"wrote {args.out}")
     return 0

@@ -1,6 +1,6 @@
 """The command line's conventions: --version, `python -m wvn_plugins`, a description and the defaults in
 every command's --help, help that points to docs the project ships, and commands that read only
-presets.yaml answering without importing torch."""
+presets.yaml, list plugins or check a config answering without importing torch."""
 
 import argparse
 import re
@@ -67,9 +67,18 @@ def test_docs_point_to_shipped_pages_not_to_spec_sections():
             assert (page.parent / target).is_file() or (ROOT / target).is_file(), f"{page.name} -> {target}"
 
 
-def test_presets_is_answered_without_importing_torch():
-    code = ("import sys; from wvn_plugins.cli import main; code = main(['presets']); "
-            "sys.exit(code if 'torch' not in sys.modules else 'torch was imported')")
+@pytest.mark.parametrize("args, shows", [
+    (["presets"], "paper-stego"),
+    (["plugins"], "stego_knn"),
+    (["config", "show", "offline"], "slic"),
+    (["config", "show", "paper-stego"], "stego_knn"),  # stego, stego_knn and pixel: their params checked
+    (["config", "show", "dino-random"], "random"),
+])
+def test_commands_that_list_or_check_answer_without_importing_torch(args, shows):
+    """They import every built-in plugin module (and check params against its class) but build none."""
+    code = (f"import sys; from wvn_plugins.cli import main; code = main({args!r}); "
+            "heavy = [m for m in ('torch', 'timm', 'torchvision') if m in sys.modules]; "
+            "sys.exit(f'imported {heavy}' if heavy else code)")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert done.returncode == 0, done.stderr
-    assert "offline" in done.stdout and "paper-stego" in done.stdout
+    assert shows in done.stdout

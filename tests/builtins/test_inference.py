@@ -9,7 +9,8 @@ import torch.nn.functional as F
 
 from wvn_builtins.backbones.dino import DinoBackbone
 from wvn_builtins.backbones.multiscale import MultiscaleBackbone
-from wvn_builtins.inference.pixel import PixelInference, squared_norm_upsampled
+from wvn_builtins.inference.pixel import PixelInference
+from wvn_builtins.inference.upsampled import squared_norm_upsampled
 from wvn_builtins.inference.segment import SegmentInference
 from wvn_builtins.subsamplers.random import RandomSubsampler
 from wvn_builtins.subsamplers.slic import SlicSubsampler

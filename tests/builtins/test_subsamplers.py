@@ -10,7 +10,8 @@ from wvn_builtins.backbones.dino import DinoBackbone
 from wvn_builtins.backbones.multiscale import MultiscaleBackbone
 from wvn_builtins.subsamplers.random import RandomSubsampler
 from wvn_builtins.subsamplers.slic import SlicSubsampler
-from wvn_builtins.subsamplers.stego_knn import StegoKnnSubsampler, fill_empty, kmeans_cosine
+from wvn_builtins.subsamplers.kmeans import fill_empty, kmeans_cosine
+from wvn_builtins.subsamplers.stego_knn import StegoKnnSubsampler
 from wvn_plugins.config import load_config
 from wvn_plugins.core.errors import InputError
 from wvn_plugins.core.images import centre_box, resize

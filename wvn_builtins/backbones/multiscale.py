@@ -38,10 +38,11 @@ from typing import Literal
 
 import cv2
 import numpy as np
-import torch
 from pydantic import Field, PositiveFloat
 
 from wvn_plugins import Backbone, Features, Params, hookimpl
+
+# torch is imported where it is used: `wvn plugins` and `wvn config` import this module and need none.
 
 EPS = 1e-4  # energy floor (grey levels in [0, 1]): below it a region counts as flat
 LAB_CENTRE, LAB_SPAN = np.float32([50, 0, 0]), np.float32(50)  # Lab to about [-1, 1]
@@ -115,6 +116,8 @@ class MultiscaleBackbone(Backbone):
             smooth, jxx, _, jyy = at(scale)
             blob = pool((smooth - cv2.GaussianBlur(grey, (0, 0), 2 * scale)) ** 2, scale) + EPS
             channels += [_log(jxx + jyy + EPS), _log(blob)]
+        import torch
+
         dense = torch.from_numpy(np.stack(channels).astype(np.float32)).to(self.context.device)
         return Features(dense=dense, stride=H / dense.shape[1])
 

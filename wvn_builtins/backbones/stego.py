@@ -21,13 +21,11 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
-import torch
 from pydantic import Field
-from torch import nn
 
-from wvn_plugins import Backbone, Features, Params, PluginError, hookimpl, load_weights
+from wvn_plugins import Backbone, Features, Params, PluginError, hookimpl
 
-from .dino import DinoFeatures, ViTModel, build_vit, vit_from_file
+from .dino import ViTModel
 
 # ViT, linear branch, nonlinear branch: key prefixes per checkpoint layout.
 LAYOUTS = {
@@ -51,18 +49,6 @@ def download_hint() -> str:
     )
 
 
-class StegoHead(nn.Module):
-    """STEGO's segmentation head: linear 1x1 conv + (1x1 conv, ReLU, 1x1 conv), summed."""
-
-    def __init__(self, in_dim: int, dim: int):
-        super().__init__()
-        self.linear = nn.Sequential(nn.Conv2d(in_dim, dim, 1))
-        self.nonlinear = nn.Sequential(nn.Conv2d(in_dim, in_dim, 1), nn.ReLU(), nn.Conv2d(in_dim, dim, 1))
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.linear(x) + self.nonlinear(x)
-
-
 def split_checkpoint(raw: object, path: Path) -> tuple[dict, dict]:
     """(ViT state, head state) of a STEGO checkpoint in either known layout."""
     state = raw.get("state_dict", raw) if isinstance(raw, dict) else None
@@ -78,21 +64,6 @@ def split_checkpoint(raw: object, path: Path) -> tuple[dict, dict]:
     expected = "; ".join(f"{name}: {', '.join(p + '*' for p in prefixes)}" for name, prefixes in LAYOUTS.items())
     found = ", ".join(sorted({k.split(".")[0] + ".*" for k in state})[:8])
     raise PluginError(f"'{path}' is not a STEGO checkpoint: its state dict has {found}; expected {expected}")
-
-
-def load_head(state: dict, in_dim: int, path: Path) -> StegoHead:
-    """The head in `state`, its code dimension read from the linear branch."""
-    linear = state.get("linear.0.weight")
-    head = StegoHead(in_dim, linear.shape[0] if linear is not None and linear.ndim == 4 else 1)
-    own = head.state_dict()
-    if set(state) != set(own) or any(own[k].shape != v.shape for k, v in state.items()):
-        found = ", ".join(f"{k} {list(v.shape)}" for k, v in state.items()) or "no head weights"
-        raise PluginError(
-            f"STEGO checkpoint '{path}': its head ({found}) does not fit a {in_dim}-d ViT with a "
-            "linear (1x1 conv) and a nonlinear (1x1 conv, ReLU, 1x1 conv) branch"
-        )
-    head.load_state_dict(state)
-    return head
 
 
 class StegoBackbone(Backbone):
@@ -111,6 +82,10 @@ class StegoBackbone(Backbone):
 
     def __init__(self, params=None, context=None):
         super().__init__(params, context)
+        from wvn_plugins import load_weights
+
+        from .vit import DinoFeatures, StegoHead, build_vit, load_head, vit_from_file  # torch: once built
+
         model, weights = self.params.model, self.params.weights
         if weights == "none":
             vit = build_vit(model, "none", self.name)
@@ -134,6 +109,8 @@ class StegoBackbone(Backbone):
                 f"{self.name}: no published STEGO checkpoint is known for model '{model}' (weights: hub). "
                 + download_hint()
             )
+        import torch
+
         path = Path(torch.hub.get_dir()) / "checkpoints" / url.rsplit("/", 1)[-1]
         if not path.is_file():
             path.parent.mkdir(parents=True, exist_ok=True)
@@ -143,10 +120,12 @@ class StegoBackbone(Backbone):
                 raise PluginError(f"{self.name}: could not download {url} ({exc}). {download_hint()}") from None
         return path
 
-    @torch.no_grad()
     def extract(self, image: np.ndarray) -> Features:
+        import torch
+
         dino = self.net(image)
-        codes = self.head(dino[None])[0]
+        with torch.no_grad():
+            codes = self.head(dino[None])[0]
         dense = codes if self.params.output == "codes" else dino
         return Features(dense=dense, stride=image.shape[0] / dino.shape[1], extras={"codes": codes})
 

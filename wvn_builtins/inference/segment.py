@@ -11,10 +11,11 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
-import torch
 from scipy import ndimage
 
 from wvn_plugins import InferenceMode, Prediction, hookimpl
+
+# torch is imported where it is used: `wvn plugins` and `wvn config` import this module and need none.
 
 
 def nearest_segment(labels: np.ndarray) -> np.ndarray:
@@ -39,6 +40,8 @@ class SegmentInference(InferenceMode):
     name = "segment"
 
     def predict(self, model, features, segments, size) -> Prediction:
+        import torch
+
         device = next(model.parameters()).device
         trav, conf = model.score(segments.embeddings.to(device))
         labels = nearest_segment(segments.map.cpu().numpy())

@@ -7,11 +7,15 @@ pixel is -1 (in no segment).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import torch
 from pydantic import Field
 
 from wvn_plugins import InputError, Params, Subsampler, hookimpl
+
+if TYPE_CHECKING:  # torch is imported where it is used: `wvn plugins` and `wvn config` need none
+    import torch
 
 
 class RandomSubsampler(Subsampler):
@@ -25,9 +29,13 @@ class RandomSubsampler(Subsampler):
 
     def __init__(self, params=None, context=None):
         super().__init__(params, context)
+        import torch
+
         self.generator = torch.Generator().manual_seed(self.context.seed)
 
     def segment(self, image: np.ndarray, features=None) -> torch.Tensor:
+        import torch
+
         H, W = image.shape[:2]
         if self.params.n > H * W:
             raise InputError(

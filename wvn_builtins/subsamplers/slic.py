@@ -10,13 +10,17 @@ It ignores the features, so the runtime may run it beside the backbone.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import cv2
 import numpy as np
-import torch
 from pydantic import Field
 from skimage.segmentation import slic
 
 from wvn_plugins import Params, Subsampler, hookimpl
+
+if TYPE_CHECKING:  # torch is imported where it is used: `wvn plugins` and `wvn config` need none
+    import torch
 
 
 class SlicSubsampler(Subsampler):
@@ -47,6 +51,8 @@ class SlicSubsampler(Subsampler):
                       max_num_iter=self.params.iterations, convert2lab=False, channel_axis=-1, start_label=0)
         if labels.shape != (H, W):
             labels = cv2.resize(labels.astype(np.int32), (W, H), interpolation=cv2.INTER_NEAREST)
+        import torch
+
         present = np.bincount(labels.ravel()) > 0  # SLIC may leave ids unused: renumber consecutively
         return torch.from_numpy((np.cumsum(present) - 1)[labels].astype(np.int64))
 

@@ -8,12 +8,14 @@ Images are numpy arrays (H x W x 3, uint8, RGB); learned quantities are torch te
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Any, Mapping
+from typing import TYPE_CHECKING, Any, Mapping
 
 import numpy as np
-import torch
 
 from .geometry import Pose
+
+if TYPE_CHECKING:  # annotations only: listing plugins (`wvn plugins`) must not import torch
+    import torch
 
 
 @dataclass(frozen=True, eq=False)

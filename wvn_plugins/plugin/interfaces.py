@@ -20,15 +20,18 @@ from __future__ import annotations
 
 import inspect
 from dataclasses import dataclass, field
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
-import torch
 from pydantic import BaseModel, ConfigDict
 
-from ..core.model import TraversabilityModel
 from ..core.types import Features, Prediction, RobotState, ScoredState, Segments
 from .slots import SLOT_NAMES
+
+if TYPE_CHECKING:  # annotations only: the registry lists plugins (`wvn plugins`) without torch
+    import torch
+
+    from ..core.model import TraversabilityModel
 
 
 class Params(BaseModel):
@@ -37,11 +40,17 @@ class Params(BaseModel):
     model_config = ConfigDict(strict=True, extra="forbid", frozen=True, allow_inf_nan=False)
 
 
+def _cpu() -> torch.device:
+    import torch  # on first use: a registry that only lists plugins never builds one
+
+    return torch.device("cpu")
+
+
 @dataclass(frozen=True)
 class Context:
     """What the runtime hands every plugin it builds."""
 
-    device: torch.device = field(default_factory=lambda: torch.device("cpu"))
+    device: torch.device = field(default_factory=_cpu)
     seed: int = 0
     origin: str = ""  # the distribution it came from, as error messages name it; "" when built by hand
 
