@@ -1,7 +1,8 @@
-"""A 30-minute mission replayed end to end: is memory bounded and the time per frame flat?
+"""A 30-minute mission replayed, then run live: is memory bounded and the time per frame flat?
 
-    .venv/bin/python benchmarks/long_mission.py                 # 30 min of recording at 5 fps
+    .venv/bin/python benchmarks/long_mission.py                 # 30 min of recording at 5 fps, both runtimes
     .venv/bin/python benchmarks/long_mission.py --minutes 3     # a shorter run
+    .venv/bin/python benchmarks/long_mission.py --runtime live  # only the live runtime (30 min of wall clock)
     from benchmarks.long_mission import main; rows = main(minutes=3)
 
 Simulates a demonstration with `wvn sim` (`wvn_plugins.data.sim.simulate`, in its own process; duration = minutes x 60 s;
@@ -16,6 +17,13 @@ minute of recording time: frames, mean and median wall ms per frame, RSS at the 
 the minute, mission nodes, nodes still holding their image, and the bytes the mission
 graph holds (`MissionNode.nbytes`). The recording is kept in --recording (reused when it
 exists) so a second run skips the simulation.
+
+The live runtime (`LiveRun` on `RecordingPlayback` at speed 1: the mission's own minutes of
+wall clock) gets the same observer in its feature process; per minute of recording time its
+rows give the frames processed, the RSS of the feature process and of the learning process
+and their sum, and the mission nodes (from the learner's mission curve in metrics.json).
+Memory is bounded when the sum grows by no more than the mission graph the replay measured
+on the same recording (the learner keeps the same nodes, without images) plus 100 MiB.
 """
 
 from __future__ import annotations
@@ -36,7 +44,9 @@ from wvn_plugins import hookimpl
 from wvn_plugins.config import load_config
 from wvn_plugins.plugin.registry import get_registry
 from wvn_plugins.data.recording import Recording
+from wvn_plugins.runtime.live import LiveRun
 from wvn_plugins.runtime.replay import Replay
+from wvn_plugins.data.sources import RecordingPlayback
 from wvn_plugins.data.sim import parse_size
 
 MIB = 2**20
@@ -83,8 +93,10 @@ def per_minute(samples, t0: float, minutes: int) -> list[dict]:
 
 
 def main(minutes: int = 30, fps: float = 5.0, size: str = "320x240", preset: str = "offline", overrides=(),
-         recording: str | None = None, out: str | None = None, json_path: str | None = None) -> list[dict]:
-    """Per-minute rows, then one summary row (minute "all") with the two verdicts; `preset`: name or YAML file."""
+         recording: str | None = None, out: str | None = None, json_path: str | None = None,
+         runtime: str = "both") -> list[dict]:
+    """Per-minute rows, then one summary row (minute "all") with the verdicts, per runtime ("replay", "live" or
+    "both"); `preset`: name or YAML file."""
     scratch = tempfile.TemporaryDirectory(prefix="long_mission_")
     recording = Path(recording or Path(scratch.name) / f"sim_{minutes}min_{fps:g}fps")
     if not (recording / "recording.yaml").is_file():
@@ -99,12 +111,24 @@ def main(minutes: int = 30, fps: float = 5.0, size: str = "320x240", preset: str
     t0 = rec.time_span()[0]
 
     config = load_config(preset, ["runtime.overlays=0", *overrides])
+    rows: list[dict] = []
+    mission_mib = None
+    if runtime in ("replay", "both"):
+        rows, mission_mib = run_replay(config, rec, recording, t0, minutes, fps, size, preset, scratch.name, out,
+                                       json_path)
+    if runtime in ("live", "both"):
+        rows += run_live(config, recording, t0, minutes, scratch.name, mission_mib)
+    scratch.cleanup()
+    return rows
+
+
+def run_replay(config, rec, recording, t0, minutes, fps, size, preset, scratch, out, json_path):
     probe = Probe()
     registry = get_registry()
     registry.add(probe, "long-mission-benchmark", name="long-mission-probe")
     try:
         gc.collect()
-        out = Path(out or Path(scratch.name) / "out")
+        out = Path(out or Path(scratch) / "out")
         replay = Replay(config, recording, out, progress=False)
         probe.replay = replay
         rss_start = probe.process.memory_info().rss / MIB
@@ -138,8 +162,65 @@ def main(minutes: int = 30, fps: float = 5.0, size: str = "320x240", preset: str
         Path(json_path).write_text(json.dumps({"rows": rows, "wall_s": wall, "rss_start_mib": rss_start,
                                                "mission_mib": mission_mib, "skipped": metrics["skipped"],
                                                "timings_ms": metrics["timings_ms"]}, indent=1))
-    scratch.cleanup()
-    return rows + [verdict(rows, mission_mib)]
+    rows = [{"runtime": "replay", **row} for row in rows]
+    return rows + [{"runtime": "replay", **verdict(rows, mission_mib)}], mission_mib
+
+
+class LiveProbe:
+    """Observer plugin in the live feature process: per processed frame, its recording time and both RSS."""
+
+    def __init__(self):
+        self.live: LiveRun | None = None
+        self.process, self.learner = psutil.Process(), None
+        self.samples: list[tuple[float, int, int]] = []  # t, feature RSS, learner RSS
+
+    @hookimpl
+    def on_frame_processed(self, event):
+        if self.learner is None:
+            self.learner = psutil.Process(self.live.learner_pid)
+        self.samples.append((event.frame.t, self.process.memory_info().rss, self.learner.memory_info().rss))
+
+
+def run_live(config, recording: Path, t0: float, minutes: int, scratch: str, mission_mib: float | None) -> list[dict]:
+    """`LiveRun` on the recording played at speed 1, with `LiveProbe`: rows per minute and the verdict row."""
+    probe = LiveProbe()
+    registry = get_registry()
+    registry.add(probe, "long-mission-benchmark", name="long-mission-live-probe")
+    try:
+        gc.collect()
+        live = LiveRun(config, RecordingPlayback(recording, 1.0), Path(scratch) / "live", progress_period=60.0)
+        probe.live = live
+        print(f"live: {minutes} min of wall clock ...", file=sys.stderr)
+        metrics = live.run()
+    finally:
+        registry.manager.unregister(probe)
+    curve = metrics["mission"]["curve"]
+    rows = []
+    for minute in range(minutes):
+        inside = [s for s in probe.samples if t0 + 60 * minute <= s[0] < t0 + 60 * (minute + 1)]
+        if not inside:
+            continue
+        t, feature, learner = inside[-1]
+        nodes = [n for ct, n in zip(curve["t"], curve["nodes"]) if ct <= t]
+        rows.append({"runtime": "live", "minute": minute + 1, "frames": len(inside), "rss_mib": (feature + learner) / MIB,
+                     "feature_rss_mib": feature / MIB, "learner_rss_mib": learner / MIB,
+                     "nodes": nodes[-1] if nodes else 0})
+    print(f"live: {metrics['frames']['processed']} frames processed, {metrics['training']['steps']} training steps, "
+          f"{metrics['mission']['nodes']} mission nodes")
+    print(f"{'minute':>6} {'frames':>6} {'feature':>8} {'learner':>8} {'RSS MiB':>8} {'nodes':>6}")
+    for r in rows:
+        print(f"{r['minute']:>6} {r['frames']:>6} {r['feature_rss_mib']:>8.0f} {r['learner_rss_mib']:>8.0f} "
+              f"{r['rss_mib']:>8.0f} {r['nodes']:>6}")
+    if len(rows) < 2 or mission_mib is None:
+        return rows
+    first, last = rows[0], rows[-1]
+    growth = last["rss_mib"] - first["rss_mib"]
+    note = (f"feature + learning process RSS {first['rss_mib']:.0f} -> {last['rss_mib']:.0f} MiB (minute "
+            f"{first['minute']} -> {last['minute']}; feature {first['feature_rss_mib']:.0f} -> "
+            f"{last['feature_rss_mib']:.0f}, learner {first['learner_rss_mib']:.0f} -> {last['learner_rss_mib']:.0f}), "
+            f"the replay's mission graph {mission_mib:.0f} MiB")
+    print(f"live: {note}")
+    return rows + [{"runtime": "live", "minute": "all", "rss_flat": growth <= mission_mib + 100, "rss_note": note}]
 
 
 def verdict(rows: list[dict], mission_mib: float) -> dict:
@@ -169,7 +250,9 @@ if __name__ == "__main__":
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument("--recording", help="where the simulated recording is kept (reused when it exists)")
     parser.add_argument("--out", help="output folder of the run (default: a temporary folder)")
-    parser.add_argument("--json", help="also write the rows and the run's summary to this file")
+    parser.add_argument("--json", help="also write the replay's rows and summary to this file")
+    parser.add_argument("--runtime", choices=("replay", "live", "both"), default="both",
+                        help="which runtime to measure (default both; live takes the mission's minutes of wall clock)")
     cli = parser.parse_args()
     main(cli.minutes, cli.fps, cli.size, cli.config, cli.overrides, cli.recording, cli.out,
-         cli.json)
+         cli.json, cli.runtime)

@@ -63,7 +63,7 @@ class MissionConfig(Section):
 
     d_mis: float = Field(0.2, gt=0, description="camera motion between two mission nodes, m")
     image_max_age: float | None = Field(
-        30.0, ge=0, description="free a node's image after this many seconds; null keeps images"
+        30.0, ge=0, description="free a node's image and compress its maps after this many seconds; null keeps both"
     )
     reprojection_range: float = Field(3.0, gt=0, description="project footprints into nodes within this distance, m")
     spacing: Literal["camera", "base"] = Field(

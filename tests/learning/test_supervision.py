@@ -54,8 +54,9 @@ def mission_config(**changes) -> MissionConfig:
     return MissionConfig(**{"d_mis": 0.15, "reprojection_range": 10.0} | changes)
 
 
-def walk(taus, step=0.1, config=None, base_height=0.0):
-    """Walk along +x; a mission frame every 0.2 m; footprints reprojected as they come."""
+def walk(taus, step=0.1, config=None, base_height=0.0, images=True):
+    """Walk along +x; a mission frame every 0.2 m (with its image, or none as live sends); footprints
+    reprojected as they come."""
     supervision = SupervisionGraph(SupervisionConfig(d_sup=0.09, max_distance=3.0), WIDTH, base_height)
     mission = MissionGraph(config or mission_config())
     for i, tau in enumerate(taus):
@@ -63,7 +64,8 @@ def walk(taus, step=0.1, config=None, base_height=0.0):
         for footprint in supervision.add(ScoredState(0.1 * i, pose, tau)):
             mission.reproject(footprint)
         if i % 2 == 0:
-            mission.add(0.1 * i, FRONT, pose, image(), grid_segments(), track=supervision.footprints)
+            mission.add(0.1 * i, FRONT, pose, image() if images else None, grid_segments(),
+                        track=supervision.footprints)
     return supervision, mission
 
 
@@ -338,6 +340,25 @@ def test_images_are_released_after_their_age_and_labels_stay_exact():
     assert kept.reproject(late) == freed.reproject(late) > 0
     np.testing.assert_array_equal(kept.nodes[0].labels, freed.nodes[0].labels)
 
+
+
+def test_nodes_without_an_image_have_their_maps_compressed_with_age_too():
+    """The live learner gets no images (send_images=False): its nodes' maps were never compressed, so every
+    node kept ~450 KB at 320 x 240 and a live mission grew ten times as fast as a replayed one."""
+    taus = [0.9] * 40
+    _, replayed = walk(taus, config=mission_config(image_max_age=1.0))
+    _, live = walk(taus, config=mission_config(image_max_age=1.0), images=False)
+    newest = live.nodes[-1].t
+    for a, b in zip(replayed.nodes, live.nodes):
+        assert b.image is None
+        assert b.packed == a.packed == (newest - b.t > 1.0)
+        np.testing.assert_array_equal(a.labels, b.labels)
+        np.testing.assert_array_equal(a.supervision, b.supervision)
+        np.testing.assert_array_equal(a.segments, b.segments)
+    old = [node for node in live.nodes if node.packed]
+    assert len(old) >= 5 and sum(n.nbytes for n in old) == sum(n.nbytes for n in replayed.nodes[:len(old)])
+    _, kept = walk(taus, config=mission_config(image_max_age=None), images=False)  # nothing ever compressed
+    assert all(b.nbytes < 0.25 * k.nbytes for b, k in zip(old, kept.nodes))
 
 def test_grid_index_returns_exactly_what_a_brute_force_scan_returns():
     rng = np.random.default_rng(0)

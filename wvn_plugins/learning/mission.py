@@ -240,7 +240,8 @@ class MissionGraph:
         self._last: dict[str, np.ndarray] = {}  # camera (or "" with spacing: base) -> position of its newest node
         self._along: list[float] = []  # distance along the graph from the first node to each node
         self._valid: dict[int, None] = {}  # ids of the valid nodes, as an ordered set
-        self._with_image: deque[int] = deque()  # ids whose image is kept, oldest first
+        # ids whose maps are not compressed yet (and whose image, if any, is kept), oldest first
+        self._unpacked: deque[int] = deque()
 
     def __len__(self) -> int:
         return len(self.nodes)
@@ -314,18 +315,18 @@ class MissionGraph:
         self._index.add(node.pinhole.T_world_camera.translation)
         self.nodes.append(node)
         self._last[key] = np.array(spaced, dtype=np.float64)
-        if node.image is not None:
-            self._with_image.append(node.id)
+        if not node.packed:  # with an image or without (live sends none): its maps are compressed with age
+            self._unpacked.append(node.id)
 
     def nodes_in_range(self, point: np.ndarray) -> list[int]:
         """Ids of the nodes whose camera is within `reprojection_range` of `point`."""
         return self._index.query(np.asarray(point, dtype=np.float64), self.config.reprojection_range)
 
     def release_images(self, now: float) -> None:
-        """Free the images of nodes older than `image_max_age` seconds at time `now`."""
+        """Free the images of nodes older than `image_max_age` seconds at time `now` and compress their maps."""
         max_age = self.config.image_max_age
-        while max_age is not None and self._with_image and now - self.nodes[self._with_image[0]].t > max_age:
-            self.nodes[self._with_image.popleft()].release_image()
+        while max_age is not None and self._unpacked and now - self.nodes[self._unpacked[0]].t > max_age:
+            self.nodes[self._unpacked.popleft()].release_image()
 
     def _update_valid(self, node: MissionNode) -> None:
         if node.valid:
