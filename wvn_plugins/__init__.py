@@ -42,6 +42,7 @@ _EXPORTS = {
     "Prediction": "core.types",
     "FrameEvent": "core.types",
     "TrainingStepEvent": "core.types",
+    "LOSS_KEYS": "core.types",
     "RunSummary": "core.types",
     "TraversabilityModel": "core.model",
     "Pose": "core.geometry",
@@ -72,8 +73,8 @@ if TYPE_CHECKING:  # what type checkers see; at run time __getattr__ imports on 
     from .core.geometry import Pose
     from .core.model import TraversabilityModel
     from .core.pooling import bilinear_taps, interpolation_matrix, segment_means, upsample
-    from .core.types import (CameraInfo, Features, Frame, FrameEvent, Prediction, RobotInfo, RobotState,
-                             RunSummary, ScoredState, Segments, TrainingStepEvent)
+    from .core.types import (LOSS_KEYS, CameraInfo, Features, Frame, FrameEvent, Prediction, RobotInfo,
+                             RobotState, RunSummary, ScoredState, Segments, TrainingStepEvent)
     from .plugin.hookspecs import hookimpl
     from .plugin.interfaces import Backbone, Context, InferenceMode, Params, Plugin, Score, Subsampler
     from .plugin.registry import PluginRegistry, get_registry

@@ -122,22 +122,28 @@ class Prediction:
 
 @dataclass(frozen=True, eq=False)
 class FrameEvent:
-    frame: Frame
+    frame: Frame  # as the source gave it (image at its own size), its T_world_base set
     segments: int  # number of segments
-    prediction: Prediction | None  # None when inference was skipped for this frame
-    added_to_mission: bool
-    timings_ms: Mapping[str, float]
+    prediction: Prediction | None  # None when inference was skipped for this frame (runtime.infer_every)
+    added_to_mission: bool  # replay: it became a mission node; live: it was sent to the learning process
+    timings_ms: Mapping[str, float]  # milliseconds per stage of this frame: "resize", "backbone", "subsampler", ...
+
+
+LOSS_KEYS: tuple[str, ...] = ("total", "trav", "reco")
+"""The keys of `TrainingStepEvent.losses`: "total" = learning.w_trav * "trav" + learning.w_reco * "reco";
+"trav" the traversability loss over the labelled segments, "reco" the reconstruction loss over the
+traversed ones (docs/learning.md)."""
 
 
 @dataclass(frozen=True, eq=False)
 class TrainingStepEvent:
-    step: int
-    t: float  # recording time of the step
-    losses: Mapping[str, float]  # "total", "trav", "reco"
-    threshold: float
+    step: int  # steps done, this one included: 1, 2, ...
+    t: float  # the step's time on the recording's (the source's) clock, as its stamps
+    losses: Mapping[str, float]  # one value per LOSS_KEYS key
+    threshold: float  # the model's traversability threshold after this step
 
 
 @dataclass(frozen=True, eq=False)
 class RunSummary:
-    out_dir: str | None
-    metrics: Mapping[str, Any]
+    out_dir: str | None  # the run's output folder
+    metrics: Mapping[str, Any]  # what metrics.json holds (docs/metrics.md)

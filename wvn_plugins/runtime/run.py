@@ -25,7 +25,7 @@ import numpy as np
 from ..core import checkpoint
 from ..core.files import CHECKPOINT, CURVES, METRICS, MODEL
 from ..core.errors import CheckpointError, PluginError, RecordingError, WvnError
-from ..core.types import RobotState, RunSummary, TrainingStepEvent
+from ..core.types import LOSS_KEYS, RobotState, RunSummary, TrainingStepEvent
 from ..data.recording import skipped_row_cause, unreadable_cause
 from ..plugin.boundary import check_skipped
 from ..report.metrics import RunMetrics, TimingStats, Training
@@ -141,8 +141,8 @@ def training_section(learner: Learner, **extra) -> Training:
 
 
 def step_event(step: StepResult) -> TrainingStepEvent:
-    return TrainingStepEvent(step=step.step, t=step.t, threshold=step.threshold,
-                             losses={"total": step.loss_total, "trav": step.loss_trav, "reco": step.loss_reco})
+    losses = dict(zip(LOSS_KEYS, (step.loss_total, step.loss_trav, step.loss_reco)))
+    return TrainingStepEvent(step=step.step, t=step.t, threshold=step.threshold, losses=losses)
 
 
 def timing_stats(values: list[float]) -> TimingStats:
