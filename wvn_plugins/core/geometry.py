@@ -10,15 +10,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from .errors import InputError
-
-
-def _rotation():
-    """scipy's Rotation, imported on first use: scipy.spatial takes 0.5 s, which listing plugins does not need."""
-    from scipy.spatial.transform import Rotation
-
-    return Rotation
 
 
 @dataclass(frozen=True, eq=False)
@@ -55,7 +49,7 @@ class Pose:
                 "expected a rotation, e.g. [0, 0, 0, 1] for none"
             )
         m = np.eye(4)
-        m[:3, :3] = _rotation().from_quat(q / norm).as_matrix()
+        m[:3, :3] = Rotation.from_quat(q / norm).as_matrix()
         m[:3, 3] = xyz
         return cls(m)
 
@@ -71,7 +65,7 @@ class Pose:
 
     def to_list(self) -> list[float]:
         """``[x, y, z, qx, qy, qz, qw]``."""
-        q = _rotation().from_matrix(self.rotation).as_quat()
+        q = Rotation.from_matrix(self.rotation).as_quat()
         return [*map(float, self.translation), *map(float, q)]
 
     @property
@@ -219,9 +213,9 @@ class PinholeCamera:
 
 def interpolate_pose(a: Pose, b: Pose, w: float) -> Pose:
     """The pose a fraction `w` in [0, 1] of the way from `a` to `b` (linear position, slerp rotation)."""
-    relative = _rotation().from_matrix(a.rotation.T @ b.rotation).as_rotvec()
+    relative = Rotation.from_matrix(a.rotation.T @ b.rotation).as_rotvec()
     m = np.eye(4)
-    m[:3, :3] = a.rotation @ _rotation().from_rotvec(w * relative).as_matrix()
+    m[:3, :3] = a.rotation @ Rotation.from_rotvec(w * relative).as_matrix()
     m[:3, 3] = (1 - w) * a.translation + w * b.translation
     return Pose(m)
 
