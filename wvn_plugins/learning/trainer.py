@@ -80,8 +80,8 @@ def roc_segments(
     if min_tau is not None and tau is not None:
         positive = traversed & (tau >= min_tau)
         negative = negative | (traversed & (tau < min_tau))
-    positive, keep = positive.cpu().numpy(), (positive | negative).cpu().numpy()
-    return scores.detach().cpu().numpy()[keep], positive[keep]
+    keep = (positive | negative).cpu().numpy()
+    return scores.detach().cpu().numpy()[keep], positive.cpu().numpy()[keep]
 
 
 def roc_threshold(scores: np.ndarray, positive: np.ndarray, target_fpr: float) -> tuple[float | None, str | None]:
