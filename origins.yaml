@@ -48,6 +48,10 @@ defaults:
   runtime.max_frame_rate: "project: every frame of a replay (release: default.yaml image_callback_rate 10 Hz)"
   runtime.infer_every: "project: 1, every frame is inferred (release: wvn_feature_extractor_node.py infers every image it takes)"
   runtime: "project: how the pipeline runs; changes neither the method nor, in replay, its result"
+  mapper.name: "project: a robot-centric 12 x 12 m grid of 0.1 m cells, the local map the issue asks for (docs/navigation.md); the release feeds elevation_mapping_cupy instead"
+  planner.name: "project: A* on the grid map (docs/navigation.md); the release hands planning to field_local_planner"
+  follower.name: "project: pure pursuit of a carrot (docs/navigation.md); the release's smart_carrot configs do the same outside this code"
+  navigation: "project: the closed loop's rates and limits (docs/navigation.md); camera frames at 10 Hz as the release's image_callback_rate"
 
 plugins:
   traction.k: "release: wvn_learning_node.py SupervisionGenerator(sigmoid_slope=20) (paper Eq. 2 gives no value)"
@@ -85,6 +89,10 @@ plugins:
   multiscale: "project: the weight-free backbone (docs/features.md, 'multiscale and obstacles', benchmarks/quality.py)"
   segment.method: "project"
   pixel.method: "project: fast, equal to naive to 1e-5 and over 10x faster (docs/features.md)"
+  local_grid: "project: docs/navigation.md (0.1 m cells and a 12 x 12 m window as issue 17 asks; every 4th pixel, 8 m range and 30 s decay chosen, not tuned)"
+  global_grid: "project: docs/navigation.md (the local_grid's fusion on one fixed 100 x 100 m grid, no decay)"
+  astar: "project: docs/navigation.md (0.2 m planning cells: a plan in about 13 ms mean on the 12 m window, benchmarks/navigation.py; inflation 0.5 m: the 0.8 x 0.4 m footprint turns within 0.45 m)"
+  pure_pursuit: "project: docs/navigation.md (1 m carrot and 1 m/s, the demonstration's lookahead and speed in the simulator)"
 
 presets:
   offline:
@@ -204,3 +212,29 @@ presets:
     runtime.on_plugin_error: [skip, "project: the release raises from the failed callback"]
     runtime.overlays: [6, "project: pictures written"]
     runtime.eval_period: [1.0, "project: evaluation against labels"]
+    mapper.name: [local_grid, "project: the release hands navigation to other packages (elevation_mapping_cupy, field_local_planner); this project's default (docs/navigation.md)"]
+    mapper.params.resolution: [0.1, "project: the release hands navigation to other packages (elevation_mapping_cupy, field_local_planner); this project's default (docs/navigation.md)"]
+    mapper.params.stride: [4, "project: the release hands navigation to other packages (elevation_mapping_cupy, field_local_planner); this project's default (docs/navigation.md)"]
+    mapper.params.max_range: [8.0, "project: the release hands navigation to other packages (elevation_mapping_cupy, field_local_planner); this project's default (docs/navigation.md)"]
+    mapper.params.min_weight: [0.05, "project: the release hands navigation to other packages (elevation_mapping_cupy, field_local_planner); this project's default (docs/navigation.md)"]
+    mapper.params.full_weight: [2.0, "project: the release hands navigation to other packages (elevation_mapping_cupy, field_local_planner); this project's default (docs/navigation.md)"]
+    mapper.params.size: [12.0, "project: the release hands navigation to other packages (elevation_mapping_cupy, field_local_planner); this project's default (docs/navigation.md)"]
+    mapper.params.decay: [30.0, "project: the release hands navigation to other packages (elevation_mapping_cupy, field_local_planner); this project's default (docs/navigation.md)"]
+    planner.name: [astar, "project: the release hands navigation to other packages (elevation_mapping_cupy, field_local_planner); this project's default (docs/navigation.md)"]
+    planner.params.resolution: [0.2, "project: the release hands navigation to other packages (elevation_mapping_cupy, field_local_planner); this project's default (docs/navigation.md)"]
+    planner.params.trav_weight: [10.0, "project: the release hands navigation to other packages (elevation_mapping_cupy, field_local_planner); this project's default (docs/navigation.md)"]
+    planner.params.unknown_cost: [1.5, "project: the release hands navigation to other packages (elevation_mapping_cupy, field_local_planner); this project's default (docs/navigation.md)"]
+    planner.params.lethal: [0.05, "project: the release hands navigation to other packages (elevation_mapping_cupy, field_local_planner); this project's default (docs/navigation.md)"]
+    planner.params.inflation: [0.5, "project: the release hands navigation to other packages (elevation_mapping_cupy, field_local_planner); this project's default (docs/navigation.md)"]
+    planner.params.inflated_cost: [50.0, "project: the release hands navigation to other packages (elevation_mapping_cupy, field_local_planner); this project's default (docs/navigation.md)"]
+    planner.params.max_expansions: [200000, "project: the release hands navigation to other packages (elevation_mapping_cupy, field_local_planner); this project's default (docs/navigation.md)"]
+    follower.name: [pure_pursuit, "project: the release hands navigation to other packages (elevation_mapping_cupy, field_local_planner); this project's default (docs/navigation.md)"]
+    follower.params.lookahead: [1.0, "project: the release hands navigation to other packages (elevation_mapping_cupy, field_local_planner); this project's default (docs/navigation.md)"]
+    follower.params.max_speed: [1.0, "project: the release hands navigation to other packages (elevation_mapping_cupy, field_local_planner); this project's default (docs/navigation.md)"]
+    follower.params.max_turn_rate: [1.0, "project: the release hands navigation to other packages (elevation_mapping_cupy, field_local_planner); this project's default (docs/navigation.md)"]
+    follower.params.slow_speed: [0.3, "project: the release hands navigation to other packages (elevation_mapping_cupy, field_local_planner); this project's default (docs/navigation.md)"]
+    follower.params.turn_in_place: [60.0, "project: the release hands navigation to other packages (elevation_mapping_cupy, field_local_planner); this project's default (docs/navigation.md)"]
+    navigation.frame_rate: [10.0, "project: the release hands navigation to other packages (elevation_mapping_cupy, field_local_planner); this project's default (docs/navigation.md)"]
+    navigation.replan_rate: [2.0, "project: the release hands navigation to other packages (elevation_mapping_cupy, field_local_planner); this project's default (docs/navigation.md)"]
+    navigation.goal_tolerance: [0.5, "project: the release hands navigation to other packages (elevation_mapping_cupy, field_local_planner); this project's default (docs/navigation.md)"]
+    navigation.give_up_after: [3.0, "project: the release hands navigation to other packages (elevation_mapping_cupy, field_local_planner); this project's default (docs/navigation.md)"]

@@ -23,13 +23,17 @@ __version__ = "0.1.0"
 _EXPORTS = {
     # writing a plugin
     "hookimpl": "plugin.hookspecs",
-    "Params": "plugin.interfaces",
-    "Context": "plugin.interfaces",
-    "Plugin": "plugin.interfaces",
+    "Params": "plugin.base",
+    "Context": "plugin.base",
+    "Plugin": "plugin.base",
     "Backbone": "plugin.interfaces",
     "Subsampler": "plugin.interfaces",
     "Score": "plugin.interfaces",
     "InferenceMode": "plugin.interfaces",
+    "Mapper": "plugin.navigation",
+    "Planner": "plugin.navigation",
+    "Follower": "plugin.navigation",
+    "GridMap": "core.grid",
     "load_weights": "plugin.weights",
     # what flows through the slots and hooks
     "CameraInfo": "core.types",
@@ -75,7 +79,10 @@ if TYPE_CHECKING:  # what type checkers see; at run time __getattr__ imports on 
     from .core.types import (CameraInfo, Features, Frame, FrameEvent, Prediction, RobotInfo, RobotState,
                              RunSummary, ScoredState, Segments, TrainingStepEvent)
     from .plugin.hookspecs import hookimpl
-    from .plugin.interfaces import Backbone, Context, InferenceMode, Params, Plugin, Score, Subsampler
+    from .core.grid import GridMap
+    from .plugin.base import Context, Params, Plugin
+    from .plugin.interfaces import Backbone, InferenceMode, Score, Subsampler
+    from .plugin.navigation import Follower, Mapper, Planner
     from .plugin.registry import PluginRegistry, get_registry
     from .plugin.weights import load_weights
 

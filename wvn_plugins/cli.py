@@ -192,6 +192,27 @@ def build_parser(prog: str = "wvn") -> argparse.ArgumentParser:
     p.add_argument("--heldout", type=int, default=24, help="labelled unseen views written to OUT/heldout/")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_sim)
+    p = sub.add_parser("navigate", help="the closed loop in the simulator: teach, then drive to goals (docs/navigation.md)",
+                       description="Teach (the learned baseline: a simulated demonstration, learned on as wvn run "
+                       "does), then drive autonomously to goals 10-30 m apart with the config's mapper, planner "
+                       "and follower. Writes OUT/metrics.json (per-goal outcomes), goal_NN.png (the trajectory "
+                       "over the ground truth and the robot's map) and frames_goal_NN.png (camera and map).")
+    p.add_argument("config", nargs="?", help="a YAML file or a preset name (not with --resume)")
+    p.add_argument("--world", default="park", metavar="NAME", help=f"world family: {', '.join(FAMILIES)}")
+    p.add_argument("--seed", type=int, default=0, help="the world, the goals and the noise")
+    p.add_argument("--out", help="output folder: new or empty (created)")
+    p.add_argument("--baseline", default="learned", choices=["learned", "geometry", "oracle"],
+                   help="where the map's traversability comes from (docs/navigation.md)")
+    p.add_argument("--goals", type=int, default=4, help="number of goals to make (without --goal)")
+    p.add_argument("--goal", action="append", default=[], metavar="X,Y",
+                   help="a goal in world metres; repeat for several (instead of --goals)")
+    p.add_argument("--teach", type=float, default=60.0, help="seconds of demonstration (also the world's size)")
+    p.add_argument("--size", default="320x240", help="camera WIDTHxHEIGHT")
+    add_overwrite(p)
+    p.add_argument("--resume", metavar="OUT", help="continue the run in OUT with its first goal not done")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    add_overrides(p)
+    p.set_defaults(func=cmd_navigate)
     p = sub.add_parser("demo", help="simulate a drive, learn on it with the offline preset, score unseen views",
                        description="The whole method in a minute or two, no download: wvn sim, wvn run offline "
                        "and wvn predict on held-out views; prints the numbers and where the pictures are.")
@@ -439,6 +460,51 @@ def cmd_sim(args) -> int:
     print(f"{out}: {rec.state_count} states, {frames}; {args.heldout} held-out views in {out / 'heldout'} "
           f"(world {args.world})")
     return 0
+
+
+def cmd_navigate(args) -> int:
+    from .config import load_config
+    from .core.errors import ConfigError, InputError
+    from .data.sim import parse_size
+    from .runtime.navigate import navigate, resume_navigation
+
+    if args.resume:
+        if args.config or args.out or args.overrides or args.goal:
+            raise ConfigError("--resume OUT continues with the config, world and goals saved in OUT; "
+                              "give no CONFIG, --out, --goal or --set with it")
+        metrics = resume_navigation(args.resume, progress=not args.quiet)
+        out = args.resume
+    else:
+        if not (args.config and args.out):
+            raise ConfigError("wvn navigate needs CONFIG and --out: wvn navigate CONFIG --world W --seed S --out OUT "
+                              "(or wvn navigate --resume OUT)")
+        goals = []
+        for k, text in enumerate(args.goal):
+            try:
+                x, y = (float(v) for v in text.split(","))
+            except ValueError:
+                raise InputError(f"--goal {k + 1} = '{text}': expected X,Y in world metres, e.g. 12.5,-3") from None
+            goals.append((x, y))
+        metrics = navigate(load_config(args.config, args.overrides), args.out, world=args.world, seed=args.seed,
+                           baseline=args.baseline, goals=goals or None, count=args.goals, teach=args.teach,
+                           size=parse_size(args.size), progress=not args.quiet, overwrite=args.overwrite)
+        out = args.out
+    print(navigation_table(metrics, out))
+    return 0
+
+
+def navigation_table(metrics: dict, out) -> str:
+    rows = [f"{'goal':>4}  {'status':<12} {'time s':>7} {'path m':>7} {'mud s':>6} {'collisions':>10}"]
+    for k, g in enumerate(metrics["goals"]):
+        rows.append(f"{k + 1:>4}  {g['status']:<12} {g['time_s']:>7.1f} {g['path_length_m']:>7.1f} {g['mud_s']:>6.1f} "
+                    f"{g['collisions']:>10}" + (f"  {g['message']}" if g["message"] else ""))
+    s, loop = metrics["summary"], metrics["timings_ms"].get("loop", {})
+    rows.append(f"{metrics['baseline']} in {metrics['world']} (seed {metrics['seed']}): {s['reached']} of {s['goals']} "
+                f"goals reached, {s['mud_s']:.1f} s in mud, {s['collisions']} collisions"
+                + (f"; mapping + planning + following {loop['mean']:.1f} ms per frame (mean)" if loop else "")
+                + ("; interrupted: continue with wvn navigate --resume " + str(out) if metrics["interrupted"] else ""))
+    rows.append(f"pictures and metrics.json in {out}")
+    return "\n".join(rows)
 
 
 def cmd_demo(args) -> int:

@@ -22,6 +22,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from pydantic_core import ErrorDetails
 
 from .core.errors import ConfigError, PluginError
+from .plugin.slots import NAVIGATION_SLOTS
 from .plugin.slots import SLOT_NAMES as SLOTS  # not .interfaces: that imports torch, and `wvn presets` needs none
 
 DEVICE = re.compile(r"^(auto|cpu|cuda(:\d+)?|mps)$")
@@ -149,6 +150,17 @@ class RuntimeConfig(Section):
         return device
 
 
+class NavigationConfig(Section):
+    """The closed loop of `wvn navigate` (docs/navigation.md): the rates and limits of its harness."""
+
+    frame_rate: float = Field(10.0, gt=0, le=100, description="camera frames rendered, mapped and followed per second")
+    replan_rate: float = Field(2.0, gt=0, le=100, description="plans per second; the follower tracks the latest")
+    goal_tolerance: float = Field(0.5, gt=0, description="a goal is reached within this distance, m")
+    give_up_after: float = Field(
+        3.0, gt=0, description="s without a path (the planner finds none) before a goal is reported unreachable"
+    )
+
+
 class Config(Section):
     """A whole pipeline: the plugin in each slot and the run parameters."""
 
@@ -157,6 +169,9 @@ class Config(Section):
     subsampler: SlotConfig
     score: SlotConfig = Field(default_factory=lambda: SlotConfig(name="traction"))
     inference: SlotConfig = Field(default_factory=lambda: SlotConfig(name="segment"))
+    mapper: SlotConfig = Field(default_factory=lambda: SlotConfig(name="local_grid"))
+    planner: SlotConfig = Field(default_factory=lambda: SlotConfig(name="astar"))
+    follower: SlotConfig = Field(default_factory=lambda: SlotConfig(name="pure_pursuit"))
     image_size: list[int] = Field([224, 224], min_length=2, max_length=2, description="(height, width) the backbone sees")
     image_resize: Literal["squash", "crop"] = Field(
         "squash", description="'squash': the whole image to image_size; 'crop': its centred box of image_size's "
@@ -166,6 +181,7 @@ class Config(Section):
     mission: MissionConfig = Field(default_factory=MissionConfig)
     learning: LearningConfig = Field(default_factory=LearningConfig)
     runtime: RuntimeConfig = Field(default_factory=RuntimeConfig)
+    navigation: NavigationConfig = Field(default_factory=NavigationConfig)
 
     @field_validator("image_size")
     @classmethod
@@ -284,6 +300,8 @@ def validate(raw: Any, label: str, registry, origins: dict[tuple, str] | None = 
         config = None
     for slot in SLOTS:
         entry = raw.get(slot)
+        if entry is None and slot in NAVIGATION_SLOTS and config is not None:
+            entry = {"name": getattr(config, slot).name}  # the default plugin, its params filled in and checked
         if not (isinstance(entry, dict) and isinstance(entry.get("name"), str)):
             continue
         try:

@@ -24,6 +24,7 @@ NOT_THE_RELEASES = {
     "learning.memory_size", "learning.memory_gap",  # novelty 'nearest' only
     "runtime.threads", "runtime.checkpoint_period", "runtime.on_plugin_error", "runtime.overlays", "runtime.eval_period",
 }
+NAVIGATION = ("mapper.", "planner.", "follower.", "navigation.")  # the release hands navigation to other packages
 
 
 def flat(data, prefix=""):
@@ -52,7 +53,7 @@ def test_the_release_preset_is_pinned_value_by_value_to_the_release():
             continue
         expected, source = pinned[key]
         assert value == expected, f"release preset {key} = {value!r}, but origins.yaml pins {expected!r} ({source})"
-        if key in NOT_THE_RELEASES:
+        if key in NOT_THE_RELEASES or key.startswith(NAVIGATION):
             assert not source.startswith("release"), f"{key}: {source}"
         else:
             assert source.startswith("release: ") and (".py" in source or ".yaml" in source), f"{key}: {source}"

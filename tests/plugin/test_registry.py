@@ -120,7 +120,7 @@ def test_broken_plugin_is_reported_and_the_rest_still_load(site):
 def test_autoload_switch_hides_third_party_but_keeps_builtins(site):
     result = wvn(site, "plugins", WVN_DISABLE_PLUGIN_AUTOLOAD="1")
     assert result.returncode == 0, result.stderr
-    assert "grid" not in result.stdout.split("not loaded")[0]
+    assert "[wvn-grid" not in result.stdout.split("not loaded")[0]  # the built-in local_grid, global_grid stay
     assert "wvn-broken" not in result.stdout.split("not loaded")[0]
     assert "slic  [wvn-plugins " in result.stdout
     assert "not loaded" in result.stdout and "wvn-grid" in result.stdout
@@ -128,7 +128,7 @@ def test_autoload_switch_hides_third_party_but_keeps_builtins(site):
 
 def test_load_plugins_restricts_to_named_distributions(site):
     result = wvn(site, "plugins", WVN_LOAD_PLUGINS="wvn-broken")
-    assert "grid  [" not in result.stdout
+    assert "[wvn-grid" not in result.stdout
     assert "wvn-broken 0.0.1" in result.stdout
 
 

@@ -742,8 +742,10 @@ def _texture(material: Material, u: np.ndarray, v: np.ndarray, footprint: np.nda
 # --- rendering -----------------------------------------------------------------------
 
 
-def render(world: World, camera: CameraInfo, T_world_camera: Pose, rng: np.random.Generator | None = None, t: float = 0.0):
-    """Ray-cast one view at time `t` (s): (RGB uint8 H x W x 3, label uint8 H x W, class id int8 H x W).
+def render(world: World, camera: CameraInfo, T_world_camera: Pose, rng: np.random.Generator | None = None, t: float = 0.0,
+           with_depth: bool = False):
+    """Ray-cast one view at time `t` (s): (RGB uint8 H x W x 3, label uint8 H x W, class id int8 H x W), and with
+    `with_depth` the range along each pixel's unit ray (float32 H x W, m; inf: sky).
 
     `rng` adds sensor noise; without it the image is noise-free. Only a world whose light
     drifts (meadow) looks different at another time.
@@ -813,6 +815,8 @@ def render(world: World, camera: CameraInfo, T_world_camera: Pose, rng: np.rando
         colour += 1.5 * rng.standard_normal(colour.shape, dtype=np.float32)
     image = np.clip(colour + 0.5, 0, 255).astype(np.uint8).reshape(h, w, 3)
     cls = cls.reshape(h, w)
+    if with_depth:
+        return image, LABELS[cls], cls, depth.reshape(h, w).astype(np.float32)
     return image, LABELS[cls], cls
 
 
@@ -1031,7 +1035,7 @@ def drive(world: World, duration: float, rate: float, speed: float, rng: np.rand
     pure pursuit along the route; the robot moves at the command times the traction under
     it (first-order lag of 0.15 s) plus noise, and the pose integrates that measured motion.
     """
-    dt, route, traction_of = 1.0 / rate, world.route, traction_table(world.family)
+    dt, route = 1.0 / rate, world.route
     x, y, yaw, traction, near = 0.0, 0.0, float(route[0, 2]), 1.0, 0
     ahead = int(LOOKAHEAD / ROUTE_STEP)
     rows = []
@@ -1043,14 +1047,23 @@ def drive(world: World, duration: float, rate: float, speed: float, rng: np.rand
         fx, fy = tx * math.cos(yaw) + ty * math.sin(yaw), -tx * math.sin(yaw) + ty * math.cos(yaw)
         cmd_vx = speed * min(1.0, t)
         cmd_wz = float(np.clip(cmd_vx * 2.0 * fy / max(fx * fx + fy * fy, 1e-6), -1.0, 1.0))
-        ground = traction_of[world.terrain(np.array([[x, y]]))[0]]
-        traction += (ground - traction) * min(1.0, dt / 0.15)
-        vx, vy, wz = np.array([cmd_vx, 0.0, cmd_wz]) * traction + rng.normal(0.0, 0.02, 3)
+        nx, ny, nyaw, traction, vx, vy, wz = advance(world, x, y, yaw, traction, cmd_vx, cmd_wz, dt, rng)
         rows.append((t, x, y, yaw, vx, vy, wz, cmd_vx, 0.0, cmd_wz))
-        x += (vx * math.cos(yaw) - vy * math.sin(yaw)) * dt
-        y += (vx * math.sin(yaw) + vy * math.cos(yaw)) * dt
-        yaw += wz * dt
+        x, y, yaw = nx, ny, nyaw
     return np.array(rows)
+
+
+def advance(world: World, x: float, y: float, yaw: float, traction: float, cmd_vx: float, cmd_wz: float, dt: float,
+            rng: np.random.Generator) -> tuple[float, float, float, float, float, float, float]:
+    """One step of the robot's kinematics: the command times the traction under it (first-order lag of 0.15 s)
+    plus noise; returns the new x, y, yaw, traction and the measured vx, vy, wz."""
+    ground = traction_table(world.family)[world.terrain(np.array([[x, y]]))[0]]
+    traction += (ground - traction) * min(1.0, dt / 0.15)
+    vx, vy, wz = np.array([cmd_vx, 0.0, cmd_wz]) * traction + rng.normal(0.0, 0.02, 3)
+    x += (vx * math.cos(yaw) - vy * math.sin(yaw)) * dt
+    y += (vx * math.sin(yaw) + vy * math.cos(yaw)) * dt
+    yaw += wz * dt
+    return x, y, yaw, traction, vx, vy, wz
 
 
 # --- the recording -------------------------------------------------------------------
@@ -1175,3 +1188,38 @@ def _write_heldout(world: World, camera: CameraInfo, folder: Path, count: int, r
     if written < count:
         shutil.rmtree(folder)
         raise InputError(f"simulate: found only {written} of {count} held-out views showing both kinds of terrain")
+
+
+def truth_grid(world: World) -> tuple[np.ndarray, np.ndarray]:
+    """The ground truth on the terrain's 10 cm grid: class id per cell (obstacles over the ground) and the
+    obstacle mask. Cell (r, c) is centred at origin + (c, r) * GRID; an obstacle covers the cells whose centre
+    lies inside its outline on the ground (pillars and ellipsoids: a disc; boxes and logs: a rectangle)."""
+    H, W = world.fields.shape[:2]
+    cls = world.classify(world.fields.reshape(-1, world.fields.shape[2])).reshape(H, W)
+    obstacle = np.zeros((H, W), bool)
+    for group in world.obstacles:
+        for row in group.rows:
+            if group.shape in ("pillar", "ellipsoid"):
+                x, y, r = row[0], row[1], row[2] if group.shape == "pillar" else row[3]
+                half, yaw, length, width = r, 0.0, 0.0, 0.0
+            else:
+                x, y = row[0], row[1]
+                yaw, length, width = (row[2], row[3], row[4]) if group.shape == "box" else (row[3], row[4], 2 * row[5])
+                half = 0.5 * math.hypot(length, width)
+            c0, c1 = (np.array([x - half, x + half]) - world.origin[0]) / GRID
+            r0, r1 = (np.array([y - half, y + half]) - world.origin[1]) / GRID
+            rs = np.arange(max(0, int(math.floor(r0))), min(H, int(math.ceil(r1)) + 1))
+            cs = np.arange(max(0, int(math.floor(c0))), min(W, int(math.ceil(c1)) + 1))
+            if not len(rs) or not len(cs):
+                continue
+            px = world.origin[0] + cs[None, :] * GRID - x
+            py = world.origin[1] + rs[:, None] * GRID - y
+            if group.shape in ("pillar", "ellipsoid"):
+                inside = px * px + py * py <= half * half
+            else:
+                along = px * math.cos(yaw) + py * math.sin(yaw)
+                across = -px * math.sin(yaw) + py * math.cos(yaw)
+                inside = (np.abs(along) <= length / 2) & (np.abs(across) <= width / 2)
+            obstacle[np.ix_(rs, cs)] |= inside
+            cls[np.ix_(rs, cs)] = np.where(inside, group.cls, cls[np.ix_(rs, cs)])
+    return cls, obstacle

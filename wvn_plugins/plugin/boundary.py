@@ -18,6 +18,7 @@ import torch
 
 from ..core.errors import PluginError, WvnError
 from ..core.geometry import Pose
+from ..core.grid import GridMap
 from ..core.types import Features, Prediction, ScoredState
 from .interfaces import Backbone, Plugin, Score, Subsampler
 
@@ -174,3 +175,41 @@ def _check_plain(label: str, value: object, where: str) -> None:
         raise PluginError(f"{label}: state_dict() holds a {type(value).__name__} at '{where}'; expected "
                           f"{PLAIN_WORDS}, so that a checkpoint loads without running code (a numpy array: "
                           "torch.from_numpy)")
+
+
+def check_grid(label: str, grid: object) -> GridMap:
+    """What a mapper's `map` returned: a GridMap with a positive resolution, a finite origin and matching arrays
+    of traversability (NaN unknown, else in [0, 1]) and confidence in [0, 1]."""
+    expected = "a GridMap with a finite origin, resolution > 0 and equal-shaped float arrays in [0, 1] (NaN: unknown)"
+    if not isinstance(grid, GridMap):
+        raise PluginError(f"{label} returned a {type(grid).__name__}; expected {expected}")
+    trav, conf = np.asarray(grid.traversability), np.asarray(grid.confidence)
+    if not (isinstance(grid.resolution, (int, float)) and grid.resolution > 0 and trav.ndim == 2
+            and trav.shape == conf.shape and np.shape(grid.origin) == (2,) and np.isfinite(grid.origin).all()):
+        raise PluginError(f"{label} returned a map of resolution {grid.resolution!r}, origin {grid.origin!r}, "
+                          f"arrays {list(trav.shape)} and {list(conf.shape)}; expected {expected}")
+    known = trav[~np.isnan(trav)]
+    if not (((known >= 0) & (known <= 1)).all() and ((conf >= 0) & (conf <= 1)).all()):
+        raise PluginError(f"{label} returned values outside [0, 1]; expected {expected}")
+    return grid
+
+
+def check_path(label: str, path: object) -> np.ndarray | None:
+    """What a planner returned: None (no path) or N >= 1 finite world points, N x 2."""
+    if path is None:
+        return None
+    array = np.asarray(path, dtype=float) if isinstance(path, (np.ndarray, list, tuple)) else None
+    if array is None or array.ndim != 2 or array.shape[1] != 2 or len(array) == 0 or not np.isfinite(array).all():
+        seen = f"an array of shape {list(array.shape)}" if array is not None else f"a {type(path).__name__}"
+        raise PluginError(f"{label} returned {seen}{' with non-finite values' if array is not None and array.size else ''}; "
+                          "expected None (no path) or an N x 2 array of finite world x, y (N >= 1)")
+    return array
+
+
+def check_command(label: str, command: object) -> tuple[float, float]:
+    """What a follower returned: (forward speed m/s, turn rate rad/s), both finite."""
+    ok = isinstance(command, (tuple, list)) and len(command) == 2 and all(
+        isinstance(v, (int, float, np.floating)) and math.isfinite(v) for v in command)
+    if not ok:
+        raise PluginError(f"{label} returned {command!r}; expected (forward speed m/s, turn rate rad/s), both finite")
+    return float(command[0]), float(command[1])  # type: ignore[index]

@@ -3,7 +3,8 @@
 A plugin is a module (or object) named by an entry point in the group ``wvn_plugins``.
 It implements any of these hooks with ``@hookimpl``. Registration hooks receive a
 `register` callback and call it once per class they provide (classes derive from the
-slot's base class: `Backbone`, `Subsampler`, `Score`, `InferenceMode`). Observer hooks
+slot's base class: `Backbone`, `Subsampler`, `Score`, `InferenceMode`, `Mapper`,
+`Planner`, `Follower`). Observer hooks
 are called as the pipeline runs with an event (`FrameEvent`, `TrainingStepEvent`,
 `RunSummary`); implementing one is all a logger or a dashboard needs::
 
@@ -16,12 +17,14 @@ are called as the pipeline runs with an event (`FrameEvent`, `TrainingStepEvent`
 
 from __future__ import annotations
 
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import pluggy
 
-from ..core.types import FrameEvent, RunSummary, TrainingStepEvent
-from .interfaces import Backbone, InferenceMode, Score, Subsampler
+if TYPE_CHECKING:  # annotations only: the navigation plugins import `hookimpl` without torch
+    from ..core.types import FrameEvent, RunSummary, TrainingStepEvent
+    from .interfaces import Backbone, InferenceMode, Score, Subsampler
+    from .navigation import Follower, Mapper, Planner
 
 PROJECT = "wvn_plugins"
 hookspec = pluggy.HookspecMarker(PROJECT)
@@ -46,6 +49,21 @@ def register_scores(register: Callable[[type[Score]], None]) -> None:
 @hookspec
 def register_inference_modes(register: Callable[[type[InferenceMode]], None]) -> None:
     """Call ``register(cls)`` for each `InferenceMode` subclass this plugin provides."""
+
+
+@hookspec
+def register_mappers(register: Callable[[type[Mapper]], None]) -> None:
+    """Call ``register(cls)`` for each `Mapper` subclass this plugin provides."""
+
+
+@hookspec
+def register_planners(register: Callable[[type[Planner]], None]) -> None:
+    """Call ``register(cls)`` for each `Planner` subclass this plugin provides."""
+
+
+@hookspec
+def register_followers(register: Callable[[type[Follower]], None]) -> None:
+    """Call ``register(cls)`` for each `Follower` subclass this plugin provides."""
 
 
 @hookspec

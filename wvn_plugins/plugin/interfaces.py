@@ -1,4 +1,5 @@
-"""The four plugin slots as base classes (docs/features.md).
+"""The plugin slots as base classes: the four of the learning pipeline (docs/features.md) and, from
+`navigation`, the three of the closed loop (docs/navigation.md).
 
 A plugin class has a registered `name`, a `Params` model that declares its parameters
 (type, default, one-line help, range), and a constructor ``(params, context)``. The
@@ -18,59 +19,16 @@ plugin returns at its boundary (`wvn_plugins.plugin.boundary`), naming the plugi
 
 from __future__ import annotations
 
-import inspect
-from dataclasses import dataclass, field
 from typing import ClassVar
 
 import numpy as np
 import torch
-from pydantic import BaseModel, ConfigDict
 
 from ..core.model import TraversabilityModel
 from ..core.types import Features, Prediction, RobotState, ScoredState, Segments
+from .base import Context, Params, Plugin
+from .navigation import Follower, Mapper, Planner
 from .slots import SLOT_NAMES
-
-
-class Params(BaseModel):
-    """Base of a plugin's declared parameters: strict types; unknown keys, NaN and inf rejected."""
-
-    model_config = ConfigDict(strict=True, extra="forbid", frozen=True, allow_inf_nan=False)
-
-
-@dataclass(frozen=True)
-class Context:
-    """What the runtime hands every plugin it builds."""
-
-    device: torch.device = field(default_factory=lambda: torch.device("cpu"))
-    seed: int = 0
-    origin: str = ""  # the distribution it came from, as error messages name it; "" when built by hand
-
-
-_Params = Params  # inside Plugin the class attribute `Params` hides the base model's name
-
-
-class Plugin:
-    """Base of every plugin class."""
-
-    name: ClassVar[str]
-    Params: ClassVar[type[Params]] = Params
-
-    def __init__(self, params: _Params | None = None, context: Context | None = None):
-        self.params = params if params is not None else type(self).Params()
-        self.context = context if context is not None else Context()
-
-    def state_dict(self) -> dict:
-        """State that must survive a checkpoint (filter state, random generators); plain data and tensors."""
-        return {}
-
-    def load_state_dict(self, state: dict) -> None:
-        pass
-
-    @classmethod
-    def summary(cls) -> str:
-        """The first line of the class docstring: shown by ``wvn plugins``."""
-        doc = inspect.getdoc(cls) or ""
-        return doc.strip().splitlines()[0] if doc.strip() else ""
 
 
 class Backbone(Plugin):
@@ -134,4 +92,7 @@ class InferenceMode(Plugin):
         raise NotImplementedError
 
 
-SLOTS: dict[str, type[Plugin]] = dict(zip(SLOT_NAMES, (Backbone, Subsampler, Score, InferenceMode)))
+SLOTS: dict[str, type[Plugin]] = dict(zip(SLOT_NAMES, (Backbone, Subsampler, Score, InferenceMode, Mapper, Planner,
+                                                      Follower)))
+__all__ = ["Backbone", "Context", "Follower", "InferenceMode", "Mapper", "Params", "Planner", "Plugin", "SLOTS",
+           "Score", "Subsampler"]

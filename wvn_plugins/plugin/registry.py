@@ -43,6 +43,9 @@ REGISTER_HOOKS = {
     "subsampler": "register_subsamplers",
     "score": "register_scores",
     "inference": "register_inference_modes",
+    "mapper": "register_mappers",
+    "planner": "register_planners",
+    "follower": "register_followers",
 }
 _NAME = re.compile(r"^[a-z][a-z0-9_\-]*$")
 
