@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/navigation.py [--worlds park photo ...] [--seeds 0 1 2 3 4] [--goals 4]
         [--teach 60] [--size 320x240] [--config offline] [--json FILE] [--keep DIR] [--picture FILE]
+    .venv/bin/python benchmarks/navigation.py --tabulate DIR   # the table of the runs kept in DIR
 
 Per world and seed, `wvn navigate CONFIG --world W --seed S --baseline B` runs for each
 baseline (docs/navigation.md) on the same goals. Per baseline it reports the share of goals
@@ -107,6 +108,18 @@ def main(worlds=("park",), seeds=(0,), goals: int = 4, teach: float = 60.0, size
     return rows
 
 
+def tabulate(folder: Path) -> list[dict]:
+    """The table of the runs a --keep folder holds (each with its metrics.json and state.npz)."""
+    runs = []
+    for run in sorted(p for p in Path(folder).iterdir() if (p / "metrics.json").is_file() and (p / "state.npz").is_file()):
+        metrics = json.loads((run / "metrics.json").read_text())
+        metrics["loop_ms"] = _loop(run)
+        runs.append(metrics)
+    rows = table(runs)
+    print(markdown(rows))
+    return rows
+
+
 def _loop(folder: Path) -> list[float]:
     """The per-frame times of mapping + planning + following of one run (its state.npz keeps them all)."""
     with np.load(folder / "state.npz") as state:
@@ -124,8 +137,10 @@ if __name__ == "__main__":
     parser.add_argument("--json", type=Path)
     parser.add_argument("--keep", type=Path)
     parser.add_argument("--picture", type=Path)
+    parser.add_argument("--tabulate", type=Path, metavar="DIR", help="only print the table of the runs kept in DIR")
     args = parser.parse_args()
     w, h = (int(v) for v in args.size.split("x"))
-    result = main(args.worlds, args.seeds, args.goals, args.teach, (w, h), args.config, args.keep, args.picture)
+    result = tabulate(args.tabulate) if args.tabulate else main(args.worlds, args.seeds, args.goals, args.teach, (w, h),
+                                                                 args.config, args.keep, args.picture)
     if args.json:
         args.json.write_text(json.dumps(result, indent=1))

@@ -74,7 +74,8 @@ def build_parser(prog: str = "wvn") -> argparse.ArgumentParser:
     sub = parser.add_subparsers(title="commands", metavar="COMMAND")
 
     p = sub.add_parser("plugins", help="list every discovered plugin per slot, with its parameters",
-                       description="List the plugins of every slot (backbone, subsampler, score, inference) with "
+                       description="List the plugins of every slot (backbone, subsampler, score, inference, mapper, planner, "
+                       "follower) with "
                        "their distribution, version and parameters (type, default, help), then the name clashes, "
                        "the distributions that failed to load and those WVN_LOAD_PLUGINS left out.")
     p.add_argument("--json", action="store_true", help="machine-readable output")

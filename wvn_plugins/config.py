@@ -292,6 +292,11 @@ def validate(raw: Any, label: str, registry, origins: dict[tuple, str] | None = 
     if not isinstance(raw, dict):
         raise ConfigError(f"{label}: expected a mapping of keys (backbone:, subsampler:, ...), got {_show(raw)}")
     raw = {k: ({"name": v} if k in SLOTS and isinstance(v, str) else v) for k, v in raw.items()}
+    for slot in NAVIGATION_SLOTS:  # `--set planner.params.x=...` on the default planner: it keeps its name
+        entry = raw.get(slot)
+        if isinstance(entry, dict) and "name" not in entry:
+            default = Config.model_fields[slot].get_default(call_default_factory=True)
+            raw[slot] = {"name": default.name, **entry}
     problems: list[str] = []
     try:
         config = Config.model_validate(raw)
