@@ -120,3 +120,14 @@ def test_ctrl_c_stops_cleanly_and_resume_continues_with_the_goal_not_done(tmp_pa
     assert final["goals"][0] == stopped["goals"][0]  # the goal done before is kept as it was
     with pytest.raises(InputError, match="every goal of that run is done"):
         Navigation.resume(out, progress=False)
+
+
+@pytest.mark.slow  # about 27 s here: a demonstration, its replay and a drive
+def test_the_learned_baseline_teaches_through_the_replay_and_drives_on_its_model(tmp_path):
+    config = load_config("offline", ["image_size=[64, 64]"])
+    metrics = navigate(config, tmp_path / "run", baseline="learned", goals=[(2.0, 0.2)],
+                       **{**SMALL, "teach": 8.0})
+    assert (tmp_path / "run/teach/run/model.pt").is_file() and (tmp_path / "run/teach/recording/states.csv").is_file()
+    assert metrics["teach"]["training_steps"] > 0 and 0 <= metrics["teach"]["threshold"] <= 1
+    assert metrics["goals"][0]["status"] == "reached"
+    assert metrics["timings_ms"]["perception"]["n"] == metrics["timings_ms"]["mapping"]["n"] > 0  # each frame through the model
