@@ -67,50 +67,51 @@ class AStar(Planner):
             return None  # the robot is off its own map: nothing to plan on
         target = _cell(goal, origin, res)
         on_map = 0 <= target[0] < rows and 0 <= target[1] < cols
-        gx, gy = goal
         unknown = self.params.unknown_cost
-
-        def h(r: int, c: int) -> float:
-            x, y = origin[0] + (c + 0.5) * res, origin[1] + (r + 0.5) * res
-            return math.hypot(gx - x, gy - y)
-
+        # the heuristic of every cell at once: straight-line metres to the goal (x the cheapest cost, 1)
+        ys, xs = origin[1] + (np.arange(rows) + 0.5) * res, origin[0] + (np.arange(cols) + 0.5) * res
+        h = np.hypot(goal[0] - xs[None, :], goal[1] - ys[:, None]).ravel().tolist()
         flat_cost = cost.ravel().tolist()
         start_id = start[0] * cols + start[1]
         flat_cost[start_id] = min(flat_cost[start_id], self.params.inflated_cost)  # the robot's own cell: leave it
-        g = {start_id: 0.0}
+        target_id = target[0] * cols + target[1] if on_map else -2
+        g = [math.inf] * (rows * cols + 1)  # the last entry: the way off the map towards an off-map goal
+        EXIT = rows * cols
+        g[start_id] = 0.0
         parent: dict[int, int] = {}
-        heap = [(h(*start), 0.0, start_id)]
-        EXIT = -1  # the way off the map towards an off-map goal
-        closed = set()
+        heap = [(h[start_id], 0.0, start_id)]
+        closed = bytearray(rows * cols)
+        steps = [(dr * cols + dc, dr, dc, length * res) for dr, dc, length in STEPS]
         expansions = 0
         while heap and expansions < self.params.max_expansions:
             _, gc, node = heapq.heappop(heap)
             if node == EXIT:
                 break
-            if node in closed:
+            if closed[node]:
                 continue
-            closed.add(node)
+            closed[node] = 1
             expansions += 1
-            r, c = divmod(node, cols)
-            if on_map and (r, c) == target:
+            if node == target_id:
                 return self._path(parent, node, cols, origin, res, goal)
-            if not on_map and (r in (0, rows - 1) or c in (0, cols - 1)):
-                total = gc + unknown * h(r, c)
-                if total < g.get(EXIT, math.inf):
+            r, c = divmod(node, cols)
+            border = r == 0 or c == 0 or r == rows - 1 or c == cols - 1
+            if border and not on_map:
+                total = gc + unknown * h[node]
+                if total < g[EXIT]:
                     g[EXIT], parent[EXIT] = total, node
                     heapq.heappush(heap, (total, total, EXIT))
             here = flat_cost[node]
-            for dr, dc, length in STEPS:
-                rr, cc = r + dr, c + dc
-                if 0 <= rr < rows and 0 <= cc < cols:
-                    nb = rr * cols + cc
-                    step = flat_cost[nb]
-                    if step == math.inf or nb in closed:
-                        continue
-                    ng = gc + 0.5 * (here + step) * length * res
-                    if ng < g.get(nb, math.inf):
-                        g[nb], parent[nb] = ng, node
-                        heapq.heappush(heap, (ng + h(rr, cc), ng, nb))
+            for offset, dr, dc, length in steps:
+                if border and not (0 <= r + dr < rows and 0 <= c + dc < cols):
+                    continue
+                nb = node + offset
+                step = flat_cost[nb]
+                if step == math.inf or closed[nb]:
+                    continue
+                ng = gc + 0.5 * (here + step) * length
+                if ng < g[nb]:
+                    g[nb], parent[nb] = ng, node
+                    heapq.heappush(heap, (ng + h[nb], ng, nb))
         else:
             return None  # nothing left to expand, or the bound reached: no path
         return self._path(parent, parent[EXIT], cols, origin, res, goal, exit_only=True)
