@@ -91,7 +91,7 @@ plugins:
   pixel.method: "project: fast, equal to naive to 1e-5 and over 10x faster (docs/features.md)"
   local_grid: "project: docs/navigation.md (0.1 m cells and a 12 x 12 m window as issue 17 asks; every 4th pixel, 8 m range and 30 s decay chosen, not tuned)"
   global_grid: "project: docs/navigation.md (the local_grid's fusion on one fixed 100 x 100 m grid, no decay)"
-  astar: "project: docs/navigation.md (0.2 m planning cells: a plan in about 13 ms mean on the 12 m window, benchmarks/navigation.py; inflation 0.5 m: the 0.8 x 0.4 m footprint turns within 0.45 m)"
+  astar: "project: docs/navigation.md (0.2 m planning cells: a plan in 8 ms mean on the 12 m window, one core, docs/navigation.md; inflation 0.5 m: the 0.8 x 0.4 m footprint turns within 0.45 m)"
   pure_pursuit: "project: docs/navigation.md (1 m carrot and 1 m/s, the demonstration's lookahead and speed in the simulator)"
 
 presets:
