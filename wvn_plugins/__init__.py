@@ -23,14 +23,18 @@ __version__ = "0.1.0"
 _EXPORTS = {
     # writing a plugin
     "hookimpl": "plugin.hookspecs",
-    "Params": "plugin.interfaces",
-    "Context": "plugin.interfaces",
-    "Plugin": "plugin.interfaces",
+    "Params": "plugin.base",
+    "Context": "plugin.base",
+    "Plugin": "plugin.base",
     "Backbone": "plugin.interfaces",
     "Subsampler": "plugin.interfaces",
     "Score": "plugin.interfaces",
     "InferenceMode": "plugin.interfaces",
     "Observer": "plugin.interfaces",
+    "Mapper": "plugin.navigation",
+    "Planner": "plugin.navigation",
+    "Follower": "plugin.navigation",
+    "GridMap": "core.grid",
     "load_weights": "plugin.weights",
     # what flows through the slots and hooks
     "CameraInfo": "core.types",
@@ -81,7 +85,10 @@ if TYPE_CHECKING:  # what type checkers see; at run time __getattr__ imports on 
     from .core.types import (LOSS_KEYS, CameraInfo, Features, Frame, FrameEvent, MissionEvent, Prediction, RobotInfo,
                              RobotState, RunStartedEvent, RunSummary, ScoredState, Segments, TrainingStepEvent)
     from .plugin.hookspecs import hookimpl
-    from .plugin.interfaces import Backbone, Context, InferenceMode, Observer, Params, Plugin, Score, Subsampler
+    from .core.grid import GridMap
+    from .plugin.base import Context, Params, Plugin
+    from .plugin.interfaces import Backbone, InferenceMode, Observer, Score, Subsampler
+    from .plugin.navigation import Follower, Mapper, Planner
     from .plugin.registry import PluginRegistry, get_registry
     from .report.plots import colorize
     from .plugin.weights import load_weights

@@ -3,7 +3,8 @@
 A plugin is a module (or object) named by an entry point in the group ``wvn_plugins``.
 It implements any of these hooks with ``@hookimpl``. Registration hooks receive a
 `register` callback and call it once per class they provide (classes derive from the
-slot's base class: `Backbone`, `Subsampler`, `Score`, `InferenceMode`, `Observer`).
+slot's base class: `Backbone`, `Subsampler`, `Score`, `InferenceMode`, `Mapper`,
+`Planner`, `Follower`, `Observer`).
 
 Observer hooks are called as a run goes with an event (`RunStartedEvent`, `FrameEvent`,
 `TrainingStepEvent`, `MissionEvent`, `RunSummary`); implementing one in a module is all a
@@ -22,12 +23,14 @@ An observer with parameters, or one that should run only where asked for, is an
 
 from __future__ import annotations
 
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import pluggy
 
-from ..core.types import FrameEvent, MissionEvent, RunStartedEvent, RunSummary, TrainingStepEvent
-from .interfaces import Backbone, InferenceMode, Observer, Score, Subsampler
+if TYPE_CHECKING:  # annotations only: the navigation plugins import `hookimpl` without torch
+    from ..core.types import FrameEvent, MissionEvent, RunStartedEvent, RunSummary, TrainingStepEvent
+    from .interfaces import Backbone, InferenceMode, Observer, Score, Subsampler
+    from .navigation import Follower, Mapper, Planner
 
 PROJECT = "wvn_plugins"
 hookspec = pluggy.HookspecMarker(PROJECT)
@@ -52,6 +55,21 @@ def register_scores(register: Callable[[type[Score]], None]) -> None:
 @hookspec
 def register_inference_modes(register: Callable[[type[InferenceMode]], None]) -> None:
     """Call ``register(cls)`` for each `InferenceMode` subclass this plugin provides."""
+
+
+@hookspec
+def register_mappers(register: Callable[[type[Mapper]], None]) -> None:
+    """Call ``register(cls)`` for each `Mapper` subclass this plugin provides."""
+
+
+@hookspec
+def register_planners(register: Callable[[type[Planner]], None]) -> None:
+    """Call ``register(cls)`` for each `Planner` subclass this plugin provides."""
+
+
+@hookspec
+def register_followers(register: Callable[[type[Follower]], None]) -> None:
+    """Call ``register(cls)`` for each `Follower` subclass this plugin provides."""
 
 
 @hookspec

@@ -44,6 +44,9 @@ REGISTER_HOOKS = {
     "score": "register_scores",
     "inference": "register_inference_modes",
     "observer": "register_observers",
+    "mapper": "register_mappers",
+    "planner": "register_planners",
+    "follower": "register_followers",
 }
 KINDS: dict[str, type[Plugin]] = {**SLOTS, "observer": Observer}  # what a plugin may register: the slots, observers
 _NAME = re.compile(r"^[a-z][a-z0-9_\-]*$")
