@@ -80,7 +80,8 @@ def test_the_docs_tables_of_the_data_types_list_their_real_fields():
     for name in types:
         fields = [f.name for f in dataclasses.fields(getattr(wvn_plugins, name))]
         assert re.findall(r"`(\w+)`", rows[name]) == fields, name
-    for event, hook in (("FrameEvent", "on_frame_processed"), ("TrainingStepEvent", "on_training_step"),
+    for event, hook in (("RunStartedEvent", "on_run_started"), ("FrameEvent", "on_frame_processed"),
+                        ("TrainingStepEvent", "on_training_step"), ("MissionEvent", "on_mission_updated"),
                         ("RunSummary", "on_run_finished")):
         row = next(line for line in text.splitlines() if line.startswith(f"| `{hook}("))
         documented = re.findall(r"`(\w+)` \(", row.split(f"`{event}`", 1)[1])
