@@ -204,3 +204,4 @@ presets:
     runtime.on_plugin_error: [skip, "project: the release raises from the failed callback"]
     runtime.overlays: [6, "project: pictures written"]
     runtime.eval_period: [1.0, "project: evaluation against labels"]
+    runtime.backbone_batch: [1, "project: one frame at a time, as the release's feature node takes them"]

@@ -112,6 +112,7 @@ def build_parser(prog: str = "wvn") -> argparse.ArgumentParser:
     p.add_argument("--stop-at", type=float, metavar="T",
                    help="stop T seconds after the recording's first stamp (resumable later)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_feature_cache(p)
     add_overrides(p)
     p.set_defaults(func=cmd_run)
 
@@ -215,8 +216,27 @@ def build_parser(prog: str = "wvn") -> argparse.ArgumentParser:
     p.add_argument("--out", help="output folder (default: runs/<the STUDY.yaml's stem>)")
     p.add_argument("--workers", type=int, default=1, help="cells run at the same time (default 1)")
     p.add_argument("--threads", type=int, help="torch threads per cell (default: CPU cores // workers)")
+    add_feature_cache(p, "OUT/feature-cache, shared by the cells")
+    p.add_argument("--no-feature-cache", action="store_true", help="compute every cell's features itself")
     p.set_defaults(func=cmd_study)
+
+    cache = sub.add_parser("cache", help="inspect or empty a feature cache folder",
+                           description="A feature cache (`wvn run --feature-cache DIR`, one per study) keeps what "
+                           "the backbone gave for each frame (docs/features.md, \"Feature cache\").")
+    cache_sub = cache.add_subparsers(title="cache commands", metavar="ACTION", required=True)
+    for name, text in (("info", "entries and bytes the folder holds"), ("clear", "remove every entry")):
+        p = cache_sub.add_parser(name, help=text, description=text)
+        p.add_argument("folder", help="a feature cache folder")
+        p.set_defaults(func=cmd_cache, action=name)
     return parser
+
+
+def add_feature_cache(parser: argparse.ArgumentParser, default: str | None = None) -> None:
+    parser.add_argument("--feature-cache", metavar="DIR",
+                        help="keep the backbone's features in DIR and reuse those there (docs/features.md)"
+                        + (f" (default: {default})" if default else ""))
+    parser.add_argument("--feature-cache-limit", default="20G", metavar="SIZE",
+                        help="the cache folder's size beyond which its least recently used entries go")
 
 
 def add_overwrite(parser: argparse.ArgumentParser, whose: str = "an earlier run's") -> None:
@@ -341,12 +361,13 @@ def cmd_run(args) -> int:
     from .report.summary import summary
     from .runtime.replay import resume_replay, run_replay
 
+    cache = feature_cache(args)
     if args.resume:
         if args.config or args.recording or args.overrides or args.overwrite:
             raise ConfigError("--resume OUT continues with the config and recording saved in OUT; "
                               "give no CONFIG, --recording, --set or --overwrite with it")
         out = Path(args.resume)
-        metrics = resume_replay(out, progress=not args.quiet, stop_at=args.stop_at)
+        metrics = resume_replay(out, progress=not args.quiet, stop_at=args.stop_at, feature_cache=cache)
     else:
         missing = [name for name, value in (("CONFIG", args.config), ("--recording", args.recording),
                                             ("--out", args.out)) if not value]
@@ -356,7 +377,7 @@ def cmd_run(args) -> int:
         config = load_config(args.config, args.overrides)
         out = Path(args.out)
         metrics = run_replay(config, args.recording, out, progress=not args.quiet, stop_at=args.stop_at,
-                             overwrite=args.overwrite)
+                             overwrite=args.overwrite, feature_cache=cache)
     print(summary(RunMetrics.model_validate(metrics), out))
     status = 130 if metrics["interrupted"] and args.stop_at is None else 0
     return 1 if untrained(metrics, out) and status == 0 else status
@@ -456,10 +477,58 @@ def cmd_convert(args) -> int:
     return 0
 
 
+def feature_cache(args):
+    """The FeatureCache of --feature-cache (None without it)."""
+    from .core.cache import FeatureCache
+
+    return FeatureCache(args.feature_cache, cache_limit(args)) if args.feature_cache else None
+
+
+def cache_limit(args) -> int:
+    from .core.errors import ConfigError
+    from .core.cache import parse_size
+
+    try:
+        return parse_size(args.feature_cache_limit)
+    except ValueError as exc:
+        raise ConfigError(f"--feature-cache-limit: {exc}") from None
+
+
 def cmd_study(args) -> int:
+    from .core.errors import ConfigError
     from .runtime.study import run_study
 
-    return 1 if run_study(args.study, out=args.out, workers=args.workers, threads=args.threads)["failed"] else 0
+    if args.no_feature_cache and args.feature_cache:
+        raise ConfigError("--feature-cache DIR and --no-feature-cache contradict each other; give one")
+    cache = False if args.no_feature_cache else args.feature_cache
+    return 1 if run_study(args.study, out=args.out, workers=args.workers, threads=args.threads,
+                          feature_cache=cache, feature_cache_limit=cache_limit(args))["failed"] else 0
+
+
+def cmd_cache(args) -> int:
+    from pathlib import Path
+
+    from .core.cache import FeatureCache
+    from .core.errors import InputError
+
+    folder = Path(args.folder)
+    if not folder.is_dir():
+        raise InputError(f"feature cache '{folder}' is not a folder; expected one given to --feature-cache")
+    cache = FeatureCache(folder)
+    if args.action == "clear":
+        print(f"{folder}: removed {cache.info()['entries']} entries, {_size(cache.clear())} freed")
+    else:
+        info = cache.info()
+        print(f"{folder}: {info['entries']} entries, {_size(info['bytes'])}")
+    return 0
+
+
+def _size(n: float) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB"):
+        if n < 1024:
+            return f"{n:.0f} B" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1024
+    return f"{n:.1f} TiB"
 
 
 def untrained(metrics: dict, out) -> bool:

@@ -140,6 +140,9 @@ class RuntimeConfig(Section):
     eval_period: float = Field(
         1.0, gt=0, description="with labels: score a frame against its label every this many recording seconds"
     )
+    backbone_batch: int = Field(
+        1, ge=1, le=256, description="replay: the backbone extracts this many frames ahead in one batch"
+    )
 
     @field_validator("device")
     @classmethod

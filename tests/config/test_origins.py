@@ -23,6 +23,7 @@ NOT_THE_RELEASES = {
     "learning.target_fpr", "learning.threshold_window",  # the deployed release computes no threshold
     "learning.memory_size", "learning.memory_gap",  # novelty 'nearest' only
     "runtime.threads", "runtime.checkpoint_period", "runtime.on_plugin_error", "runtime.overlays", "runtime.eval_period",
+    "runtime.backbone_batch",
 }
 
 

@@ -9,8 +9,9 @@ training checkpoints, or timm's ``.safetensors``/``.bin`` files), or are random
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Literal
+from typing import Iterator, Literal
 
 import numpy as np
 import torch
@@ -97,6 +98,15 @@ def vit_from_file(model: str, state: dict[str, torch.Tensor], path: Path) -> nn.
     return vit
 
 
+@contextmanager
+def random_weights() -> Iterator[None]:
+    """Random weights (`weights: none`) drawn from seed 0 whatever came before: the same random backbone in
+    every run, so runs of a study compare, and share the feature cache, whichever cell a worker ran first."""
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(0)
+        yield
+
+
 def build_vit(model: str, weights: str, plugin: str) -> nn.Module:
     """A timm DINO ViT with the asked-for weights, in eval mode, without gradients."""
     if weights == "hub":
@@ -109,7 +119,8 @@ def build_vit(model: str, weights: str, plugin: str) -> nn.Module:
                 f"{download_hint(model)}"
             ) from None
     elif weights == "none":
-        vit = new_vit(model)
+        with random_weights():
+            vit = new_vit(model)
     else:
         path = Path(weights).expanduser()
         if not path.is_file():
@@ -130,15 +141,18 @@ class DinoFeatures(nn.Module):
         self.register_buffer("std", torch.tensor(cfg["std"]).view(1, 3, 1, 1))
 
     def forward(self, image: np.ndarray) -> torch.Tensor:
-        H, W = image.shape[:2]
-        x = torch.from_numpy(np.ascontiguousarray(image)).to(self.mean.device)
-        x = (x.permute(2, 0, 1)[None].float() / 255 - self.mean) / self.std
+        """One H x W x 3 image, or a batch B x H x W x 3 (then B x E x h x w)."""
+        batch = np.ascontiguousarray(image if image.ndim == 4 else image[None])
+        H, W = batch.shape[1:3]
+        x = torch.from_numpy(batch).to(self.mean.device)
+        x = (x.permute(0, 3, 1, 2).float() / 255 - self.mean) / self.std
         # The grid must tile the image: sizes that are not multiples of the patch are resized to the nearest ones.
         h, w = max(1, round(H / self.patch)), max(1, round(W / self.patch))
         if (h * self.patch, w * self.patch) != (H, W):
             x = F.interpolate(x, size=(h * self.patch, w * self.patch), mode="bilinear", align_corners=False)
-        tokens = self.vit.forward_features(x)[0, self.vit.num_prefix_tokens:]
-        return tokens.T.reshape(-1, h, w).contiguous()
+        tokens = self.vit.forward_features(x)[:, self.vit.num_prefix_tokens:]
+        dense = tokens.transpose(1, 2).reshape(len(batch), -1, h, w).contiguous()
+        return dense if image.ndim == 4 else dense[0]
 
 
 class DinoBackbone(Backbone):
@@ -159,6 +173,11 @@ class DinoBackbone(Backbone):
     def extract(self, image: np.ndarray) -> Features:
         dense = self.net(image)
         return Features(dense=dense, stride=image.shape[0] / dense.shape[1])
+
+    @torch.no_grad()
+    def extract_batch(self, images: list[np.ndarray]) -> list[Features]:
+        dense = self.net(np.stack(images))
+        return [Features(dense=d.contiguous(), stride=images[0].shape[0] / d.shape[1]) for d in dense]
 
 
 @hookimpl

@@ -27,7 +27,7 @@ from torch import nn
 
 from wvn_plugins import Backbone, Features, Params, PluginError, hookimpl, load_weights
 
-from .dino import DinoFeatures, ViTModel, build_vit, vit_from_file
+from .dino import DinoFeatures, ViTModel, build_vit, random_weights, vit_from_file
 
 # ViT, linear branch, nonlinear branch: key prefixes per checkpoint layout.
 LAYOUTS = {
@@ -114,7 +114,8 @@ class StegoBackbone(Backbone):
         model, weights = self.params.model, self.params.weights
         if weights == "none":
             vit = build_vit(model, "none", self.name)
-            head = StegoHead(vit.embed_dim, self.params.dim)
+            with random_weights():
+                head = StegoHead(vit.embed_dim, self.params.dim)
         else:
             path = self._release(model) if weights == "hub" else Path(weights).expanduser()
             if not path.is_file():
@@ -149,6 +150,14 @@ class StegoBackbone(Backbone):
         codes = self.head(dino[None])[0]
         dense = codes if self.params.output == "codes" else dino
         return Features(dense=dense, stride=image.shape[0] / dino.shape[1], extras={"codes": codes})
+
+    @torch.no_grad()
+    def extract_batch(self, images: list[np.ndarray]) -> list[Features]:
+        dino = self.net(np.stack(images))
+        codes = self.head(dino)
+        dense = codes if self.params.output == "codes" else dino
+        return [Features(dense=d.contiguous(), stride=images[0].shape[0] / dino.shape[2], extras={"codes": c.contiguous()})
+                for d, c in zip(dense, codes)]
 
 
 @hookimpl

@@ -5,7 +5,8 @@ faster) on the image shrunk by `downscale` (default 2); labels are then upsample
 renumbered 0..N-1. Half resolution is faster and, on scenes of the simulator's terrains,
 no less pure (docs/features.md has the measurements); boundaries land within 2 pixels
 of 224, finer than any backbone's feature stride.
-It ignores the features, so the runtime may run it beside the backbone.
+It ignores the features, so the runtime may run it beside the backbone, and depends on the
+image alone, so the feature cache may keep its segments.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ class SlicSubsampler(Subsampler):
 
     name = "slic"
     needs_features = False
+    cacheable = True  # a function of the image and the params: the feature cache may keep its segments
 
     class Params(Params):
         n_segments: int = Field(100, ge=1, description="approximate number of superpixels")

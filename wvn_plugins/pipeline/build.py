@@ -16,6 +16,7 @@ from ..core.errors import CheckpointError, ConfigError, PluginError, WvnError
 from ..core.images import Box, whole
 from ..core.threads import torch_threads
 from ..plugin.boundary import check_attributes, check_prediction, guarded, plugin_label
+from ..core.cache import FeatureCache
 from .features import Extraction, FeatureExtractor
 from ..plugin.interfaces import Backbone, Context, InferenceMode, Score, Subsampler
 from ..core.model import TraversabilityModel
@@ -84,8 +85,10 @@ class Pipeline:
         self.extractor.close()
 
 
-def build_pipeline(config: Config, registry: PluginRegistry | None = None, *, parallel: bool | None = None) -> Pipeline:
-    """`parallel`: run a subsampler that needs no features beside the backbone (see `FeatureExtractor`)."""
+def build_pipeline(config: Config, registry: PluginRegistry | None = None, *, parallel: bool | None = None,
+                   cache: FeatureCache | None = None) -> Pipeline:
+    """`parallel`: run a subsampler that needs no features beside the backbone (see `FeatureExtractor`);
+    `cache`: the feature cache the extractor reads and fills."""
     registry = registry or get_registry()
     device = resolve_device(config.runtime.device)
     if config.runtime.threads:
@@ -94,7 +97,7 @@ def build_pipeline(config: Config, registry: PluginRegistry | None = None, *, pa
     subsampler = build_plugin(registry, "subsampler", config, device)
     inference = build_plugin(registry, "inference", config, device)
     height, width = config.image_size
-    extractor = FeatureExtractor(backbone, subsampler, (height, width), parallel, config.image_resize)
+    extractor = FeatureExtractor(backbone, subsampler, (height, width), parallel, config.image_resize, cache)
     return Pipeline(config, device, backbone, subsampler, inference, extractor, registry)
 
 

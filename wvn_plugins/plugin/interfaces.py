@@ -77,10 +77,18 @@ class Backbone(Plugin):
     """RGB image (already resized to the configured size) -> dense features E x h x w."""
 
     dim: int  # E: set by the class or by __init__ when it depends on params
+    # True: extract() depends on the image, the params and the weights the plugin holds alone, so the
+    # feature cache may keep its output (docs/features.md, "Feature cache"). False for anything else.
+    cacheable: ClassVar[bool] = True
 
     def extract(self, image: np.ndarray) -> Features:
         """`image` is H x W x 3 uint8 RGB. Return features on any device, float32."""
         raise NotImplementedError
+
+    def extract_batch(self, images: list[np.ndarray]) -> list[Features]:
+        """Several images of one size at once (the replay's `runtime.backbone_batch`); override where a
+        batch runs faster than one image after another."""
+        return [self.extract(image) for image in images]
 
 
 class Subsampler(Plugin):
@@ -92,6 +100,9 @@ class Subsampler(Plugin):
 
     # False: segment() ignores the features, so the runtime may run it beside the backbone.
     needs_features: ClassVar[bool] = True
+    # True: segment() depends on the image and the params alone (not on a random generator's state), so the
+    # feature cache may keep the segments of a subsampler that needs no features.
+    cacheable: ClassVar[bool] = False
 
     def segment(self, image: np.ndarray, features: Features | None) -> torch.Tensor:
         """Return an int64 tensor of the image's height and width."""

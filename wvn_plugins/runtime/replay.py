@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import copy
 import statistics
+import sys
 import time
 from concurrent.futures import ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
@@ -33,11 +34,12 @@ from ..core import checkpoint
 from ..core.errors import CheckpointError, ConfigError, PluginError, RecordingError
 from ..core.files import CHECKPOINT, OVERLAYS
 from ..core.threads import one_torch_thread, torch_threads
-from ..core.types import Frame, FrameEvent, RobotState
+from ..core.types import Features, Frame, FrameEvent, RobotState
 from ..data.recording import Recording
 from ..learning.learner import Learner
 from ..learning.model_file import save_model
 from ..pipeline.build import Pipeline, build_pipeline
+from ..core.cache import FeatureCache
 from ..plugin.boundary import check_state, guarded, plugin_label
 from ..report import metrics as schema
 from ..report import plots as report
@@ -97,10 +99,13 @@ class ReplayState:
 class Replay:
     def __init__(self, config: Config, recording: str | Path, out: str | Path, *, progress: bool = True,
                  stop_at: float | None = None, overwrite: bool = False, keep: tuple[str, ...] = (),
-                 claimed: bool = False):
+                 claimed: bool = False, feature_cache: FeatureCache | None = None):
         if stop_at is not None and not stop_at >= 0:
             raise ConfigError(f"--stop-at {stop_at}: expected seconds since the recording's first stamp, >= 0")
         self.config = config
+        self.cache = feature_cache
+        # features computed ahead in a batch (runtime.backbone_batch), by (camera, t): with their ms share
+        self._ahead: dict[tuple[str, float], tuple[Features, float]] = {}
         self.outputs = RunOutputs(out, overwrite=overwrite, keep=keep, claimed=claimed)
         self.out = self.outputs.path
         try:
@@ -117,7 +122,7 @@ class Replay:
         # The subsampler (if it needs no features) runs beside the backbone even when torch
         # has every core: it fills the cores the backbone leaves idle between its parallel
         # regions (docs/features.md has the measurement).
-        self.pipeline: Pipeline = build_pipeline(config, parallel=True)
+        self.pipeline: Pipeline = build_pipeline(config, parallel=True, cache=self.cache)
         rec = self.recording
         self.learner = Learner(config, rec.robot, rec.cameras, self.pipeline.backbone.dim,
                                self.pipeline.new_score(), self.pipeline.device)
@@ -138,7 +143,8 @@ class Replay:
     # --- resume ---------------------------------------------------------------------------
 
     @classmethod
-    def resume(cls, out: str | Path, *, progress: bool = True, stop_at: float | None = None) -> Replay:
+    def resume(cls, out: str | Path, *, progress: bool = True, stop_at: float | None = None,
+               feature_cache: FeatureCache | None = None) -> Replay:
         path = Path(out) / CHECKPOINT
         saved = checkpoint.load(path, "wvn-mission")
         from ..plugin.registry import get_registry
@@ -146,7 +152,8 @@ class Replay:
         broken = (KeyError, TypeError, ValueError, IndexError, AttributeError, RuntimeError)
         try:
             config = validate(saved["config"], f"config saved in {path}", get_registry())
-            replay = cls(config, saved["recording"], out, progress=progress, stop_at=stop_at, claimed=True)
+            replay = cls(config, saved["recording"], out, progress=progress, stop_at=stop_at, claimed=True,
+                         feature_cache=feature_cache)
         except broken as exc:
             raise _not_a_mission(path, exc) from None
         try:
@@ -222,6 +229,8 @@ class Replay:
             st.wall_s = wall_before + time.monotonic() - started
             self._lane.shutdown()
             self.pipeline.close()
+            if self.cache is not None and self.progress:
+                print(self.cache.summary(), file=sys.stderr, flush=True)
         # outputs first: killed in between, the last periodic checkpoint (not finished) resumes and rewrites them
         metrics = self.write_outputs(interrupted)
         self.save_checkpoint()
@@ -308,7 +317,7 @@ class Replay:
         st, cfg = self.state, self.config
         extractor = self.pipeline.extractor
         try:
-            begun = extractor.begin(frame.image, frame.source)
+            begun = extractor.begin(frame.image, frame.source, self._features_ahead(frame))
         except Exception as exc:  # WvnError: a bad frame; anything else: a plugin's own bug on it
             self._plugin_failed(frame, exc)
             return
@@ -344,6 +353,30 @@ class Replay:
         st.ledger.observed(self.pipeline.registry.notify("on_frame_processed", event=FrameEvent(
             frame=frame, segments=extraction.segments.count, prediction=prediction, added_to_mission=added,
             timings_ms=dict(extraction.timings_ms))))
+
+    def _features_ahead(self, frame: Frame) -> tuple[Features, float] | None:
+        """This frame's features if an earlier batch made them; else, with runtime.backbone_batch N > 1,
+        those of it and the next N - 1 frames of the recording in one batch (theirs kept for later). A batch
+        that fails leaves each frame to its own extraction, where the failure is the frame's."""
+        n = self.config.runtime.backbone_batch
+        key = (frame.camera, frame.t)
+        ahead = self._ahead.pop(key, None)
+        for old in [k for k in self._ahead if k[1] < frame.t]:  # frames the scheduler superseded
+            del self._ahead[old]
+        if ahead is not None or n == 1:
+            return ahead
+        extractor = self.pipeline.extractor
+        upcoming = [f for f in self.recording.frames_after(frame.t, n - 1) if (f.camera, f.t) not in self._ahead]
+        try:
+            begin = time.perf_counter()
+            images = [extractor.resized(f.image, f.source)[0] for f in (frame, *upcoming)]
+            features = extractor.backbone_features(images)
+        except Exception:  # noqa: BLE001  (the frame that breaks it fails alone, in its own extraction)
+            return None
+        share = (time.perf_counter() - begin) * 1000 / len(images)
+        for f, feats in zip(upcoming, features[1:]):
+            self._ahead[(f.camera, f.t)] = (feats, share)
+        return features[0], share
 
     def _evaluate(self, frame: Frame, prediction) -> None:
         st = self.state
@@ -433,11 +466,13 @@ def _not_a_mission(path: Path, exc: BaseException) -> CheckpointError:
 
 
 def run_replay(config: Config, recording, out, *, progress: bool = True, stop_at: float | None = None,
-               overwrite: bool = False, keep: tuple[str, ...] = ()) -> dict:
+               overwrite: bool = False, keep: tuple[str, ...] = (), feature_cache: FeatureCache | None = None) -> dict:
     """Replay into `out`, a new or empty folder (`overwrite`: an earlier run's is replaced; `keep`: names of the
-    caller's own files there, see `run.claim_folder`)."""
-    return Replay(config, recording, out, progress=progress, stop_at=stop_at, overwrite=overwrite, keep=keep).run()
+    caller's own files there, see `run.claim_folder`; `feature_cache`: features read from and stored there)."""
+    return Replay(config, recording, out, progress=progress, stop_at=stop_at, overwrite=overwrite, keep=keep,
+                  feature_cache=feature_cache).run()
 
 
-def resume_replay(out, *, progress: bool = True, stop_at: float | None = None) -> dict:
-    return Replay.resume(out, progress=progress, stop_at=stop_at).run()
+def resume_replay(out, *, progress: bool = True, stop_at: float | None = None,
+                  feature_cache: FeatureCache | None = None) -> dict:
+    return Replay.resume(out, progress=progress, stop_at=stop_at, feature_cache=feature_cache).run()

@@ -132,6 +132,20 @@ class Recording:
             return None
         return Frame(camera=ref.camera, t=ref.t, image=cv2.cvtColor(image, cv2.COLOR_BGR2RGB), source=str(ref.file))
 
+    def frames_after(self, t: float, n: int, cameras: list[str] | None = None) -> list[Frame]:
+        """The next `n` frames after time `t` (of `cameras`, default all), merged by time: what a replay will
+        see soon (its backbone batches them). Files that do not decode are left out silently: the event
+        stream reports them when it reaches them."""
+        refs: list[_FrameRef] = []
+        for name in cameras if cameras is not None else list(self.cameras):
+            index = self._images[name]
+            first = int(np.searchsorted(index.times, t, side="right"))
+            refs += [_FrameRef(float(index.times[i]), name, index.files[i], f"{index.path} line {index.lines[i]}")
+                     for i in range(first, min(first + n, len(index.times)))]
+        refs.sort(key=lambda ref: ref.t)
+        frames = [self._decode(ref, lambda error: None) for ref in refs[:n]]
+        return [frame for frame in frames if frame is not None]
+
     def frame_count(self, camera: str) -> int:
         return len(self._images[self._camera_name(camera)].times)
 

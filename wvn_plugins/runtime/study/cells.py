@@ -30,6 +30,7 @@ class Cell:
     seed: int
     identity: dict  # what the run in the folder must have been started with: config, recording, seed
     heldout: str | None
+    feature_cache: dict | None = None  # {"folder": absolute path, "limit": bytes}: not part of the identity
 
     @property
     def name(self) -> str:
@@ -68,7 +69,8 @@ def prepare(cell: Cell, out: Path, state: str) -> Path:
     """The cell's folder, holding its identity and a log that says when it started and how ('new', ...)."""
     folder = cell.folder(out)
     folder.mkdir(parents=True, exist_ok=True)
-    (folder / CELL).write_text(json.dumps({**cell.identity, "heldout": cell.heldout}, indent=1))
+    (folder / CELL).write_text(json.dumps({**cell.identity, "heldout": cell.heldout,
+                                           "feature_cache": cell.feature_cache}, indent=1))
     with open(folder / LOG, "a") as log:
         log.write(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')} {state}\n")
     return folder

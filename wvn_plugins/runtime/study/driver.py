@@ -16,13 +16,20 @@ from pathlib import Path
 from ...core.errors import ConfigError
 from ...report.study import CellResult, ReportSpec, cell_values, column_names, write_tables
 from .cells import LOG, Backend, Cell, Status, cell_state, finished_metrics, heldout_result, last_line
+from ...core.cache import DEFAULT_LIMIT
 from .pool import ProcessPool
 from .spec import Study, load_study, simulate_missing
 
+CACHE = "feature-cache"  # OUT/feature-cache: the study's own feature cache by default
+
 
 def run_study(path: str | Path, out: str | Path | None = None, workers: int = 1, threads: int | None = None,
-              echo=print, backend: Backend | None = None, status_period: float | None = 30.0) -> dict:
+              echo=print, backend: Backend | None = None, status_period: float | None = 30.0,
+              feature_cache: str | Path | bool | None = None, feature_cache_limit: int = DEFAULT_LIMIT) -> dict:
     """Run what is not done yet, then write the tables and the picture; returns counts and file paths.
+
+    The cells share one feature cache: `feature_cache` names its folder (None: OUT/feature-cache; False:
+    none), `feature_cache_limit` its size in bytes.
 
     The cells run on `backend`, by default a `ProcessPool` of `workers` x `threads`. Each cell's line as it
     ends gives the time left at the rate so far; every `status_period` wall-clock seconds (None: never) a
@@ -35,10 +42,15 @@ def run_study(path: str | Path, out: str | Path | None = None, workers: int = 1,
     states = {cell.name: cell_state(cell, out) for cell in study.cells}
     simulate_missing(study, echo)
     todo = [cell for cell in study.cells if states[cell.name] != "done"]
+    cache = None if feature_cache is False else \
+        Path(feature_cache if isinstance(feature_cache, (str, Path)) else out / CACHE).resolve()
+    for cell in todo:
+        cell.feature_cache = {"folder": str(cache), "limit": feature_cache_limit} if cache else None
     spec = study.spec
     echo(f"study {study.path}: {len(study.cells)} cells ({len(spec.configs)} configs x {len(spec.seeds)} seeds x "
          f"{len(spec.recordings)} recordings); skipped: {len(study.cells) - len(todo)} done; running {len(todo)} "
-         f"with {workers} workers x {threads} torch threads -> {out}")
+         f"with {workers} workers x {threads} torch threads -> {out}"
+         + (f"; feature cache {cache}" if cache else ""))
     failed = _run(backend or ProcessPool(workers, threads), todo, states, out, echo, study, status_period)
     files = write_results(study, out)
     echo(files["table"])

@@ -24,11 +24,14 @@ def run_cell(folder: Path, threads: int) -> int:
     cv2.setNumThreads(threads)
     from ...config import validate
     from ...core.errors import CheckpointError
+    from ...core.cache import FeatureCache
     from ...plugin.registry import get_registry
     from ..predict import predict_folder
     from ..replay import resume_replay, run_replay
 
     cell = json.loads((folder / CELL).read_text())
+    cache = cell.get("feature_cache")
+    feature_cache = FeatureCache(cache["folder"], cache["limit"]) if cache else None
     # The replay's progress bar goes into the cell's log (stderr is the log here), a line every 10 s: the
     # study's status lines show its last one. tqdm reads TQDM_* variables as its defaults.
     os.environ["TQDM_MININTERVAL"] = "10"
@@ -36,13 +39,13 @@ def run_cell(folder: Path, threads: int) -> int:
         metrics = None
         if (folder / CHECKPOINT).is_file():
             try:
-                metrics = resume_replay(folder, progress=True)
+                metrics = resume_replay(folder, progress=True, feature_cache=feature_cache)
             except CheckpointError as exc:
                 print(f"cannot resume ({exc}); starting afresh")
         if metrics is None:
             config = validate(cell["config"], str(folder / CELL), get_registry())
             metrics = run_replay(config, cell["recording"], folder, progress=True, overwrite=True,
-                                 keep=(CELL, LOG, HELDOUT, HELDOUT_RESULT))
+                                 keep=(CELL, LOG, HELDOUT, HELDOUT_RESULT), feature_cache=feature_cache)
         if not metrics["finished"]:
             print("interrupted; the next invocation resumes from the checkpoint")
             return 130
