@@ -218,6 +218,11 @@ def build_parser(prog: str = "wvn") -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, help="torch threads per cell (default: CPU cores // workers)")
     add_feature_cache(p, "OUT/feature-cache, shared by the cells")
     p.add_argument("--no-feature-cache", action="store_true", help="compute every cell's features itself")
+    p.add_argument("--backend", choices=["process", "ray"], default="process",
+                   help="where cells run: worker processes here, or Ray tasks (pip install 'wvn-plugins[ray]')")
+    p.add_argument("--address", metavar="HOST:PORT",
+                   help="--backend ray: the cluster's head node (default: a local Ray instance of this machine)")
+    p.add_argument("--gpus-per-cell", type=float, default=0.0, help="--backend ray: GPUs each cell's task declares")
     p.set_defaults(func=cmd_study)
 
     cache = sub.add_parser("cache", help="inspect or empty a feature cache folder",
@@ -500,9 +505,17 @@ def cmd_study(args) -> int:
 
     if args.no_feature_cache and args.feature_cache:
         raise ConfigError("--feature-cache DIR and --no-feature-cache contradict each other; give one")
+    if args.backend != "ray" and (args.address or args.gpus_per_cell):
+        raise ConfigError("--address and --gpus-per-cell are for --backend ray; add it, or leave them out")
     cache = False if args.no_feature_cache else args.feature_cache
+    backend = None
+    if args.backend == "ray":
+        from .runtime.study.ray_backend import RayBackend
+
+        backend = RayBackend(args.address, threads=args.threads or 1, gpus=args.gpus_per_cell)
+        backend.connect()  # an address that does not answer stops the study before anything runs
     return 1 if run_study(args.study, out=args.out, workers=args.workers, threads=args.threads,
-                          feature_cache=cache, feature_cache_limit=cache_limit(args))["failed"] else 0
+                          feature_cache=cache, feature_cache_limit=cache_limit(args), backend=backend)["failed"] else 0
 
 
 def cmd_cache(args) -> int:

@@ -42,6 +42,7 @@ def run_study(path: str | Path, out: str | Path | None = None, workers: int = 1,
     states = {cell.name: cell_state(cell, out) for cell in study.cells}
     simulate_missing(study, echo)
     todo = [cell for cell in study.cells if states[cell.name] != "done"]
+    backend = backend or ProcessPool(workers, threads)
     cache = None if feature_cache is False else \
         Path(feature_cache if isinstance(feature_cache, (str, Path)) else out / CACHE).resolve()
     for cell in todo:
@@ -49,9 +50,9 @@ def run_study(path: str | Path, out: str | Path | None = None, workers: int = 1,
     spec = study.spec
     echo(f"study {study.path}: {len(study.cells)} cells ({len(spec.configs)} configs x {len(spec.seeds)} seeds x "
          f"{len(spec.recordings)} recordings); skipped: {len(study.cells) - len(todo)} done; running {len(todo)} "
-         f"with {workers} workers x {threads} torch threads -> {out}"
+         f"with {getattr(backend, 'description', type(backend).__name__)} -> {out}"
          + (f"; feature cache {cache}" if cache else ""))
-    failed = _run(backend or ProcessPool(workers, threads), todo, states, out, echo, study, status_period)
+    failed = _run(backend, todo, states, out, echo, study, status_period)
     files = write_results(study, out)
     echo(files["table"])
     echo("wrote: " + ", ".join(str(files[k]) for k in ("csv", "md", "cells", "curves")))

@@ -37,6 +37,10 @@ class ProcessPool:
     def __init__(self, workers: int, threads: int):
         self.workers, self.threads = workers, threads
 
+    @property
+    def description(self) -> str:
+        return f"{self.workers} workers x {self.threads} torch threads"
+
     def run(self, cells: list[Cell], states: dict[str, str], out: Path,
             done: Callable[[Cell, Status, float], None], tick: Callable[[], None] | None = None) -> None:
         env = {**os.environ, "PYTHONUNBUFFERED": "1",

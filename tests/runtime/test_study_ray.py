@@ -1,0 +1,128 @@
+"""`wvn study --backend ray` on a local 2-CPU Ray instance the test starts itself (`ray start --head --block`,
+ended by its pid): the cells run as Ray tasks, a worker killed with -9 has its cell retried (it resumes), a
+failing cell fails alone with its error in its log, and the tables are those of the process backend."""
+
+import csv
+import os
+import re
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from tests.support import scenes
+from tests.support.waiting import wait_for
+from wvn_plugins.runtime.study import finished_metrics
+
+pytest.importorskip("ray")  # in the test extra; a user's install may leave it out
+
+WVN = str(Path(sys.executable).with_name("wvn"))
+RAY = str(Path(sys.executable).with_name("ray"))
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    """A Ray head of 2 CPUs in the foreground (--block): SIGTERM to its pid ends it and what it started."""
+    port = free_port()
+    temp = tempfile.mkdtemp(prefix="wvnray", dir="/tmp")  # short: Ray's socket paths must fit 107 bytes
+    head = subprocess.Popen([RAY, "start", "--head", "--block", "--num-cpus=2", "--num-gpus=0", f"--port={port}",
+                             f"--temp-dir={temp}", "--include-dashboard=false", "--disable-usage-stats"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        def up():
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=1).close()
+                return True
+            except OSError:
+                assert head.poll() is None, "ray start --head exited"
+                return False
+        wait_for(up, 60, "the Ray head")
+        yield f"127.0.0.1:{port}"
+    finally:
+        head.terminate()
+        try:
+            head.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            os.killpg(head.pid, signal.SIGKILL)
+            head.wait()
+        shutil.rmtree(temp, ignore_errors=True)
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory):
+    root = tmp_path_factory.mktemp("raystudy")
+    scenes.write_walk(root / "walk", length=5.0)
+    study = {"configs": {"slic": "offline",
+                         "broken": {"extends": "offline", "backbone": {"name": "dino", "params": {"weights": "no.pth"}}}},
+             "seeds": [0, 1], "recordings": {"walk": "walk"},
+             "set": ["runtime.overlays=0", "runtime.eval_period=0.5", "runtime.checkpoint_period=0.3"]}
+    (root / "study.yaml").write_text(yaml.safe_dump(study, sort_keys=False))
+    return root
+
+
+def test_a_study_runs_as_ray_tasks_retrying_a_killed_worker(cluster, scene):
+    out = scene / "out"
+    cmd = [WVN, "study", str(scene / "study.yaml"), "--out", str(out), "--backend", "ray", "--address", cluster]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    log = out / "cells" / "slic" / "walk" / "seed0" / "log.txt"
+    killed = []
+
+    def kill_mid_cell():  # the Ray worker running slic/seed0, once it has a checkpoint and is not finished
+        text = log.read_text() if log.is_file() else ""
+        pids = re.findall(r"Ray task on .*, pid (\d+)", text)
+        if pids and (log.parent / "checkpoint.pt").is_file() and finished_metrics(log.parent) is None:
+            os.kill(int(pids[-1]), signal.SIGKILL)
+            killed.append(int(pids[-1]))
+            return True
+        assert proc.poll() is None, proc.communicate()
+        return False
+
+    wait_for(kill_mid_cell, 240, "slic/walk/seed0 to checkpoint")
+    stdout, stderr = proc.communicate(timeout=300)
+    assert proc.returncode == 1, stderr
+    lines = stdout.splitlines()
+    assert "with Ray at " + cluster in lines[0]
+    # the killed cell was retried by Ray in a fresh worker, continued from its checkpoint and finished
+    assert len(re.findall(r"Ray task on", log.read_text())) == 2
+    done = [line for line in lines if re.match(r"\[\d/4\] slic/walk/seed\d: done in", line)]
+    assert len(done) == 2, stdout
+    failed = [line for line in lines if line.startswith("FAILED broken/walk/seed")]
+    assert len(failed) == 2 and all("no.pth" in line and "exit status 2" in line for line in failed)
+    broken_log = (out / "cells" / "broken" / "walk" / "seed0" / "log.txt").read_text()
+    assert "error:" in broken_log and "no.pth" in broken_log
+    # the tables and the picture of the process backend, from the cells' folders
+    rows = list(csv.DictReader((out / "cells.csv").open()))
+    assert {(r["config"], r["seed"]) for r in rows} == {("slic", "0"), ("slic", "1"), ("broken", "0"), ("broken", "1")}
+    for row in rows:
+        metrics = finished_metrics(out / row["folder"])
+        assert (metrics is not None) == (row["config"] == "slic")
+        if metrics is not None:
+            assert float(row["steps"]) == metrics.training.steps > 0
+    assert (out / "study.md").is_file() and (out / "loss_curves.png").stat().st_size > 10_000
+    assert list((out / "feature-cache").glob("*/*.bin"))  # the cells shared the study's feature cache
+
+
+def test_an_address_nobody_answers_is_one_line_and_exit_status_2(scene):
+    address = f"127.0.0.1:{free_port()}"
+    result = subprocess.run([WVN, "study", str(scene / "study.yaml"), "--out", str(scene / "nowhere"), "--backend",
+                             "ray", "--address", address], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2
+    assert result.stderr.count("\n") == 1 and f"--address {address}" in result.stderr and "ray start --head" in result.stderr
+    assert not (scene / "nowhere").exists()
+    started = time.monotonic()
+    wrong = subprocess.run([WVN, "study", str(scene / "study.yaml"), "--address", address], capture_output=True,
+                           text=True, timeout=60)
+    assert wrong.returncode == 2 and "--backend ray" in wrong.stderr and time.monotonic() - started < 60
