@@ -154,7 +154,7 @@ class FeatureExtractor:
         if arrays is None:
             return None
         device = self.backbone.context.device
-        return Features(dense=torch.from_numpy(arrays["dense"]).to(device), stride=float(arrays["stride"]),
+        return Features(dense=torch.from_numpy(arrays["dense"]).to(device), stride=arrays["stride"].item(),
                         extras={k.removeprefix("extra."): torch.from_numpy(v).to(device)
                                 for k, v in arrays.items() if k.startswith("extra.")})
 
