@@ -46,6 +46,8 @@ BENCHES = [
     # make bench: the dev and test worlds at 60 and 240 s (the full 5 x 4 grid: benchmarks/quality.py alone)
     Bench("quality", 1, {"seeds": (0, 1), "durations": (60, 240), "workers": 2},
           {"worlds": ("park", "photo"), "seeds": (0,), "durations": (60,)}, key=("world", "seed", "duration")),
+    # the issue's study is of a 30 s recording; 10 s (100 frames a cell) keeps make bench within the hour here
+    Bench("study", 1, {"duration": 10.0}, {"duration": 8.0, "seeds": 2}, key=("part", "backend", "cache", "backbone_batch")),
 ]
 
 
@@ -151,6 +153,21 @@ def targets(results: dict[str, list[dict]]) -> list[tuple[str, bool, str]]:
         if row["drop"] is not None:
             drop = median(row["drop"])
             out.append((f"in-run AUROC drop <= 0.10, {world}, {row['duration']} s", drop <= 0.1, f"{drop:.3f}"))
+    for row in results.get("study", []):
+        what = f"{row['cells']}-seed {row['preset']} study of a {median(row['recording_s']):g} s recording"
+        same = "models identical" if row["models_identical"] else "**models differ**"
+        if row["part"] == "study" and row["backend"] == "process" and row["cache"] != "none":
+            x = median(row["speedup"])
+            out.append((f">= 3x faster with the feature cache ({row['cache']}), {what}", x >= 3 and row["models_identical"],
+                        f"{x:.2f}x ({median(row['wall_s']):.0f} s; {same})"))
+        if "vs_process" in row:
+            r = median(row["vs_process"])
+            out.append((f"Ray backend within 15 % of the process backend, {what}", r <= 1.15,
+                        f"{r:.2f} x the process backend's wall time ({median(row['wall_s']):.0f} s; {same})"))
+        if row["part"] == "replay" and row["backbone_batch"] > 1:
+            x = median(row["speedup"])
+            out.append((f"replay frames/s >= 1.2x with runtime.backbone_batch={row['backbone_batch']}, {row['preset']}",
+                        x >= 1.2, f"{x:.2f}x ({median(row['frames_per_s']):.2f} frames/s; {same})"))
     return out
 
 
@@ -171,6 +188,25 @@ def machine() -> list[str]:
     ]
 
 
+def merged(old: str, targets: list[str], sections: dict[str, str]) -> tuple[list[str], list[str], dict[str, str]]:
+    """An earlier BENCHMARKS.md with the rerun benchmarks' sections and targets (same names) replaced."""
+    parts = old.split("\n## ")
+    header = [line for line in parts[0].splitlines() if line.startswith("- ")]
+    header.append(f"- sections rerun alone since (`--only`): {', '.join(sections)}, {machine()[2][2:]}")
+    kept: dict[str, str] = {}
+    old_targets: list[str] = []
+    for part in parts[1:]:
+        name, _, body = part.partition("\n")
+        if name == "Targets":
+            old_targets = [line for line in body.splitlines() if line.startswith("| ") and not line.startswith(
+                ("| target |", "| --- |"))]
+        else:
+            kept[name] = "## " + part.rstrip()
+    names = {line.split(" | ")[0] for line in targets}
+    rows = [line for line in old_targets if line.split(" | ")[0] not in names] + targets
+    return header, rows, {**kept, **sections}
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer repeats and smaller sizes (a smoke run)")
@@ -189,14 +225,20 @@ def main() -> int:
         start = time.monotonic()
         results[bench.name] = aggregate([run_once(bench, kwargs) for _ in range(repeats)], bench.key)
         durations[bench.name] = time.monotonic() - start
-    text = ["# Benchmarks", "", "Written by `make bench` (benchmarks/run_all.py); do not edit by hand.", "",
-            *machine(), "", "## Targets", "", "| target | met | measured |", "| --- | --- | --- |"]
-    text += [f"| {name} | {'met' if ok else '**not met**'} | {value} |" for name, ok, value in targets(results)]
+    new_targets = [f"| {name} | {'met' if ok else '**not met**'} | {value} |" for name, ok, value in targets(results)]
+    sections = {}
     for name, rows in results.items():
         repeats = 1 if args.quick else next(b.repeats for b in BENCHES if b.name == name)
         doc = (ROOT / "benchmarks" / f"{name}.py").read_text().split('"""')[1].strip().splitlines()[0]
-        text += ["", f"## {name}", "", f"{doc} `benchmarks/{name}.py`, {repeats} run(s), "
-                 f"{durations[name]:.0f} s; floats are median (min-max) over runs.", "", markdown_table(rows)]
+        commit = f", commit {machine()[2].split()[2].rstrip(',')}" if args.only else ""
+        sections[name] = (f"## {name}\n\n{doc} `benchmarks/{name}.py`, {repeats} run(s), {durations[name]:.0f} s"
+                          f"{commit}; floats are median (min-max) over runs.\n\n{markdown_table(rows)}")
+    header = machine()
+    if args.only and args.out.is_file():  # the other benchmarks' sections and targets stay as they were
+        header, new_targets, sections = merged(args.out.read_text(), new_targets, sections)
+    text = ["# Benchmarks", "", "Written by `make bench` (benchmarks/run_all.py); do not edit by hand.", "",
+            *header, "", "## Targets", "", "| target | met | measured |", "| --- | --- | --- |", *new_targets]
+    text += ["", *"\n\n".join(sections.values()).splitlines()]
     args.out.write_text("\n".join(text) + "\n")
     print(f"wrote {args.out}")
     return 0
