@@ -25,6 +25,9 @@ pytest.importorskip("ray")  # in the test extra; a user's install may leave it o
 
 WVN = str(Path(sys.executable).with_name("wvn"))
 RAY = str(Path(sys.executable).with_name("ray"))
+# Ray's token authentication turns itself on where ~/.ray/auth_token exists (any local ray.init() writes
+# one); this cluster and its driver go without, whatever earlier runs on the machine left there
+ENV = {**os.environ, "RAY_AUTH_MODE": "disabled"}
 
 
 def free_port() -> int:
@@ -40,7 +43,7 @@ def cluster():
     temp = tempfile.mkdtemp(prefix="wvnray", dir="/tmp")  # short: Ray's socket paths must fit 107 bytes
     head = subprocess.Popen([RAY, "start", "--head", "--block", "--num-cpus=2", "--num-gpus=0", f"--port={port}",
                              f"--temp-dir={temp}", "--include-dashboard=false", "--disable-usage-stats"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True, env=ENV)
     try:
         def up():
             try:
@@ -76,7 +79,7 @@ def scene(tmp_path_factory):
 def test_a_study_runs_as_ray_tasks_retrying_a_killed_worker(cluster, scene):
     out = scene / "out"
     cmd = [WVN, "study", str(scene / "study.yaml"), "--out", str(out), "--backend", "ray", "--address", cluster]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
     log = out / "cells" / "slic" / "walk" / "seed0" / "log.txt"
     killed = []
 
