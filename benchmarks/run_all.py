@@ -50,6 +50,8 @@ BENCHES = [
     # make bench: the dev and test worlds at 60 and 240 s (the full 5 x 4 grid: benchmarks/quality.py alone)
     Bench("quality", 1, {"seeds": (0, 1), "durations": (60, 240), "workers": 2},
           {"worlds": ("park", "photo"), "seeds": (0,), "durations": (60,)}, key=("world", "seed", "duration")),
+    # the study is of a 30 s recording; 10 s (100 frames a cell) keeps make bench within the hour here
+    Bench("study", 1, {"duration": 10.0}, {"duration": 8.0, "seeds": 2}, key=("part", "backend", "cache", "backbone_batch")),
 ]
 
 
@@ -156,6 +158,21 @@ def targets(results: dict[str, list[dict]]) -> list[tuple[str, bool, str]]:
         if row["drop"] is not None:
             drop = median(row["drop"])
             out.append((f"in-run AUROC drop <= 0.10, {world}, {row['duration']} s", drop <= 0.1, f"{drop:.3f}"))
+    for row in results.get("study", []):
+        what = f"{row['cells']}-seed {row['preset']} study of a {median(row['recording_s']):g} s recording"
+        same = "models identical" if row["models_identical"] else "**models differ**"
+        if row["part"] == "study" and row["backend"] == "process" and row["cache"] != "none":
+            x = median(row["speedup"])
+            out.append((f">= 3x faster with the feature cache ({row['cache']}), {what}", x >= 3 and row["models_identical"],
+                        f"{x:.2f}x ({median(row['wall_s']):.0f} s; {same})"))
+        if "vs_process" in row:
+            r = median(row["vs_process"])
+            out.append((f"Ray backend within 15 % of the process backend, {what}", r <= 1.15,
+                        f"{r:.2f} x the process backend's wall time ({median(row['wall_s']):.0f} s; {same})"))
+        if row["part"] == "replay" and row["backbone_batch"] > 1:
+            x = median(row["speedup"])
+            out.append((f"replay frames/s >= 1.2x with runtime.backbone_batch={row['backbone_batch']}, {row['preset']}",
+                        x >= 1.2, f"{x:.2f}x ({median(row['frames_per_s']):.2f} frames/s; {same})"))
     return out
 
 

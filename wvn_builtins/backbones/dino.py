@@ -45,6 +45,10 @@ class DinoBackbone(Backbone):
         dense = self.net(image)  # without gradients (DinoFeatures.forward)
         return Features(dense=dense, stride=image.shape[0] / dense.shape[1])
 
+    def extract_batch(self, images: list[np.ndarray]) -> list[Features]:
+        dense = self.net(np.stack(images))
+        return [Features(dense=d.contiguous(), stride=images[0].shape[0] / d.shape[1]) for d in dense]
+
 
 @hookimpl
 def register_backbones(register):

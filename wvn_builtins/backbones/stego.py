@@ -84,12 +84,14 @@ class StegoBackbone(Backbone):
         super().__init__(params, context)
         from wvn_plugins import load_weights
 
-        from .vit import DinoFeatures, StegoHead, build_vit, load_head, vit_from_file  # torch: once built
+        from .vit import (DinoFeatures, StegoHead, build_vit, load_head, random_weights,  # torch: once built
+                          vit_from_file)
 
         model, weights = self.params.model, self.params.weights
         if weights == "none":
             vit = build_vit(model, "none", self.name)
-            head = StegoHead(vit.embed_dim, self.params.dim)
+            with random_weights():
+                head = StegoHead(vit.embed_dim, self.params.dim)
         else:
             path = self._release(model) if weights == "hub" else Path(weights).expanduser()
             if not path.is_file():
@@ -128,6 +130,16 @@ class StegoBackbone(Backbone):
             codes = self.head(dino[None])[0]
         dense = codes if self.params.output == "codes" else dino
         return Features(dense=dense, stride=image.shape[0] / dino.shape[1], extras={"codes": codes})
+
+    def extract_batch(self, images: list[np.ndarray]) -> list[Features]:
+        import torch
+
+        dino = self.net(np.stack(images))
+        with torch.no_grad():
+            codes = self.head(dino)
+        dense = codes if self.params.output == "codes" else dino
+        return [Features(dense=d.contiguous(), stride=images[0].shape[0] / dino.shape[2], extras={"codes": c.contiguous()})
+                for d, c in zip(dense, codes)]
 
 
 @hookimpl
