@@ -12,9 +12,9 @@ import pytest
 
 import wvn_plugins
 from wvn_plugins.cli import build_parser
+from tests.support.cli import WVN
 
 ROOT = Path(__file__).parents[1]
-WVN = str(Path(sys.executable).with_name("wvn"))
 
 
 def commands(parser: argparse.ArgumentParser, path=("wvn",)):

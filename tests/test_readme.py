@@ -13,9 +13,9 @@ import pytest
 from tests.support.distributions import make_distribution
 from wvn_plugins.config import load_config
 from wvn_plugins.data.sim import simulate
+from tests.support.cli import WVN
 
 README = Path(__file__).parents[1] / "README.md"
-WVN = str(Path(sys.executable).with_name("wvn"))
 
 
 def blocks(language: str) -> list[str]:

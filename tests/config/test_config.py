@@ -2,15 +2,13 @@
 
 import os
 import subprocess
-import sys
-from pathlib import Path
 
 import pytest
 
 from wvn_plugins.config import load_config, presets
 from wvn_plugins.core.errors import ConfigError
+from tests.support.cli import WVN
 
-WVN = str(Path(sys.executable).with_name("wvn"))
 
 
 def write(tmp_path, text, name="my.yaml"):

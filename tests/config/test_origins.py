@@ -2,7 +2,6 @@
 
 import re
 import subprocess
-import sys
 from importlib import resources
 from pathlib import Path
 
@@ -11,8 +10,8 @@ import yaml
 
 from wvn_plugins.config import load_config, presets, value_origins
 from wvn_plugins.core.errors import ConfigError
+from tests.support.cli import WVN
 
-WVN = str(Path(sys.executable).with_name("wvn"))
 TABLE = yaml.safe_load(resources.files("wvn_plugins").joinpath("origins.yaml").read_text())
 
 # The release preset's values that are not the release's own, each with the reason its origin gives.

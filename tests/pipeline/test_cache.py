@@ -19,9 +19,9 @@ from wvn_plugins.config import load_config
 from wvn_plugins.core.cache import FeatureCache, parse_size
 from wvn_plugins.pipeline.cache import fingerprint, image_key
 from wvn_plugins.runtime.replay import run_replay
+from tests.support.cli import WVN
 
 FAST = ["runtime.overlays=0", "runtime.checkpoint_period=1000"]
-WVN = str(Path(sys.executable).with_name("wvn"))
 
 
 @pytest.fixture(scope="module")

@@ -12,8 +12,8 @@ import pytest
 
 from tests.support import scenes
 from tests.support.distributions import make_distribution
+from tests.support.cli import WVN
 
-WVN = str(Path(sys.executable).with_name("wvn"))
 
 SLIP_SCORE = '''
 """A third-party score that turns bad after a while, in one of several ways."""

@@ -16,10 +16,10 @@ import pytest
 
 import wvn_plugins
 from tests.support import scenes
+from tests.support.cli import WVN
 
 ROOT = Path(__file__).parents[2]
 EXAMPLE = ROOT / "examples" / "wvn-example-plugins"
-WVN = str(Path(sys.executable).with_name("wvn"))
 DIST = "wvn-example-plugins"
 
 

@@ -13,9 +13,9 @@ import pytest
 from wvn_plugins.core.errors import PluginError
 from wvn_plugins.plugin.interfaces import Subsampler
 from tests.support.distributions import make_distribution
+from tests.support.cli import WVN
 from wvn_plugins.plugin.registry import PluginRegistry
 
-WVN = str(Path(sys.executable).with_name("wvn"))
 
 GRID_PLUGIN = '''
 """A third-party subsampler: a regular grid of square cells."""

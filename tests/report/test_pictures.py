@@ -3,8 +3,6 @@ marked, one of confidence and a key of the ground truth; `wvn predict` writes a 
 each traversability image; the learning curves of a live run do not claim its recording has no labels."""
 
 import subprocess
-import sys
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -13,8 +11,8 @@ import pytest
 from tests.support import scenes
 from wvn_plugins.report.metrics import read_metrics
 from wvn_plugins.report.plots import LABEL_KEY, OverlayWriter, colorize, learning_curves, overlay_figure, save_overlay
+from tests.support.cli import WVN
 
-WVN = str(Path(sys.executable).with_name("wvn"))
 H, W = 60, 80
 
 

@@ -24,7 +24,6 @@ import subprocess
 import sys
 import textwrap
 import time
-from pathlib import Path
 
 import pytest
 import torch
@@ -35,8 +34,8 @@ from wvn_plugins.config import load_config
 from wvn_plugins.core.errors import CheckpointError
 from wvn_plugins.core.files import CHECKPOINT, MODEL
 from wvn_plugins.runtime.replay import Replay, resume_replay, run_replay
+from tests.support.cli import WVN
 
-WVN = str(Path(sys.executable).with_name("wvn"))
 SETTINGS = ["runtime.overlays=0", "runtime.checkpoint_period=0.2"]
 
 

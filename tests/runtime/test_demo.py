@@ -3,7 +3,6 @@
 import json
 import re
 import subprocess
-import sys
 from pathlib import Path
 
 import cv2
@@ -14,8 +13,8 @@ from wvn_plugins.runtime.demo import MARKER, run_demo
 from wvn_plugins.core.errors import InputError
 from wvn_plugins.learning.model_file import load_model
 from wvn_plugins.data.sim import MUD
+from tests.support.cli import WVN
 
-WVN = str(Path(sys.executable).with_name("wvn"))
 
 
 def number(pattern: str, text: str) -> str:

@@ -3,8 +3,6 @@ whose network takes other features than the backbone of its config gives is refu
 naming both sizes, not as torch's "mat1 and mat2 shapes cannot be multiplied" on the first frame."""
 
 import subprocess
-import sys
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -18,8 +16,8 @@ from wvn_plugins.core.files import CHECKPOINT
 from wvn_plugins.learning.model_file import build_model, save_model
 from wvn_plugins.pipeline.build import build_pipeline
 from wvn_plugins.runtime.replay import Replay, run_replay
+from tests.support.cli import WVN
 
-WVN = str(Path(sys.executable).with_name("wvn"))
 
 
 def backbone_dim(config) -> int:

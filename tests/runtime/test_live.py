@@ -15,7 +15,6 @@ import re
 import select
 import signal
 import subprocess
-import sys
 import threading
 import time
 from dataclasses import replace
@@ -38,8 +37,8 @@ from wvn_plugins.data.recording import Recording, RecordingWriter, RobotInfo
 from wvn_plugins.runtime.replay import Replay
 from wvn_plugins.data.sources import QueueSource, RecordingPlayback
 from wvn_plugins.core.types import CameraInfo, RobotState
+from tests.support.cli import WVN
 
-WVN = str(Path(sys.executable).with_name("wvn"))
 FAST = ["runtime.overlays=0", "runtime.checkpoint_period=1000"]
 SYNC = ["runtime.weight_sync_period=0.5"]
 

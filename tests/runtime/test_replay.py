@@ -4,9 +4,7 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,8 +16,8 @@ from wvn_plugins.pipeline.build import build_pipeline
 from wvn_plugins.learning.model_file import load_model
 from wvn_plugins.data.recording import Recording
 from wvn_plugins.runtime.replay import resume_replay, run_replay
+from tests.support.cli import WVN
 
-WVN = str(Path(sys.executable).with_name("wvn"))
 FAST = ["runtime.overlays=2", "runtime.checkpoint_period=1000"]
 
 

@@ -40,10 +40,10 @@ from geometry_msgs.msg import Twist, TwistStamped  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
 from sensor_msgs.msg import Image  # noqa: E402
 from std_srvs.srv import SetBool, Trigger  # noqa: E402
+from tests.support.cli import WVN
 
 pytestmark = [pytest.mark.slow, pytest.mark.filterwarnings("ignore:notifyAll:DeprecationWarning")]  # rospy's
 ROOT = Path(__file__).resolve().parents[2]
-WVN = str(Path(sys.executable).with_name("wvn"))
 WIDTH, HEIGHT = 160, 120
 
 

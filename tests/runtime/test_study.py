@@ -12,7 +12,6 @@ import os
 import re
 import statistics
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -30,8 +29,8 @@ from wvn_plugins.plugin.registry import get_registry
 from wvn_plugins.runtime.replay import run_replay
 from wvn_plugins.core.geometry import Pose
 from wvn_plugins.runtime.study import finished_metrics, load_study, run_study, simulate_missing
+from tests.support.cli import WVN
 
-WVN = str(Path(sys.executable).with_name("wvn"))
 GOOD = ["slic/walk/seed0", "slic/walk/seed1", "random/walk/seed0", "random/walk/seed1"]
 BROKEN = ["broken/walk/seed0", "broken/walk/seed1"]
 LOSS_STEPS = [10, 40, 1000]  # the walk has 40 training steps: no column for step 1000

@@ -20,10 +20,10 @@ import yaml
 from tests.support import scenes
 from tests.support.waiting import wait_for
 from wvn_plugins.runtime.study import finished_metrics
+from tests.support.cli import WVN
 
 pytest.importorskip("ray")  # in the test extra; a user's install may leave it out
 
-WVN = str(Path(sys.executable).with_name("wvn"))
 RAY = str(Path(sys.executable).with_name("ray"))
 # Ray's token authentication turns itself on where ~/.ray/auth_token exists (any local ray.init() writes
 # one); this cluster and its driver go without, whatever earlier runs on the machine left there
