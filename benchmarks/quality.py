@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/quality.py [--split dev|test|all | --worlds W ...] [--seeds 0 1 2 3 4]
         [--durations 60 120 240 600] [--fps 5] [--config offline] [--set KEY=VALUE ...]
-        [--workers 2] [--json FILE] [--keep DIR] [--recordings DIR] [--real-overlays DIR]
+        [--workers 2] [--json FILE] [--keep DIR] [--recordings DIR] [--real-overlays DIR] [--snapshots S ...]
     from benchmarks.quality import main; rows = main(worlds=["park"], seeds=[0], durations=[60])
 
 The world families are split once, here, and the README keeps the split:
@@ -28,11 +28,16 @@ on the replay; the final model predicts the held-out views. Each row reports:
 - drop: from the in-run evaluation (a frame against its label each second), the largest
   fall of the in-run AUROC (a rolling mean over 5 frames) below its running maximum after
   it first reached 0.8; None when it never did;
-- threshold_spread: p95 - p5 of the self-chosen threshold over the second half of the steps.
+- threshold_spread: p95 - p5 of the self-chosen threshold over the second half of the steps;
+- within, decline (with --snapshots): the held-out AUROC of the same drive's model at those
+  seconds (the replay stops there and resumes bit for bit), and how far it later fell below
+  its value at the first snapshot: the same world and held-out views, a longer demonstration.
+  (Rows of different durations are different worlds: each is laid out for its drive.)
 
 Targets (issue 15): on every test world and seed, auroc >= 0.90 after 60 s and >= 90 % of
 the ceiling; drop <= 0.10; and no collapse: auroc at 120, 240, 600 s at most 0.03 below the
-60 s value of the same world and seed.
+60 s value of the same world and seed (read two ways here: across the drives laid out for
+each duration, and within one drive, `decline`).
 """
 
 from __future__ import annotations
@@ -57,15 +62,17 @@ REAL_IMAGES = Path(__file__).resolve().parents[1] / "tests" / "assets" / "wvn_as
 
 
 def evaluate(world: str, seed: int, duration: int, work: Path, config: str = "offline", overrides=(),
-             fps: float = FPS, recordings: Path | None = None) -> dict:
+             fps: float = FPS, recordings: Path | None = None, snapshots=()) -> dict:
     """Simulate, learn on the replay, predict the held-out views, fit the references; one row.
 
     `recordings`: a folder of simulated recordings to reuse (and to add to), so that several
     configs are compared on the very same drives without simulating them again.
+    `snapshots`: seconds into this drive at which the model of that moment also predicts the
+    held-out views (the replay stops there and resumes, bit for bit): `within` in the row.
     """
     from wvn_plugins.config import load_config
     from wvn_plugins.runtime.predict import predict_folder
-    from wvn_plugins.runtime.replay import run_replay
+    from wvn_plugins.runtime.replay import resume_replay, run_replay
     from wvn_plugins.data.sim import simulate
 
     folder = work / f"{world}_seed{seed}_{duration}s"
@@ -75,7 +82,19 @@ def evaluate(world: str, seed: int, duration: int, work: Path, config: str = "of
         shutil.rmtree(recording, ignore_errors=True)
         simulate(recording, world=world, seed=seed, duration=duration, fps=fps)
     began = time.monotonic()
-    metrics = run_replay(load_config(config, list(overrides)), recording, folder / "run", progress=False)
+    within = {}
+    stops = sorted(t for t in set(snapshots) if 0 < t < duration)
+    for i, stop in enumerate(stops):
+        if i == 0:
+            run_replay(load_config(config, list(overrides)), recording, folder / "run", progress=False, stop_at=stop)
+        else:
+            resume_replay(folder / "run", progress=False, stop_at=stop)
+        within[stop] = predict_folder(folder / "run/model.pt", recording / "heldout/images", folder / f"predict_{stop}s",
+                                      labels=recording / "heldout/labels", progress=False)["auroc"]
+    if stops:
+        metrics = resume_replay(folder / "run", progress=False)
+    else:
+        metrics = run_replay(load_config(config, list(overrides)), recording, folder / "run", progress=False)
     replay_s = time.monotonic() - began
     result = predict_folder(folder / "run/model.pt", recording / "heldout/images", folder / "predict",
                             labels=recording / "heldout/labels", progress=False)
@@ -89,7 +108,17 @@ def evaluate(world: str, seed: int, duration: int, work: Path, config: str = "of
             "of_ceiling": result["auroc"] / references["ceiling"] if references["ceiling"] else None,
             "drop": largest_drop(metrics["evaluation"].get("auroc", [])),
             "threshold_spread": spread(training.get("threshold", [])),
+            "within": {**within, duration: result["auroc"]} if within else None,
+            "decline": decline(within, result["auroc"]),
             "steps": training["steps"], "replay_s": round(replay_s, 1)}
+
+
+def decline(within: dict, final: float) -> float | None:
+    """How far the held-out AUROC of one drive fell below its value at the first snapshot, later on (>= 0)."""
+    if not within:
+        return None
+    first = within[min(within)]
+    return max(0.0, first - min([v for t, v in within.items() if t != min(within)] + [final]))
 
 
 def below_threshold(predictions: Path, heldout: Path, threshold: float) -> dict:
@@ -230,6 +259,18 @@ def table(rows: list[dict]) -> str:
                 f"{fmt([r['walked_nn'] for r in sel])} | {fmt([r['accuracy'] for r in sel])} | "
                 f"{fmt([r['low_below'] for r in sel], 2)} | {fmt([r['obstacle_below'] for r in sel], 2)} | "
                 f"{f'{max(drops):.3f}' if drops else '-'} | {fmt([r['threshold_spread'] for r in sel])} |")
+    within = [r for r in rows if r.get("within")]
+    if within:
+        times = sorted({int(t) for r in within for t in r["within"]})
+        lines += ["", "Within one drive (the same world and held-out views; AUROC min / mean over the seeds):", "",
+                  "| world (split) | drive s | seeds | " + " | ".join(f"at {t} s" for t in times) + " | decline (max) |",
+                  "| --- | --- | --- | " + " | ".join("---" for _ in times) + " | --- |"]
+        for world in dict.fromkeys(r["world"] for r in within):
+            for duration in sorted({r["duration"] for r in within if r["world"] == world}):
+                sel = [r for r in within if r["world"] == world and r["duration"] == duration]
+                at = [fmt([r["within"].get(t, r["within"].get(str(t))) for r in sel]) for t in times]
+                lines.append(f"| {world} ({sel[0]['split']}) | {duration} | {len(sel)} | " + " | ".join(at)
+                             + f" | {max(r['decline'] for r in sel):.3f} |")
     return "\n".join(lines)
 
 
@@ -257,24 +298,32 @@ def verdicts(rows: list[dict]) -> list[str]:
         fall, worst = max(falls, key=lambda f: f[0])
         out.append(f"no collapse (longer demos at most 0.03 below 60 s): {'met' if fall <= 0.03 else 'NOT met'} "
                    f"(largest fall {fall:.3f}, {worst['world']} seed {worst['seed']}, {worst['duration']} s)")
+    declines = [r for r in rows if r.get("decline") is not None]
+    if declines:
+        worst = max(declines, key=lambda r: r["decline"])
+        out.append(f"no collapse within a drive (later snapshots at most 0.03 below the first): "
+                   f"{'met' if worst['decline'] <= 0.03 else 'NOT met'} (largest {worst['decline']:.3f}, "
+                   f"{worst['world']} seed {worst['seed']}, {worst['duration']} s drive: "
+                   + ", ".join(f"{t} s {v:.3f}" for t, v in worst["within"].items()) + ")")
     return out
 
 
 def _job(args) -> dict:
-    world, seed, duration, work, config, overrides, fps, recordings = args
+    world, seed, duration, work, config, overrides, fps, recordings, snapshots = args
     import torch
 
     torch.set_num_threads(1)  # the workers share the cores
-    return evaluate(world, seed, duration, Path(work), config, overrides, fps, recordings and Path(recordings))
+    return evaluate(world, seed, duration, Path(work), config, overrides, fps, recordings and Path(recordings),
+                    snapshots)
 
 
 def main(worlds=DEV + TEST, seeds=(0, 1, 2, 3, 4), durations=(60, 120, 240, 600), config: str = "offline",
          overrides=(), fps: float = FPS, workers: int = 1, keep: str | None = None, json_out: str | None = None,
-         real: str | None = None, recordings: str | None = None) -> list[dict]:
+         real: str | None = None, recordings: str | None = None, snapshots=()) -> list[dict]:
     """One row per world, seed and duration; `keep`: write everything into this (new) folder."""
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(keep or tmp)
-        jobs = [(w, s, int(d), str(work), config, tuple(overrides), fps, recordings)
+        jobs = [(w, s, int(d), str(work), config, tuple(overrides), fps, recordings, tuple(snapshots))
                 for w in worlds for s in seeds for d in sorted(durations, reverse=True)]  # long ones first
         rows = []
         with ProcessPoolExecutor(workers) as pool:
@@ -310,9 +359,11 @@ if __name__ == "__main__":
     parser.add_argument("--keep", help="write everything here (a new folder) instead of a temporary one")
     parser.add_argument("--json", dest="json_out", help="also write the rows to this JSON file")
     parser.add_argument("--recordings", help="reuse (and keep) the simulated recordings in this folder")
+    parser.add_argument("--snapshots", type=int, nargs="+", default=[], metavar="S",
+                        help="also score each drive's model at these seconds into it (within-drive decline)")
     parser.add_argument("--real-overlays", dest="real", metavar="DIR",
                         help="with photo: overlays of the shipped real camera images by a photo-trained model")
     args = parser.parse_args()
     chosen = args.worlds or {"dev": DEV, "test": TEST, "all": DEV + TEST}[args.split]
     main(chosen, args.seeds, args.durations, args.config, args.overrides, args.fps, args.workers, args.keep,
-         args.json_out, args.real, args.recordings)
+         args.json_out, args.real, args.recordings, args.snapshots)
