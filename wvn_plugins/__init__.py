@@ -49,6 +49,7 @@ _EXPORTS = {
     "TrainingStepEvent": "core.types",
     "RunStartedEvent": "core.types",
     "MissionEvent": "core.types",
+    "NavigationStepEvent": "core.types",
     "LOSS_KEYS": "core.types",
     "RunSummary": "core.types",
     "TraversabilityModel": "core.model",
@@ -82,8 +83,9 @@ if TYPE_CHECKING:  # what type checkers see; at run time __getattr__ imports on 
     from .core.geometry import Pose
     from .core.model import TraversabilityModel
     from .core.pooling import bilinear_taps, interpolation_matrix, segment_means, upsample
-    from .core.types import (LOSS_KEYS, CameraInfo, Features, Frame, FrameEvent, MissionEvent, Prediction, RobotInfo,
-                             RobotState, RunStartedEvent, RunSummary, ScoredState, Segments, TrainingStepEvent)
+    from .core.types import (LOSS_KEYS, CameraInfo, Features, Frame, FrameEvent, MissionEvent, NavigationStepEvent,
+                             Prediction, RobotInfo, RobotState, RunStartedEvent, RunSummary, ScoredState, Segments,
+                             TrainingStepEvent)
     from .plugin.hookspecs import hookimpl
     from .core.grid import GridMap
     from .plugin.base import Context, Params, Plugin

@@ -82,7 +82,7 @@ def test_the_docs_tables_of_the_data_types_list_their_real_fields():
         assert re.findall(r"`(\w+)`", rows[name]) == fields, name
     for event, hook in (("RunStartedEvent", "on_run_started"), ("FrameEvent", "on_frame_processed"),
                         ("TrainingStepEvent", "on_training_step"), ("MissionEvent", "on_mission_updated"),
-                        ("RunSummary", "on_run_finished")):
+                        ("NavigationStepEvent", "on_navigation_step"), ("RunSummary", "on_run_finished")):
         row = next(line for line in text.splitlines() if line.startswith(f"| `{hook}("))
         documented = re.findall(r"`(\w+)` \(", row.split(f"`{event}`", 1)[1])
         assert documented == [f.name for f in dataclasses.fields(getattr(wvn_plugins, event))], event

@@ -17,6 +17,8 @@ from .geometry import Pose
 if TYPE_CHECKING:  # annotations only: listing plugins (`wvn plugins`) must not import torch
     import torch
 
+    from .grid import GridMap
+
 
 @dataclass(frozen=True, eq=False)
 class CameraInfo:
@@ -126,11 +128,11 @@ class RunStartedEvent:
 
     out_dir: str  # the run's output folder: an observer writes its own files here
     resumed: bool  # `wvn run --resume`: the earlier steps happened in an earlier process
-    runtime: str  # "replay" or "live"
+    runtime: str  # "replay", "live" or "navigate"
     config: Mapping[str, Any]  # the validated config, as plain data
     cameras: Mapping[str, CameraInfo]
     robot: RobotInfo
-    t_start: float | None  # the recording's first stamp (replay); None in live until the first event
+    t_start: float | None  # the recording's first stamp (replay; navigate: 0.0); None in live until the first event
     labels: bool = False  # the recording has ground-truth labels (evaluation scores will come)
 
 
@@ -169,6 +171,21 @@ class TrainingStepEvent:
     t: float  # the step's time on the recording's (the source's) clock, as its stamps
     losses: Mapping[str, float]  # one value per LOSS_KEYS key
     threshold: float  # the model's traversability threshold after this step
+
+
+@dataclass(frozen=True, eq=False)
+class NavigationStepEvent:
+    """`wvn navigate`, once per step of the closed loop (`navigation.frame_rate`): the robot, its goal and what the
+    mapper, planner and follower gave."""
+
+    t: float  # seconds of autonomous driving since the first goal (the closed loop's clock, kept over a resume)
+    goal_index: int  # 0, 1, ... into the run's goals
+    goal: tuple[float, float]  # world xy
+    pose: tuple[float, float, float]  # x, y, yaw of the base in the world frame, as the command is given
+    grid: GridMap | None  # the map the latest plan was made on (NaN traversability: unknown); None before one
+    path: np.ndarray | None  # N x 2 world xy of the latest plan; None when the planner found no path
+    command: tuple[float, float]  # the follower's command: forward m/s, turn rate rad/s
+    replanned: bool  # this step planned: `grid` and `path` are new
 
 
 @dataclass(frozen=True, eq=False)

@@ -7,7 +7,7 @@ slot's base class: `Backbone`, `Subsampler`, `Score`, `InferenceMode`, `Mapper`,
 `Planner`, `Follower`, `Observer`).
 
 Observer hooks are called as a run goes with an event (`RunStartedEvent`, `FrameEvent`,
-`TrainingStepEvent`, `MissionEvent`, `RunSummary`); implementing one in a module is all a
+`TrainingStepEvent`, `MissionEvent`, `NavigationStepEvent`, `RunSummary`); implementing one in a module is all a
 logger needs, and such a module observer runs in every run unless the config says
 ``observers: {ENTRY_POINT_NAME: {enabled: false}}``::
 
@@ -28,7 +28,8 @@ from typing import TYPE_CHECKING, Callable
 import pluggy
 
 if TYPE_CHECKING:  # annotations only: the navigation plugins import `hookimpl` without torch
-    from ..core.types import FrameEvent, MissionEvent, RunStartedEvent, RunSummary, TrainingStepEvent
+    from ..core.types import (FrameEvent, MissionEvent, NavigationStepEvent, RunStartedEvent, RunSummary,
+                              TrainingStepEvent)
     from .interfaces import Backbone, InferenceMode, Observer, Score, Subsampler
     from .navigation import Follower, Mapper, Planner
 
@@ -95,6 +96,11 @@ def on_training_step(event: TrainingStepEvent) -> None:
 @hookspec
 def on_mission_updated(event: MissionEvent) -> None:
     """Once a second of recording time: the mission graph's nodes and the footprints added since."""
+
+
+@hookspec
+def on_navigation_step(event: NavigationStepEvent) -> None:
+    """`wvn navigate`: one step of the closed loop: the robot's pose, its goal, the map, the planned path, the command."""
 
 
 @hookspec

@@ -23,8 +23,8 @@ from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
-from ..core.types import (Features, FrameEvent, MissionEvent, Prediction, RobotState, RunStartedEvent, RunSummary,
-                          ScoredState, Segments, TrainingStepEvent)
+from ..core.types import (Features, FrameEvent, MissionEvent, NavigationStepEvent, Prediction, RobotState,
+                          RunStartedEvent, RunSummary, ScoredState, Segments, TrainingStepEvent)
 from .base import Context, Params, Plugin
 from .navigation import Follower, Mapper, Planner
 from .slots import SLOT_NAMES
@@ -131,11 +131,20 @@ class Observer(Plugin):
     def on_mission_updated(self, event: MissionEvent) -> None:
         """Once a second of recording time: the mission graph and the new footprints."""
 
+    def on_navigation_step(self, event: NavigationStepEvent) -> None:
+        """`wvn navigate`: one step of the closed loop (pose, goal, map, planned path, command)."""
+
     def on_run_finished(self, summary: RunSummary) -> None:
         """The run ended and wrote its outputs (`summary.metrics` is its metrics.json)."""
 
+    def outputs(self) -> list[str]:
+        """Where this run went: the files this observer wrote, or the address it streamed to (the run's closing
+        summary lists them)."""
+        return []
 
-OBSERVER_HOOKS = ("on_run_started", "on_frame_processed", "on_training_step", "on_mission_updated", "on_run_finished")
+
+OBSERVER_HOOKS = ("on_run_started", "on_frame_processed", "on_training_step", "on_mission_updated",
+                  "on_navigation_step", "on_run_finished")
 SLOTS: dict[str, type[Plugin]] = dict(zip(SLOT_NAMES, (Backbone, Subsampler, Score, InferenceMode, Mapper, Planner,
                                                       Follower)))
 __all__ = ["Backbone", "Context", "Follower", "InferenceMode", "Mapper", "OBSERVER_HOOKS", "Observer", "Params",
