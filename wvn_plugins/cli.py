@@ -216,6 +216,7 @@ def build_parser(prog: str = "wvn") -> argparse.ArgumentParser:
     p.add_argument("--resume", metavar="OUT", help="continue the run in OUT with its first goal not done")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     add_overrides(p)
+    add_rerun(p)
     p.set_defaults(func=cmd_navigate)
     p = sub.add_parser("demo", help="simulate a drive, learn on it with the offline preset, score unseen views",
                        description="The whole method in a minute or two, no download: wvn sim, wvn run offline "
@@ -543,9 +544,9 @@ def cmd_navigate(args) -> int:
     from .runtime.navigate import navigate, resume_navigation
 
     if args.resume:
-        if args.config or args.out or args.overrides or args.goal:
-            raise ConfigError("--resume OUT continues with the config, world and goals saved in OUT; "
-                              "give no CONFIG, --out, --goal or --set with it")
+        if args.config or args.out or args.overrides or args.goal or rerun_overrides(args):
+            raise ConfigError("--resume OUT continues with the config, world and goals saved in OUT (its observers "
+                              "too); give no CONFIG, --out, --goal, --set or --rerun with it")
         metrics = resume_navigation(args.resume, progress=not args.quiet)
         out = args.resume
     else:
@@ -559,7 +560,7 @@ def cmd_navigate(args) -> int:
             except ValueError:
                 raise InputError(f"--goal {k + 1} = '{text}': expected X,Y in world metres, e.g. 12.5,-3") from None
             goals.append((x, y))
-        metrics = navigate(load_config(args.config, args.overrides), args.out, world=args.world, seed=args.seed,
+        metrics = navigate(load_config(args.config, [*args.overrides, *rerun_overrides(args)]), args.out, world=args.world, seed=args.seed,
                            baseline=args.baseline, goals=goals or None, count=args.goals, teach=args.teach,
                            size=parse_size(args.size), progress=not args.quiet, overwrite=args.overwrite)
         out = args.out
@@ -577,7 +578,8 @@ def navigation_table(metrics: dict, out) -> str:
                 f"goals reached, {s['mud_s']:.1f} s in mud, {s['collisions']} collisions"
                 + (f"; mapping + planning + following {loop['mean']:.1f} ms per frame (mean)" if loop else "")
                 + ("; interrupted: continue with wvn navigate --resume " + str(out) if metrics["interrupted"] else ""))
-    rows.append(f"pictures and metrics.json in {out}")
+    rows.append(f"pictures and metrics.json in {out}"
+                + "".join(f"; wrote {place}" for place in metrics.get("observer_outputs", [])))
     return "\n".join(rows)
 
 

@@ -14,7 +14,10 @@ Needs the optional extra: ``pip install 'wvn-plugins[viz]'`` (rerun-sdk). Entity
 - ``curves/loss/{total,trav,reco}``, ``curves/threshold`` (also on the timeline ``step``),
   ``curves/auroc``, ``curves/accuracy``, ``timings/<stage>`` (ms per frame)
 
-Further 3D layers (a map, a planned path) go under ``world/`` the same way: `_strip` draws any path.
+`wvn navigate` (``on_navigation_step``, on ``recording``: seconds of the closed loop): ``world/robot`` and
+``world/path`` as above, ``world/map`` (the map of each plan as a textured patch on the ground: the
+traversability in the overlays' colours around 0.5, unknown cells grey), ``world/plan`` (the planned path),
+``world/goal`` and ``curves/command/{forward,turn}``.
 """
 
 from __future__ import annotations
@@ -28,12 +31,13 @@ import numpy as np
 from matplotlib import colormaps
 from pydantic import Field
 
-from wvn_plugins import (FrameEvent, MissionEvent, Observer, Params, PluginError, RunStartedEvent, RunSummary,
-                         TrainingStepEvent, colorize, hookimpl)
+from wvn_plugins import (FrameEvent, GridMap, MissionEvent, NavigationStepEvent, Observer, Params, PluginError,
+                         RunStartedEvent, RunSummary, TrainingStepEvent, colorize, hookimpl)
 
 INSTALL = "pip install 'wvn-plugins[viz]'"
 PATH_STEP = 0.05  # m: the base's path keeps a point each time the base moved this far
 GREY = (150, 150, 150)
+MAP_Z, PLAN_Z = 0.01, 0.05  # m above the ground: the map just over it, the plan over the map
 # colours by lookup of 256 levels: a colour map over every pixel costs ~10 ms a frame, a lookup ~1 ms
 LEVELS = np.linspace(0.0, 1.0, 256, dtype=np.float32)
 VIRIDIS = (colormaps["viridis"](LEVELS)[:, :3] * 255).astype(np.uint8)
@@ -64,6 +68,8 @@ class RerunObserver(Observer):
             "instead of writing path")
         image_every: int = Field(1, ge=1, description="log the images of every n-th processed frame of a camera")
         jpeg_quality: int = Field(85, ge=1, le=100, description="JPEG quality of the logged camera images")
+        map_every: int = Field(1, ge=1, description="wvn navigate: log the map of every n-th plan (a map is "
+                               "logged uncompressed, 3 bytes a cell)")
 
     def __init__(self, params=None, context=None):
         super().__init__(params, context)
@@ -75,6 +81,9 @@ class RerunObserver(Observer):
         self.second = 0
         self.written: Path | None = None  # the file this run writes (None: streamed)
         self._trav_lut, self._lut_threshold = VIRIDIS, math.nan
+        self._map_lut = colorize(LEVELS[None, :], 0.5)[0]  # a navigation map's traversability is on this scale
+        self.goal_index: int | None = None
+        self.plans = 0
 
     # --- the hooks ---------------------------------------------------------------------------
 
@@ -83,7 +92,7 @@ class RerunObserver(Observer):
         out = Path(event.out_dir).resolve()
         # one recording id per output folder: a resumed run's file joins the first one's in the viewer
         stream = rr.RecordingStream("wvn-plugins", recording_id=str(uuid.uuid5(uuid.NAMESPACE_URL, out.as_uri())))
-        layout = blueprint(list(event.cameras))
+        layout = blueprint([] if event.runtime == "navigate" else list(event.cameras), event.runtime)
         if params.connect:
             stream.connect_grpc(params.connect, default_blueprint=layout)
         else:
@@ -167,13 +176,57 @@ class RerunObserver(Observer):
                                colorize(np.nan_to_num(labels)[None, :], 0.5)[0])
             stream.log("world/mission/nodes", rr.Points3D(event.node_positions, colors=colours, radii=0.04))
 
+    def on_navigation_step(self, event: NavigationStepEvent) -> None:
+        rr, stream = self.rr, self.stream
+        if stream is None:
+            return
+        self._time(event.t)
+        x, y, yaw = event.pose
+        c, s = math.cos(yaw), math.sin(yaw)
+        stream.log("world/robot", rr.Transform3D(translation=[x, y, 0.0], mat3x3=[[c, -s, 0], [s, c, 0], [0, 0, 1]]))
+        if not self.path or math.hypot(x - self.path[-1][0], y - self.path[-1][1]) >= PATH_STEP:
+            self.path.append(np.array([x, y, 0.0]))
+        stream.log("curves/command/forward", rr.Scalars(event.command[0]))
+        stream.log("curves/command/turn", rr.Scalars(event.command[1]))
+        if event.goal_index != self.goal_index:
+            self.goal_index = event.goal_index
+            stream.log("world/goal", rr.Points3D([[*event.goal, PLAN_Z]], colors=[(255, 200, 0)], radii=0.25,
+                                                 labels=[f"goal {event.goal_index + 1}"]))
+        if not event.replanned:
+            return
+        if len(self.path) >= 2:
+            self._strip("world/path", np.array(self.path), (60, 60, 60))
+        if event.grid is not None and self.plans % self.params.map_every == 0:
+            self._map(event.grid)
+        self.plans += 1
+        if event.path is None:
+            stream.log("world/plan", rr.Clear(recursive=False))  # no path now: the last one is no plan any more
+        else:
+            points = np.column_stack([event.path, np.full(len(event.path), PLAN_Z)])
+            self._strip("world/plan", points, (255, 200, 0))
+
     def on_run_finished(self, summary: RunSummary) -> None:
         if self.stream is not None:
             self.stream.flush()
             self.stream.disconnect()
             self.stream = None
 
+    def outputs(self) -> list[str]:
+        return [str(self.written)] if self.written is not None else [self.params.connect] if self.params.connect else []
+
     # --- helpers --------------------------------------------------------------------------------
+
+    def _map(self, grid: GridMap) -> None:
+        """The grid as a texture on a patch of ground in the world frame: row 0 (the lowest y) at the texture's top
+        (Rerun's uv origin), so each cell lies where it covers."""
+        trav = grid.traversability
+        texture = self._map_lut[_levels(np.nan_to_num(trav))]
+        texture[np.isnan(trav)] = GREY
+        x0, x1, y0, y1 = grid.extent()
+        corners = [[x0, y0, MAP_Z], [x1, y0, MAP_Z], [x1, y1, MAP_Z], [x0, y1, MAP_Z]]
+        self.stream.log("world/map", self.rr.Mesh3D(vertex_positions=corners, triangle_indices=[[0, 1, 2], [0, 2, 3]],
+                                                    vertex_texcoords=[[0, 0], [1, 0], [1, 1], [0, 1]],
+                                                    albedo_texture=texture))
 
     def _time(self, t: float) -> None:
         """The recording's own clock: seconds since its first stamp (live: since the first event seen)."""
@@ -185,8 +238,9 @@ class RerunObserver(Observer):
         self.stream.log(entity, self.rr.LineStrips3D([points], colors=[colour], radii=0.02))
 
 
-def blueprint(cameras: list[str]):
-    """The viewer's layout: the world in 3D above the curves, each camera's image and maps beside."""
+def blueprint(cameras: list[str], runtime: str = "replay"):
+    """The viewer's layout: the world in 3D above the curves, each camera's image and maps beside (the closed
+    loop: the world above the commands)."""
     import rerun.blueprint as rrb
 
     def camera_views(name: str) -> list:
@@ -195,6 +249,10 @@ def blueprint(cameras: list[str]):
                 for layer in ("image", "traversability", "confidence")] + \
             [rrb.Spatial2DView(origin=f"cameras/{name}/segments", name=f"{name} segments")]
 
+    if runtime == "navigate":
+        return rrb.Blueprint(rrb.Vertical(rrb.Spatial3DView(origin="world", name="world"),
+                                          rrb.TimeSeriesView(origin="curves/command", name="command"), row_shares=[3, 1]),
+                             rrb.TimePanel(timeline="recording"), collapse_panels=True)
     curves = rrb.Horizontal(rrb.TimeSeriesView(origin="curves/loss", name="training loss"),
                             rrb.TimeSeriesView(origin="curves", contents=["curves/threshold", "curves/auroc",
                                                                           "curves/accuracy"], name="threshold, AUROC"),

@@ -39,3 +39,13 @@ class Observers:
             except Exception as exc:  # an observer never takes the run down
                 problems.append(f"{plugin_label('observer', observer)}: {type(exc).__name__}: {exc}")
         return problems + self.registry.notify(hook, skip=self.off, **kwargs)
+
+    def outputs(self) -> list[str]:
+        """What the observers wrote (files) or streamed to (addresses), for the run's closing summary."""
+        places = []
+        for observer in self.built:
+            try:
+                places += [str(place) for place in observer.outputs()]
+            except Exception:  # an observer's bug costs its summary line, not the run
+                continue
+        return places

@@ -10,6 +10,9 @@ moves the robot with the demonstration's kinematics (`sim.advance`: the terrain'
 scales the achieved velocity) at 50 Hz. A step that would put the footprint into an
 obstacle is not taken and counts as a collision (contacts less than 1 s apart count once);
 the robot then backs off 0.3 m where it can (a bumper's reflex) and plans again.
+Observers (`observers:`, `--rerun`) watch the closed loop: `on_run_started`, one
+`on_navigation_step` per step and `on_run_finished`; the teach phase's replay runs without
+the `Observer` classes.
 
 The baselines differ only in the per-pixel source: `oracle` (the ground truth: traction
 of the ground, 0 on obstacles), `geometry` (obstacles 0, all ground 1: mud looks like
@@ -24,6 +27,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,10 +36,11 @@ from typing import TYPE_CHECKING
 import numpy as np
 from tqdm import tqdm
 
-from ..config import Config, validate
+from ..config import Config, ObserverConfig, validate
 from ..core.errors import InputError, PluginError, WvnError
 from ..core.files import METRICS
 from ..core.grid import GridMap
+from ..core.types import NavigationStepEvent, RunStartedEvent, RunSummary
 from ..data import sim
 from ..data.worlds import family
 from ..plugin.boundary import check_command, check_grid, check_path, guarded, plugin_label
@@ -46,6 +51,7 @@ from .run import StopSignals, claim_folder, release_folder
 if TYPE_CHECKING:
     from ..core.model import TraversabilityModel
     from ..pipeline.build import Pipeline
+    from ..plugin.observers import Observers
 
 BASELINES = ("learned", "geometry", "oracle")
 RATE = 50.0  # Hz of the robot's kinematics
@@ -192,12 +198,15 @@ class Navigation:
         self.teach_summary: dict = {}
         self.pose = self.start
         registry = get_registry()
-        from ..pipeline.build import construct  # the same construction, and failure naming, as every slot
+        from ..pipeline.build import build_observers, construct  # the same construction, and failure naming, as a run's
 
+        self.resumed = resumed
+        self.observer_errors: list[str] = []
         try:
             self.mapper = construct(registry.get("mapper", config.mapper.name), config, _cpu())
             self.planner = construct(registry.get("planner", config.planner.name), config, _cpu())
             self.follower = construct(registry.get("follower", config.follower.name), config, _cpu())
+            self.observers: Observers = build_observers(config, registry)
         except BaseException:
             release_folder(self.out, self.created)
             raise
@@ -220,7 +229,10 @@ class Navigation:
             started = time.monotonic()
             recording = sim.simulate(folder / "recording", world=self.world_name, seed=self.seed, duration=self.teach_s,
                                      size=self.size, heldout=0, progress=self.progress)
-            metrics = run_replay(self.config, recording, folder / "run", progress=self.progress, overwrite=True)
+            # the closed loop's observers watch the closed loop: the teach replay runs without the Observer classes
+            quiet = {name: ObserverConfig(enabled=False) for name in get_registry().plugins["observer"]}
+            config = self.config.model_copy(update={"observers": {**self.config.observers, **quiet}})
+            metrics = run_replay(config, recording, folder / "run", progress=self.progress, overwrite=True)
             self.teach_summary = {"seconds": self.teach_s, "wall_s": time.monotonic() - started,
                                   "training_steps": metrics["training"]["steps"], "threshold": metrics["threshold"]}
         _, model, _ = load_model(model_file)
@@ -304,7 +316,8 @@ class Navigation:
                     if len(frames) == 0 or now - frames[-1][0] >= 2.0:
                         frames.append((now, image, grid, (x, y, yaw)))
                 try:
-                    if t >= next_plan:
+                    replanned = t >= next_plan
+                    if replanned:
                         begun = time.perf_counter()
                         grid = check_grid(self.labels["mapper"], map_fn(now, (x, y, yaw)))
                         path = check_path(self.labels["planner"], plan_fn(grid, (x, y, yaw), goal))
@@ -328,6 +341,9 @@ class Navigation:
                     ms = (time.perf_counter() - begun) * 1000
                     self.timings["following"].append(ms)
                     self.timings["loop"].append(loop_ms + ms)
+                    self.observed("on_navigation_step", event=NavigationStepEvent(
+                        t=now, goal_index=index, goal=goal, pose=(x, y, yaw), grid=grid, path=path,
+                        command=(float(cmd[0]), float(cmd[1])), replanned=replanned))
                 except PluginError as exc:  # the robot stops; the run goes on with the next goal
                     outcome.status, outcome.message = "plugin_error", str(exc)
                     break
@@ -378,6 +394,9 @@ class Navigation:
         try:
             if self.baseline == "learned":
                 self.teach()
+            self.observed("on_run_started", event=RunStartedEvent(
+                out_dir=str(self.out), resumed=self.resumed, runtime="navigate", config=self.config.model_dump(),
+                cameras={camera.name: camera for camera in self.cameras}, robot=sim.ROBOT, t_start=0.0))
             with StopSignals() as signals:
                 for index in range(len(self.outcomes), len(self.goals)):
                     outcome = self.drive(index, signals)
@@ -393,7 +412,15 @@ class Navigation:
                 self.pipeline.close()
         metrics = self.metrics(interrupted)
         (self.out / METRICS).write_text(json.dumps(metrics, indent=1))
+        self.observed("on_run_finished", summary=RunSummary(out_dir=str(self.out), metrics=metrics))
         return metrics
+
+    def observed(self, hook: str, **event) -> None:
+        """Tell the observers; one that raises is named once on stderr and counted (metrics' `observer_errors`)."""
+        for problem in self.observers.notify(hook, **event):
+            if not self.observer_errors:
+                tqdm.write(f"warning: {problem} (the run goes on; later failures are only counted)", file=sys.stderr)
+            self.observer_errors.append(problem)
 
     # --- outputs and resume ----------------------------------------------------------------
 
@@ -412,6 +439,8 @@ class Navigation:
                 "path_length_m": sum(o.path_length_m for o in done), "time_s": sum(o.time_s for o in done),
             },
             "timings_ms": stats, "teach": self.teach_summary,
+            "observer_errors": {"count": len(self.observer_errors), "first": self.observer_errors[:3]},
+            "observer_outputs": self.observers.outputs(),
             "finished": len(done) == len(self.goals), "interrupted": interrupted,
         }
 
