@@ -116,6 +116,7 @@ def build_parser(prog: str = "wvn") -> argparse.ArgumentParser:
     add_feature_cache(p)
     add_overrides(p)
     add_rerun(p)
+    add_report(p)
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("live", help="the live runtime (two processes) on a recording played in wall-clock time",
@@ -133,6 +134,7 @@ def build_parser(prog: str = "wvn") -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress line (one every 10 s on stderr)")
     add_overrides(p)
     add_rerun(p)
+    add_report(p)
     p.set_defaults(func=cmd_live)
 
     p = sub.add_parser("ros1", help="the live runtime behind a ROS 1 node (needs ROS 1: make ros1)",
@@ -300,6 +302,20 @@ def add_rerun(parser: argparse.ArgumentParser) -> None:
 RERUN_VIEWER = "rerun+http://127.0.0.1:9876/proxy"
 
 
+def add_report(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--report", action="store_true",
+                        help="also write OUT/report.html at the end, as wvn report OUT does")
+
+
+def end_report(args, out) -> list[str]:
+    """--report: OUT/report.html written (its path, for the summary's "wrote:" line)."""
+    if not args.report:
+        return []
+    from .report.html import write_report
+
+    return [str(write_report(out))]
+
+
 def rerun_overrides(args) -> list[str]:
     """--rerun and --rerun-connect as the config overrides they stand for."""
     from pathlib import Path
@@ -434,7 +450,7 @@ def cmd_run(args) -> int:
     from .core.errors import ConfigError
     from .report.metrics import RunMetrics
     from .report.summary import summary
-    from .runtime.replay import resume_replay, run_replay
+    from .runtime.replay import Replay
 
     cache = feature_cache(args)
     if args.resume:
@@ -442,7 +458,7 @@ def cmd_run(args) -> int:
             raise ConfigError("--resume OUT continues with the config and recording saved in OUT (its observers "
                               "too); give no CONFIG, --recording, --set, --rerun or --overwrite with it")
         out = Path(args.resume)
-        metrics = resume_replay(out, progress=not args.quiet, stop_at=args.stop_at, feature_cache=cache)
+        replay = Replay.resume(out, progress=not args.quiet, stop_at=args.stop_at, feature_cache=cache)
     else:
         missing = [name for name, value in (("CONFIG", args.config), ("--recording", args.recording),
                                             ("--out", args.out)) if not value]
@@ -451,9 +467,10 @@ def cmd_run(args) -> int:
                               "(or wvn run --resume OUT)")
         config = load_config(args.config, [*args.overrides, *rerun_overrides(args)])
         out = Path(args.out)
-        metrics = run_replay(config, args.recording, out, progress=not args.quiet, stop_at=args.stop_at,
-                             overwrite=args.overwrite, feature_cache=cache)
-    print(summary(RunMetrics.model_validate(metrics), out))
+        replay = Replay(config, args.recording, out, progress=not args.quiet, stop_at=args.stop_at,
+                        overwrite=args.overwrite, feature_cache=cache)
+    metrics = replay.run()
+    print(summary(RunMetrics.model_validate(metrics), out, also=[*replay.observers.outputs(), *end_report(args, out)]))
     status = 130 if metrics["interrupted"] and args.stop_at is None else 0
     return 1 if untrained(metrics, out) and status == 0 else status
 
@@ -475,7 +492,8 @@ def cmd_live(args) -> int:
     print(f"live: feature process pid {os.getpid()} ({live.threads['feature']} threads), learning process pid "
           f"{live.learner_pid} ({live.threads['learner']}); playing {args.recording} at {args.speed:g}x", flush=True)
     metrics = live.run()
-    print(summary(RunMetrics.model_validate(metrics), Path(args.out)))
+    out = Path(args.out)
+    print(summary(RunMetrics.model_validate(metrics), out, also=[*live.observers.outputs(), *end_report(args, out)]))
     status = 130 if metrics["interrupted"] else 0
     return 1 if untrained(metrics, Path(args.out)) and status == 0 else status
 
@@ -489,9 +507,10 @@ def cmd_ros1(args) -> int:
     from .runtime.ros1.node import Ros1Node
 
     config = load_config(args.config, args.overrides)
-    metrics = Ros1Node(config, args.params, args.out, duration=args.duration, learner_threads=args.learner_threads,
-                       argv=args.remap).run()
-    print(summary(RunMetrics.model_validate(metrics), Path(args.out)))
+    node = Ros1Node(config, args.params, args.out, duration=args.duration, learner_threads=args.learner_threads,
+                    argv=args.remap)
+    metrics = node.run()
+    print(summary(RunMetrics.model_validate(metrics), Path(args.out), also=node.live.observers.outputs() if node.live else []))
     return 130 if metrics["interrupted"] else 0
 
 

@@ -1,9 +1,16 @@
 """Observers in a run: `on_run_started` with the output folder and whether the run resumes (issue 18 item 16),
-and the built-in `rerun` observer's recording, read back with Rerun's own reader (issue 21)."""
+and the built-in `rerun` observer's recording, read back with Rerun's own reader (issue 21): of a replay, of the
+live runtime, of `wvn navigate`'s closed loop, and streamed to a real Rerun gRPC server."""
 
 from __future__ import annotations
 
 import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
 import types
 
 import numpy as np
@@ -41,6 +48,9 @@ class Witness(Observer):
 
     def on_mission_updated(self, event):
         self.events.append(("mission", event))
+
+    def on_navigation_step(self, event):
+        self.events.append(("step", event))
 
     def on_run_finished(self, summary):
         self.events.append(("finished", summary))
@@ -136,10 +146,12 @@ def recording_id(path) -> str:
     return segment
 
 
-def test_the_rerun_observer_writes_the_run_on_the_recordings_time_line(walk, tmp_path):
+def test_the_rerun_observer_writes_the_run_on_the_recordings_time_line(walk, tmp_path, capsys):
     out, rrd = tmp_path / "run", tmp_path / "view" / "walk.rrd"
     assert wvn(["run", "offline", "--recording", str(walk), "--out", str(out), "--quiet", "--rerun", str(rrd),
                 *[f"--set={s}" for s in FAST]]) == 0
+    (wrote,) = [line for line in capsys.readouterr().out.splitlines() if line.startswith("wrote: ")]
+    assert wrote.endswith(f", {rrd}")  # the closing summary names the recording it wrote
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["skipped"].get("observer_error") is None
     rows, (first, last) = read_rrd(rrd)
@@ -171,3 +183,122 @@ def test_the_rerun_observer_works_in_the_live_runtime(walk, tmp_path):
     assert read_rrd(rrd, index="step")[0]["/curves/loss/total"] == metrics["training"]["steps"] > 0
     assert rows["/world/mission/nodes"] >= 1 and any(e.startswith("/world/footprints/") for e in rows)
     assert 0.0 <= first < last <= 4.5
+
+
+def test_the_rerun_observer_draws_the_closed_loops_map_plan_goal_and_commands(witness, tmp_path, capsys):
+    out, rrd = tmp_path / "nav", tmp_path / "nav.rrd"
+    failing = types.ModuleType("failing_navigation_observer")
+
+    def on_navigation_step(event):
+        raise ValueError("no steps today")
+
+    failing.on_navigation_step = hookimpl(on_navigation_step)  # type: ignore[attr-defined]
+    get_registry().add(failing, "failing-dist", "2.0")
+    try:
+        assert wvn(["navigate", "offline", "--baseline", "oracle", "--teach", "30", "--size", "96x72", "--goals", "1",
+                    "--out", str(out), "--quiet", "--rerun", str(rrd), "--set", "observers.witness.enabled=true"]) == 0
+    finally:
+        get_registry().manager.unregister(failing)
+    printed = capsys.readouterr()
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["observer_outputs"] == [str(rrd)] and printed.out.rstrip().endswith(f"; wrote {rrd}")
+    (observer,) = witness.built
+    (started,) = observer.of("started")
+    assert started.runtime == "navigate" and started.t_start == 0.0 and not started.resumed
+    steps, (goal,) = observer.of("step"), metrics["goals"]
+    plans = [s for s in steps if s.replanned]
+    assert len(steps) == metrics["timings_ms"]["loop"]["n"] > 20 and len(plans) == metrics["timings_ms"]["planning"]["n"]
+    assert all(s.goal == tuple(goal["goal"]) and s.goal_index == 0 for s in steps) and goal["status"] == "reached"
+    assert np.hypot(*np.subtract(steps[-1].pose[:2], goal["goal"])) < 1.0  # the last step is near the goal it reached
+    assert observer.of("finished")[0].metrics["summary"]["reached"] == 1
+    # a raising module observer: counted once a step, named once on stderr, and the run went on
+    assert metrics["observer_errors"]["count"] == len(steps)
+    assert "failing-dist" in metrics["observer_errors"]["first"][0] and "ValueError: no steps today" in printed.err
+    assert printed.err.count("no steps today") == 1
+
+    rows, (first, last) = read_rrd(rrd)
+    assert rows["/world/robot"] == rows["/curves/command/forward"] == rows["/curves/command/turn"] == len(steps)
+    assert rows["/world/map"] == sum(s.grid is not None for s in plans) > 5
+    assert rows["/world/plan"] == sum(s.path is not None for s in plans) and rows["/world/goal"] == 1
+    assert first == 0.0 and last == pytest.approx(steps[-1].t, abs=1e-3)
+    # the last map, as the viewer gets it: a texture of the grid's cells on the ground under the grid's extent
+    grid = plans[-1].grid
+    texture, size, corners, uv = last_map(rrd)
+    assert size == (grid.shape[1], grid.shape[0])
+    texture = texture.reshape(*grid.shape, 3)
+    grey = (texture == (150, 150, 150)).all(-1)
+    assert np.array_equal(grey, ~grid.known) and 0 < grey.mean() < 1  # unknown cells, and only those, grey
+    known = grid.traversability
+    assert (texture[known < 0.1][:, 0] > texture[known < 0.1][:, 2]).all()  # obstacles red
+    assert (texture[known > 0.9][:, 2] > texture[known > 0.9][:, 0]).all()  # open ground blue
+    x0, x1, y0, y1 = grid.extent()
+    assert np.allclose(corners[:, :2], [[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
+    assert np.allclose(uv[0], [0, 0]) and np.allclose(uv[2], [1, 1])  # texture row 0 (Rerun's top) at the grid's y0
+
+
+def last_map(path):
+    """The last `world/map` mesh of a recording: its texture bytes, (width, height), corners and texture coordinates."""
+    import rerun as rr
+
+    with rr.server.Server(host="127.0.0.1", datasets={"run": [str(path)]}) as server:
+        client = server.client()
+        table = client.get_dataset("run").reader(index="recording").to_arrow_table()
+
+    def last(component):
+        values = [v for v in table.column(f"/world/map:Mesh3D:{component}").to_pylist() if v is not None]
+        return values[-1][0] if component.startswith("albedo") else values[-1]
+
+    fmt = last("albedo_texture_format")
+    texture = np.array(last("albedo_texture_buffer"), np.uint8)
+    return texture, (fmt["width"], fmt["height"]), np.array(last("vertex_positions")), np.array(last("vertex_texcoords"))
+
+
+def test_a_run_streamed_with_rerun_connect_arrives_at_a_rerun_grpc_server(walk, tmp_path, capsys):
+    """`--rerun-connect` to a real Rerun gRPC server (the `rerun` binary of rerun-sdk), which saves what it receives;
+    the saved stream is read back. `--report` writes report.html beside."""
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    received = tmp_path / "received.rrd"
+    server = subprocess.Popen([sys.executable, "-m", "rerun_cli", "--serve-grpc", "--port", str(port), "--bind",
+                               "127.0.0.1", "--save", str(received)], stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL, start_new_session=True)
+    url = f"rerun+http://127.0.0.1:{port}/proxy"
+    try:
+        wait_for(lambda: listening(port), "the Rerun server to listen")
+        out = tmp_path / "run"
+        assert wvn(["run", "offline", "--recording", str(walk), "--out", str(out), "--quiet", "--rerun-connect", url,
+                    "--report", *[f"--set={s}" for s in FAST]]) == 0
+        metrics = json.loads((out / "metrics.json").read_text())
+        assert not metrics["skipped"].get("observer_error") and not (out / "run.rrd").exists()  # streamed, not saved
+        (wrote,) = [line for line in capsys.readouterr().out.splitlines() if line.startswith("wrote: ")]
+        assert wrote.endswith(f", {url}, {out / 'report.html'}") and (out / "report.html").stat().st_size > 10_000
+        sizes: list[int] = []  # the server writes as it receives: wait until the file stops growing
+        wait_for(lambda: sizes.append(received.stat().st_size if received.exists() else 0) or
+                 (len(sizes) > 3 and sizes[-1] == sizes[-4] > 0), "the server to save the stream", period=0.5)
+    finally:
+        stop(server)
+    rows, (first, last) = read_rrd(received)
+    frames = metrics["frames"]["processed"]
+    assert rows["/world/robot/front/image"] == rows["/world/robot"] == frames > 10
+    assert read_rrd(received, index="step")[0]["/curves/loss/total"] == metrics["training"]["steps"] > 0
+    assert first == pytest.approx(0.0, abs=0.11) and 3.0 < last < 4.5
+
+
+def wait_for(condition, what: str, timeout: float = 30.0, period: float = 0.1) -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"waited {timeout:g} s for {what}")
+        time.sleep(period)
+
+
+def listening(port: int) -> bool:
+    with socket.socket() as client:
+        return client.connect_ex(("127.0.0.1", port)) == 0
+
+
+def stop(process: subprocess.Popen) -> None:
+    """Stop the server and the binary its Python launcher started: the process group started for it alone."""
+    os.killpg(process.pid, signal.SIGTERM)
+    process.wait(timeout=10)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import statistics
+from collections.abc import Sequence
 from pathlib import Path
 
 from ..core.files import CURVES, METRICS, MODEL, OVERLAYS
@@ -19,7 +20,8 @@ def loss_line(metrics: RunMetrics, last: int = 50) -> str:
             f"w_reco {learning.get('w_reco', '?')} x reco {mean['reco']:.4g}")
 
 
-def summary(metrics: RunMetrics, out: Path) -> str:
+def summary(metrics: RunMetrics, out: Path, also: Sequence[str] = ()) -> str:
+    """`also`: further files the run wrote (an observer's .rrd, report.html), listed on the "wrote:" line."""
     f, m, tr, t = metrics.frames, metrics.mission, metrics.training, metrics.timings_ms
     skipped = ", ".join(f"{n} {k}" for k, n in sorted(metrics.skipped.items()))
     live = metrics.runtime == "live"
@@ -58,7 +60,7 @@ def summary(metrics: RunMetrics, out: Path) -> str:
         lines.append(f"speed: {fps:.2f} frames/s over {wall:.1f} s; median ms: {per}" if fps
                      else "speed: no frame processed")
     lines.append(f"wrote: {out / MODEL}, {out / METRICS}, {out / CURVES}"
-                 + (f", {out / OVERLAYS}/" if (out / OVERLAYS).is_dir() else ""))
+                 + (f", {out / OVERLAYS}/" if (out / OVERLAYS).is_dir() else "") + "".join(f", {p}" for p in also))
     if not metrics.finished and not live:
         lines.append(f"resume with: wvn run --resume {out}")
     return "\n".join(lines)
