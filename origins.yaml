@@ -93,6 +93,7 @@ plugins:
   local_grid: "project: docs/navigation.md (0.1 m cells and a 12 x 12 m window as issue 17 asks; every 4th pixel, 8 m range and 30 s decay chosen, not tuned)"
   global_grid: "project: docs/navigation.md (the local_grid's fusion on one fixed 100 x 100 m grid, no decay)"
   astar: "project: docs/navigation.md (0.2 m planning cells: a plan in 8 ms mean on the 12 m window, one core, docs/navigation.md; inflation 0.5 m: the 0.8 x 0.4 m footprint turns within 0.45 m)"
+  dwa: "project: docs/navigation.md (5 x 15 commands over 2.5 s: the 1 m/s, 1 rad/s limits of pure_pursuit; the 0.8 x 0.4 m footprint of the simulated robot; astar's cost and guide path)"
   pure_pursuit: "project: docs/navigation.md (1 m carrot and 1 m/s, the demonstration's lookahead and speed in the simulator)"
 
 presets:

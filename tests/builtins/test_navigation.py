@@ -14,10 +14,12 @@ from wvn_plugins.runtime.navigate import Scene
 from wvn_builtins.followers.pure_pursuit import PurePursuit
 from wvn_builtins.mappers.grid import GlobalGrid, LocalGrid
 from wvn_builtins.planners.astar import AStar
+from wvn_builtins.planners.dwa import DWA
 
 
 def test_the_navigation_plugins_import_without_torch():
-    code = ("import sys, wvn_builtins.mappers.grid, wvn_builtins.planners.astar, wvn_builtins.followers.pure_pursuit\n"
+    code = ("import sys, wvn_builtins.mappers.grid, wvn_builtins.planners.astar, wvn_builtins.planners.dwa, "
+            "wvn_builtins.followers.pure_pursuit\n"
             "assert 'torch' not in sys.modules, sorted(m for m in sys.modules if m.startswith('torch'))[:3]")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
@@ -157,3 +159,74 @@ def test_pure_pursuit_keeps_to_its_limits_turns_in_place_and_slows_on_low_traver
     low[:, 15:40] = 0.1
     slow, _ = follower.command(grid_of(low), (1.0, 5.0, 0.0), path)
     assert slow == pytest.approx(0.3 + 0.7 * 0.1, abs=1e-3)
+
+
+def drive_on(grid: GridMap, planner, start, goal, limit=60.0) -> tuple[np.ndarray, bool]:
+    """The planner at 2 Hz and pure pursuit at 10 Hz driving a unicycle at 50 Hz on a fixed map (no mapper, no slip):
+    the trajectory and whether it got within 0.5 m of the goal."""
+    follower = PurePursuit()
+    (x, y, yaw), trajectory, path = start, [start[:2]], None
+    for frame in range(int(limit * 10)):
+        if math.hypot(goal[0] - x, goal[1] - y) <= 0.5:
+            return np.array(trajectory), True
+        if frame % 5 == 0:
+            path = planner.plan(grid, (x, y, yaw), goal)
+            assert path is not None
+        v, w = follower.command(grid, (x, y, yaw), path)
+        for _ in range(5):
+            x, y, yaw = x + v * math.cos(yaw) * 0.02, y + v * math.sin(yaw) * 0.02, yaw + w * 0.02
+            trajectory.append((x, y))
+    return np.array(trajectory), False
+
+
+def footprint_cells(grid: GridMap, trajectory: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The cells within 0.2 m (the footprint's half width) of a trajectory."""
+    ring = 0.2 * np.stack([np.cos(a := np.linspace(0, 2 * np.pi, 12, endpoint=False)), np.sin(a)], -1)
+    return grid.cells((trajectory[:, None] + np.vstack([[0, 0], ring])[None]).reshape(-1, 2))
+
+
+def test_dwa_drives_to_the_goal_around_an_obstacle_and_clear_of_the_mud():
+    trav = np.ones((100, 100), np.float32)  # 10 x 10 m of open ground
+    trav[35:70, 45:55] = 0.0  # a 1 x 3.5 m block across the straight line from (1, 5) to (9, 5) ...
+    trav[0:35, 40:60] = 0.15  # ... and mud on the shorter way round it (to the right, y < 3.5)
+    grid = grid_of(trav)
+    trajectory, reached = drive_on(grid, DWA(), (1.0, 5.0, 0.0), (9.0, 5.0))
+    assert reached and len(trajectory) / 50 < 25  # about 13 m at up to 1 m/s: no dithering
+    r, c = footprint_cells(grid, trajectory)
+    assert (trav[r, c] == 1.0).all()  # neither the block nor the mud under the footprint
+    assert trajectory[:, 1].max() > 7.0  # round the left, the longer way
+    blind, reached = drive_on(grid, DWA(DWA.Params(trav_weight=0.0)), (1.0, 5.0, 0.0), (9.0, 5.0))
+    r, c = grid.cells(blind)
+    assert reached and (trav[r, c] == 0.15).any()  # mud costing as open ground: it takes the shorter way, through it
+
+
+def test_dwa_returns_an_arc_from_the_robot_along_its_heading_ending_at_a_goal_within_reach():
+    grid = grid_of(np.ones((100, 100), np.float32))
+    path = DWA().plan(grid, (2.0, 2.0, 0.5), (8.0, 8.0))
+    assert np.allclose(path[0], (2.0, 2.0))
+    first = path[1] - path[0]
+    assert math.atan2(first[1], first[0]) == pytest.approx(0.5, abs=1e-6)  # a rollout: it starts along the heading
+    steps = np.hypot(*np.diff(path, axis=0).T)
+    assert np.allclose(steps, steps[0]) and 1.5 < steps.sum() <= 2.5 + 1e-6  # constant speed, within the 2.5 s horizon
+    near = DWA().plan(grid, (2.0, 2.0, 0.0), (3.0, 2.1))  # within reach: the arc stops at the goal
+    assert np.allclose(near[-1], (3.0, 2.1)) and np.hypot(*np.diff(near, axis=0).T).sum() < 1.5
+    enclosed = np.ones((100, 100), np.float32)
+    enclosed[60:62, 60:80] = enclosed[78:80, 60:80] = enclosed[60:80, 60:62] = enclosed[60:80, 78:80] = 0.0
+    assert DWA().plan(grid_of(enclosed), (2.0, 2.0, 0.0), (7.0, 7.0)) is None  # no guide path: no path
+
+
+def test_dwa_keeps_the_footprint_out_of_a_gap_too_narrow_for_it_that_a_point_would_take():
+    trav = np.ones((100, 100), np.float32)
+    trav[:, 50:52] = 0.0  # a wall across at x = 5.0-5.2 m ...
+    trav[48:51, 50:52] = 1.0  # ... with a 0.3 m gap at y = 4.8-5.1 m: the 0.4 m wide robot does not fit
+    grid, pose, goal = grid_of(trav), (3.9, 4.95, 0.0), (8.0, 4.95)
+    point = dict(inflation=0.0)  # the guide path (astar, no inflation) goes through the gap
+    guide = AStar(AStar.Params(**point)).plan(grid, pose, goal)
+    assert guide is not None and (np.abs(guide[:, 0] - 5.1) < 0.15).any()
+    path = DWA(DWA.Params(**point)).plan(grid, pose, goal)
+    r, c = footprint_cells(grid, path[path[:, 0] < 5.6])
+    assert (trav[r, c] == 1.0).all()  # its rollout stops short of the wall or turns away
+    thin = DWA(DWA.Params(**point, footprint_width=0.05, footprint_length=0.05)).plan(grid, pose, goal)
+    assert thin[:, 0].max() > 5.3  # a robot thin enough goes through (the footprint is what kept it out)
+    with pytest.raises(ValueError, match="min_speed = 2.0 must not exceed max_speed = 1.0"):
+        DWA.Params(min_speed=2.0)

@@ -75,7 +75,8 @@ def test_a_run_with_the_examples_subsampler_score_and_observer(site, tmp_path):
 def test_the_docs_tables_of_the_data_types_list_their_real_fields():
     text = (ROOT / "docs" / "plugins.md").read_text()
     rows = dict(re.findall(r"^\| `(\w+)` \| (`[^|]*`) \|", text, flags=re.M))
-    types = ["Features", "Segments", "Prediction", "RobotState", "ScoredState", "Frame", "CameraInfo", "RobotInfo"]
+    types = ["Features", "Segments", "Prediction", "RobotState", "ScoredState", "Frame", "CameraInfo", "RobotInfo",
+             "GridMap"]
     assert set(types) <= set(rows)
     for name in types:
         fields = [f.name for f in dataclasses.fields(getattr(wvn_plugins, name))]

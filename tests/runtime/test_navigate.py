@@ -42,6 +42,16 @@ def test_the_oracle_drives_around_the_mud_that_geometry_drives_through(tmp_path,
         assert (tmp_path / "oracle" / name).stat().st_size > 1000 or name.endswith("json")
 
 
+def test_the_dwa_planner_chosen_from_the_config_reaches_the_goal_beyond_the_mud_around_it(tmp_path, across_mud):
+    config = load_config("offline", ["planner.name=dwa"])
+    metrics = navigate(config, tmp_path / "dwa", baseline="oracle", goals=[across_mud], **SMALL)
+    goal = metrics["goals"][0]
+    assert metrics["plugins"]["planner"]["name"] == "dwa"
+    assert goal["status"] == "reached" and goal["collisions"] == 0
+    assert goal["mud_s"] < 1.0  # geometry's way through it spends more than 2 s there (the test above)
+    assert goal["path_length_m"] < 1.3 * goal["straight_m"] + 2.0
+
+
 def test_goals_outside_the_world_or_in_an_obstacle_are_refused_before_the_run(tmp_path):
     done = wvn("navigate", "offline", "--baseline", "oracle", "--teach", "30", "--goal", "500,3", "--out", tmp_path / "a")
     assert done.returncode == 2
