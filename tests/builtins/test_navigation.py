@@ -1,5 +1,6 @@
 """The built-in mapper, planner and follower (docs/navigation.md) on real renders and real grids."""
 
+import dataclasses
 import math
 import subprocess
 import sys
@@ -106,6 +107,14 @@ def test_cells_fade_to_unknown_with_age_and_fusion_weights_by_confidence():
     assert np.allclose(known, (0.2 + 0.25 * 1.0) / 1.25, atol=1e-4)  # weighted by confidence
     assert grid.known.sum() == mapper.map(1.0, (0, 0, 0)).known.sum() > 0  # 1 s later still known
     assert not mapper.map(200.0, (0, 0, 0)).known.any()  # 40 decay times later: all unknown again
+
+
+@pytest.mark.parametrize("K", [None, np.zeros((3, 3)), np.eye(2), np.full((3, 3), np.nan)])
+def test_the_mapper_names_a_camera_without_intrinsics(K):
+    camera = sim.front_camera(32, 24)
+    trav = np.ones((24, 32), np.float32)
+    with pytest.raises(ValueError, match=r"camera 'front' has no usable intrinsics: K = .*; expected a 3 x 3 pinhole matrix"):
+        LocalGrid().update(0.0, sim.base_pose(0, 0, 0), dataclasses.replace(camera, K=K), trav, trav)
 
 
 def grid_of(trav: np.ndarray, res=0.1) -> GridMap:

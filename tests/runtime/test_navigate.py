@@ -1,5 +1,6 @@
 """`wvn navigate`: the closed loop in the simulator, run for real on small worlds and short goals."""
 
+import dataclasses
 import json
 import signal
 import subprocess
@@ -98,6 +99,19 @@ def test_a_failing_planner_is_named_the_robot_stops_and_the_run_goes_on(tmp_path
     assert "returned an array of shape [3]" in second["message"] and "N x 2" in second["message"]
     assert first["path_length_m"] == second["path_length_m"] == 0.0  # the robot stopped at once
     assert metrics["finished"]
+
+
+def test_a_camera_without_usable_intrinsics_is_named_the_robot_stops_and_the_run_goes_on(tmp_path):
+    nav = Navigation(load_config("offline"), tmp_path / "run", baseline="oracle", goals=[(5.0, 1.0), (6.0, 2.0)], **SMALL)
+    K = np.array(nav.cameras[0].K, float)
+    K[0, 0], K[1, 1] = -K[0, 0], -K[1, 1]  # signs lost in calibration: the simulator still renders (upside down)
+    nav.cameras = [dataclasses.replace(nav.cameras[0], K=K)]
+    metrics = nav.run()
+    first, second = metrics["goals"]
+    assert first["status"] == second["status"] == "plugin_error"
+    assert first["message"].startswith("mapper 'local_grid' (distribution 'wvn-plugins'")
+    assert "camera 'front' has no usable intrinsics: K = [[-76.8, 0.0, 47.5]," in first["message"] and "fx, fy > 0" in first["message"]
+    assert first["path_length_m"] == second["path_length_m"] == 0.0 and metrics["finished"]
 
 
 def test_an_unreachable_goal_is_reported_after_a_bounded_search(tmp_path):

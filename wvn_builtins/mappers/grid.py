@@ -83,6 +83,21 @@ class _Fusion:
         self.t = None if state["t"] is None else float(state["t"])
 
 
+def intrinsics(camera) -> np.ndarray:
+    """The camera's K as a 3 x 3 pinhole matrix, or a ValueError naming the camera (an uncalibrated camera's
+    camera_info carries K = 0)."""
+    try:
+        K = np.asarray(camera.K, np.float64)
+    except (TypeError, ValueError):
+        K = np.zeros(0)
+    if K.shape != (3, 3) or not np.isfinite(K).all() or K[0, 0] <= 0 or K[1, 1] <= 0:
+        shown = K.round(3).tolist() if K.size > 1 else repr(camera.K)
+        raise ValueError(f"camera '{camera.name}' has no usable intrinsics: K = {shown}; "
+                         "expected a 3 x 3 pinhole matrix [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0 "
+                         "(calibrate the camera, or give its K)")
+    return K
+
+
 def project(T_world_camera: np.ndarray, K: np.ndarray, shape: tuple[int, int], stride: int,
             depth: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """World points (N x 3) of every stride-th pixel, the pixels' flat indices, and their range from the camera.
@@ -129,7 +144,7 @@ class _GridMapper(Mapper):
         self._follow(pose)
         self.fusion.decay(t, self.decay_s)
         T = (T_world_base @ camera.T_base_camera).matrix
-        points, flat, rng = project(T, np.asarray(camera.K, np.float64), traversability.shape, p.stride, depth)
+        points, flat, rng = project(T, intrinsics(camera), traversability.shape, p.stride, depth)
         near = rng <= p.max_range
         self.fusion.add(points[near, :2], traversability.reshape(-1)[flat[near]], confidence.reshape(-1)[flat[near]])
 

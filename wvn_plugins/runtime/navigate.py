@@ -15,8 +15,8 @@ The baselines differ only in the per-pixel source: `oracle` (the ground truth: t
 of the ground, 0 on obstacles), `geometry` (obstacles 0, all ground 1: mud looks like
 ground, as to an elevation map) and `learned` (the model's traversability on the ground,
 rescaled so its threshold is 0.5 and never below 0.1, with its confidence; obstacles as
-geometry knows them). A failing planner or follower is named like every plugin failure;
-the robot stops and the run goes on to the next goal. Each finished goal is saved, so
+geometry knows them). A failing mapper (a camera without intrinsics), planner or follower is
+named like every plugin failure; the robot stops and the run goes on to the next goal. Each finished goal is saved, so
 Ctrl-C stops cleanly and `--resume` continues with the goal that was interrupted.
 """
 
@@ -353,6 +353,8 @@ class Navigation:
                 bar.set_postfix_str(f"{math.hypot(goal[0] - x, goal[1] - y):.1f} m to go, {outcome.collisions} "
                                     "collisions", refresh=False)
                 bar.refresh() if len(outcome.trajectory) % 20 == 0 else None
+        except PluginError as exc:  # the mapper failed (a camera without intrinsics): the robot stops, on to the next goal
+            outcome.status, outcome.message = "plugin_error", str(exc)
         finally:
             bar.close()
         outcome.time_s = t
