@@ -7,10 +7,11 @@ by their non-float fields, and every float is reported as the median with the sp
 ratios measured in the same run (the end-to-end ratio, the per-node flatness), not
 absolute numbers across days.
 
-    .venv/bin/python benchmarks/run_all.py [--quick] [--only features training]
+    .venv/bin/python benchmarks/run_all.py [--quick] [--only features training] [--kwargs '{"seeds": [0]}']
 
 With --only, the other benchmarks' sections and target rows of the existing file are kept and
-the header names what was rerun, at which commit.
+the header names what was rerun, at which commit. --kwargs (JSON) overrides the keyword
+arguments of the benchmarks run; the header's command line records it.
 """
 
 from __future__ import annotations
@@ -52,6 +53,10 @@ BENCHES = [
           {"worlds": ("park", "photo"), "seeds": (0,), "durations": (60,)}, key=("world", "seed", "duration")),
     # the issue's study is of a 30 s recording; 10 s (100 frames a cell) keeps make bench within the hour here
     Bench("study", 1, {"duration": 10.0}, {"duration": 8.0, "seeds": 2}, key=("part", "backend", "cache", "backbone_batch")),
+    # the closed loop: 2 seeds x the 4 families, 3 goals, a 160 x 120 camera (5 seeds: benchmarks/navigation.py alone)
+    Bench("navigation", 1, {"worlds": ("park", "meadow", "photo", "forest"), "seeds": (0, 1), "goals": 3, "teach": 45.0,
+                            "size": (160, 120)},
+          {"worlds": ("park",), "seeds": (0,), "goals": 1, "teach": 30.0, "size": (96, 72)}, key=("world", "baseline")),
 ]
 
 
@@ -173,6 +178,31 @@ def targets(results: dict[str, list[dict]]) -> list[tuple[str, bool, str]]:
             x = median(row["speedup"])
             out.append((f"replay frames/s >= 1.2x with runtime.backbone_batch={row['backbone_batch']}, {row['preset']}",
                         x >= 1.2, f"{x:.2f}x ({median(row['frames_per_s']):.2f} frames/s; {same})"))
+    nav: dict[str, dict[str, dict]] = {}
+    for row in results.get("navigation", []):
+        nav.setdefault(row["world"], {})[row["baseline"]] = row
+    for world, rows in nav.items():
+        learned, geometry = rows.get("learned"), rows.get("geometry")
+        if learned is None:
+            continue
+        what = f"{world} (seeds {'/'.join(map(str, learned['seeds']))}, {learned['goals']} goals)"
+        share = median(learned["success"])
+        out.append((f"learned reaches >= 90 % of goals, {what}", share >= 0.9, f"{100 * share:.0f} %"))
+        if geometry is not None:
+            mine, theirs = median(learned["mud_s"]), median(geometry["mud_s"])
+            less = 1 - mine / theirs if theirs > 0 else None
+            out.append((f"learned >= 70 % less time in mud than geometry-only, {what}", less is not None and less >= 0.7,
+                        f"{mine:.1f} vs {theirs:.1f} s" + (f" ({100 * less:.0f} % less)" if less is not None else
+                                                           " (geometry spent none: nothing to compare)")))
+            out.append((f"learned no more collisions than geometry-only, {what}",
+                        median(learned["collisions"]) <= median(geometry["collisions"]),
+                        f"{learned['collisions']} vs {geometry['collisions']}"))
+        if learned["path_ratio"] is not None:
+            ratio = median(learned["path_ratio"])
+            out.append((f"learned path <= 1.2 x the oracle's, {what}", ratio <= 1.2, f"{ratio:.2f}"))
+        loop, p95 = median(learned["loop_ms_mean"]), median(learned["loop_ms_p95"])
+        out.append((f"mapping + planning + following <= 20 ms per frame, learned, {what}", loop <= 20,
+                    f"{loop:.1f} ms mean, {p95:.1f} ms p95 (on the shared machine, not pinned to one core)"))
     return out
 
 
@@ -222,6 +252,8 @@ def main() -> int:
     parser.add_argument("--quick", action="store_true", help="fewer repeats and smaller sizes (a smoke run)")
     parser.add_argument("--only", nargs="+", choices=[b.name for b in BENCHES], help="run only these")
     parser.add_argument("--out", type=Path, default=ROOT / "BENCHMARKS.md")
+    parser.add_argument("--kwargs", type=json.loads, default={}, metavar="JSON",
+                        help="keyword arguments over those of the benchmarks run (with --only)")
     args = parser.parse_args()
     import wvn_plugins  # noqa: F401  (the thread policy every benchmark process inherits)
 
@@ -229,7 +261,7 @@ def main() -> int:
     for bench in BENCHES:
         if args.only and bench.name not in args.only:
             continue
-        kwargs = {**bench.kwargs, **(bench.quick if args.quick else {})}
+        kwargs = {**bench.kwargs, **(bench.quick if args.quick else {}), **args.kwargs}
         repeats = 1 if args.quick else bench.repeats
         print(f"{bench.name}: {repeats} run(s) {kwargs or ''}", flush=True)
         start = time.monotonic()
