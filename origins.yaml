@@ -242,4 +242,5 @@ presets:
     navigation.replan_rate: [2.0, "project: the release hands navigation to other packages (elevation_mapping_cupy, field_local_planner); this project's default (docs/navigation.md)"]
     navigation.goal_tolerance: [0.5, "project: the release hands navigation to other packages (elevation_mapping_cupy, field_local_planner); this project's default (docs/navigation.md)"]
     navigation.give_up_after: [3.0, "project: the release hands navigation to other packages (elevation_mapping_cupy, field_local_planner); this project's default (docs/navigation.md)"]
+    navigation.learn_online: [false, "project: the release hands navigation to other packages (elevation_mapping_cupy, field_local_planner); this project's default (docs/navigation.md)"]
     runtime.backbone_batch: [1, "project: one frame at a time, as the release's feature node takes them"]

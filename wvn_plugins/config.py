@@ -171,6 +171,10 @@ class NavigationConfig(Section):
     give_up_after: float = Field(
         3.0, gt=0, description="s without a path (the planner finds none) before a goal is reported unreachable"
     )
+    learn_online: bool = Field(
+        False, description="learned baseline: the teach phase's learner keeps training on the robot's own driving "
+        "during the autonomous phase (false: the teach phase's model as it is)"
+    )
 
 
 class Config(Section):

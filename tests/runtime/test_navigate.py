@@ -155,3 +155,23 @@ def test_the_learned_baseline_teaches_through_the_replay_and_drives_on_its_model
     assert metrics["teach"]["training_steps"] > 0 and 0 <= metrics["teach"]["threshold"] <= 1
     assert metrics["goals"][0]["status"] == "reached"
     assert metrics["timings_ms"]["perception"]["n"] == metrics["timings_ms"]["mapping"]["n"] > 0  # each frame through the model
+    assert metrics["online_training_steps"] is None  # navigation.learn_online is off by default
+
+
+@pytest.mark.slow  # about 30 s here: as above, learning on while it drives
+def test_learning_online_the_teach_phases_learner_keeps_training_while_the_robot_drives(tmp_path):
+    import torch
+
+    from wvn_plugins.learning.model_file import load_model
+
+    config = load_config("offline", ["image_size=[64, 64]", "navigation.learn_online=true"])
+    nav = Navigation(config, tmp_path / "run", baseline="learned", goals=[(2.0, 0.2)], **{**SMALL, "teach": 8.0})
+    metrics = nav.run()
+    assert metrics["goals"][0]["status"] == "reached"
+    assert metrics["online_training_steps"] > 5
+    assert nav.learner is not None and nav.learner.trainer.steps == metrics["teach"]["training_steps"] + \
+        metrics["online_training_steps"]  # the teach phase's learner, continued
+    assert nav.learner.last_state_t > 8.0  # states of the drive, after the demonstration's
+    _, taught, _ = load_model(tmp_path / "run/teach/run/model.pt")
+    now = dict(nav.model.named_parameters())
+    assert any(not torch.equal(p, now[name]) for name, p in taught.named_parameters())  # the model it drives on moved on

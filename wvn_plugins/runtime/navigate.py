@@ -45,6 +45,7 @@ from .run import StopSignals, claim_folder, release_folder
 
 if TYPE_CHECKING:
     from ..core.model import TraversabilityModel
+    from ..learning.learner import Learner
     from ..pipeline.build import Pipeline
 
 BASELINES = ("learned", "geometry", "oracle")
@@ -205,6 +206,8 @@ class Navigation:
         self.cameras = [sim.front_camera(*size)]
         self.pipeline: Pipeline | None = None
         self.model: TraversabilityModel | None = None
+        self.learner: Learner | None = None  # learning online (navigation.learn_online)
+        self.learn_t0, self.steps_at_start = 0.0, 0
 
     # --- phase 1 -------------------------------------------------------------------------
 
@@ -227,11 +230,39 @@ class Navigation:
         pipeline = self.pipeline = build_pipeline(self.config)
         pipeline.check_feature_size(model.dim, f"model '{model_file}'")
         self.model = model.to(pipeline.device)
+        if self.config.navigation.learn_online:
+            self.continue_learning(folder)
+
+    def continue_learning(self, folder: Path) -> None:
+        """The teach replay's learner from its checkpoint, to go on learning while driving: its stream time goes on
+        1 s after the demonstration's last state."""
+        from ..core import checkpoint
+        from ..core.files import CHECKPOINT
+        from ..data.recording import Recording
+        from ..learning.learner import Learner
+
+        assert self.pipeline is not None
+        recording = Recording(folder / "recording", lenient=True)
+        self.learner = Learner(self.config, recording.robot, recording.cameras, self.pipeline.backbone.dim,
+                               self.pipeline.new_score(), self.pipeline.device)
+        self.learner.load_state_dict(checkpoint.load(folder / "run" / CHECKPOINT, "wvn-mission")["learner"])
+        self.learn_t0 = (self.learner.last_state_t or 0.0) + 1.0 - self.mission_t
+        self.steps_at_start = self.learner.trainer.steps
+
+    def learn_state(self, t: float, x: float, y: float, yaw: float, v: tuple[float, float], cmd: float) -> None:
+        """One kinematics step for the online learner (its traction score), when it learns online."""
+        if self.learner is not None:
+            from ..core.types import RobotState
+
+            self.learner.add_state(RobotState(t=self.learn_t0 + t, T_world_base=sim.base_pose(x, y, yaw), v=v,
+                                              cmd=(cmd, 0.0)))
 
     # --- phase 2 -------------------------------------------------------------------------
 
-    def perceive(self, camera, image: np.ndarray, classes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Per-pixel traversability and confidence from this run's baseline."""
+    def perceive(self, camera, image: np.ndarray, classes: np.ndarray, t: float = 0.0,
+                 pose=None) -> tuple[np.ndarray, np.ndarray]:
+        """Per-pixel traversability and confidence from this run's baseline; learning online, the frame goes to the
+        learner (time `t` of the mission, base `pose`) and the steps due are trained before the model predicts."""
         fam = family(self.world_name)
         obstacle = np.isin(classes, fam.obstacles)
         sky = classes == sim.SKY
@@ -244,6 +275,10 @@ class Navigation:
         else:
             assert self.pipeline is not None and self.model is not None
             extraction = self.pipeline.extractor(image, camera.name)
+            if self.learner is not None and pose is not None:
+                self.learner.add_frame(self.learn_t0 + t, camera.name, pose, extraction.image, extraction.segments)
+                if self.learner.train_until(self.learn_t0 + t):
+                    self.model.load_state_dict(self.learner.model.state_dict())
             prediction = self.pipeline.predict(self.model, extraction, image.shape[:2])
             trav = calibrated(prediction.traversability, float(self.model.threshold))
             conf = prediction.confidence.astype(np.float32)
@@ -294,7 +329,7 @@ class Navigation:
                                                           rng, now, with_depth=True)
                     self.timings["render"].append((time.perf_counter() - begun) * 1000)
                     begun = time.perf_counter()
-                    trav, conf = self.perceive(camera, image, classes)
+                    trav, conf = self.perceive(camera, image, classes, now, pose)
                     self.timings["perception"].append((time.perf_counter() - begun) * 1000)
                     begun = time.perf_counter()
                     update_fn(now, pose, camera, trav, conf, depth)
@@ -332,7 +367,7 @@ class Navigation:
                     outcome.status, outcome.message = "plugin_error", str(exc)
                     break
                 for k in range(steps):
-                    nx, ny, nyaw, traction, vx, _, _ = sim.advance(self.scene.world, x, y, yaw, traction, cmd[0], cmd[1],
+                    nx, ny, nyaw, traction, vx, vy, _ = sim.advance(self.scene.world, x, y, yaw, traction, cmd[0], cmd[1],
                                                                    1.0 / RATE, rng)
                     if self.scene.blocked(nx, ny, nyaw):  # the step is not taken: the bumper's reflex backs off
                         now_s = t + k / RATE
@@ -345,6 +380,7 @@ class Navigation:
                         break
                     outcome.path_length_m += math.hypot(nx - x, ny - y)
                     x, y, yaw = nx, ny, nyaw
+                    self.learn_state(t_base + t + (k + 1) / RATE, x, y, yaw, (vx, vy), cmd[0])
                     if self.scene.classes[self.scene.cell((x, y))][0] in self.scene.low_traction:
                         outcome.mud_s += 1.0 / RATE
                 t += frame_dt
@@ -414,6 +450,7 @@ class Navigation:
                 "path_length_m": sum(o.path_length_m for o in done), "time_s": sum(o.time_s for o in done),
             },
             "timings_ms": stats, "teach": self.teach_summary,
+            "online_training_steps": None if self.learner is None else self.learner.trainer.steps - self.steps_at_start,
             "finished": len(done) == len(self.goals), "interrupted": interrupted,
         }
 
