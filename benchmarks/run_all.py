@@ -273,7 +273,8 @@ def main() -> int:
     for name, rows in results.items():
         repeats = 1 if args.quick else next(b.repeats for b in BENCHES if b.name == name)
         doc = (ROOT / "benchmarks" / f"{name}.py").read_text().split('"""')[1].strip().splitlines()[0]
-        text += ["", f"## {name}", "", f"{doc} `benchmarks/{name}.py`, {repeats} run(s), "
+        given = f" with --kwargs '{json.dumps(args.kwargs)}'" if args.kwargs else ""
+        text += ["", f"## {name}", "", f"{doc} `benchmarks/{name}.py`{given}, {repeats} run(s), "
                  f"{durations[name]:.0f} s; floats are median (min-max) over runs.", "", markdown_table(rows)]
     if args.only and args.out.is_file():
         text = kept_with(args.out.read_text(), text, list(results))
