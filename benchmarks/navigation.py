@@ -176,8 +176,16 @@ def _finished(folder: Path, goals: int, teach: float, size, config: str) -> dict
         return None
     same = (len(invocation.get("goals", ())) == goals and invocation.get("teach") == teach
             and list(invocation.get("size", ())) == list(size)
-            and invocation.get("config") == json.loads(json.dumps(load_config(config).model_dump(mode="json"))))
+            and _within(invocation.get("config"), json.loads(json.dumps(load_config(config).model_dump(mode="json")))))
     return {**metrics, "reused": True} if metrics.get("finished") and same else None
+
+
+def _within(saved, now) -> bool:
+    """Whether every setting of a saved config has its value in `now`; keys added since (a saved run predates them,
+    so it ran with what their default keeps) are not asked for."""
+    if isinstance(saved, dict) and isinstance(now, dict):
+        return all(k in now and _within(v, now[k]) for k, v in saved.items())
+    return saved == now
 
 
 def _loop(folder: Path) -> list[float]:
