@@ -1,8 +1,9 @@
 """The closed loop against its baselines: the same worlds, seeds and goals for learned, geometry and oracle.
 
     .venv/bin/python benchmarks/navigation.py [--worlds park photo ...] [--seeds 0 1 2 3 4] [--goals 4]
-        [--teach 60] [--size 320x240] [--config offline] [--json FILE] [--keep DIR] [--picture FILE]
+        [--teach 60] [--size 320x240] [--config offline] [--json FILE] [--keep DIR [--reuse]] [--picture FILE]
     .venv/bin/python benchmarks/navigation.py --tabulate DIR   # the table of the runs kept in DIR
+    .venv/bin/python benchmarks/navigation.py --planner-cost [astar dwa]   # CPU ms of a plan, on the same maps
 
 Per world and seed, `wvn navigate CONFIG --world W --seed S --baseline B` runs for each
 baseline (docs/navigation.md) on the same goals. Per baseline it reports the share of goals
