@@ -18,8 +18,8 @@ The baselines differ only in the per-pixel source: `oracle` (the ground truth: t
 of the ground, 0 on obstacles), `geometry` (obstacles 0, all ground 1: mud looks like
 ground, as to an elevation map) and `learned` (the model's traversability on the ground,
 rescaled so its threshold is 0.5 and never below 0.1, with its confidence; obstacles as
-geometry knows them). A failing planner or follower is named like every plugin failure;
-the robot stops and the run goes on to the next goal. Each finished goal is saved, so
+geometry knows them). A failing mapper (a camera without intrinsics), planner or follower is
+named like every plugin failure; the robot stops and the run goes on to the next goal. Each finished goal is saved, so
 Ctrl-C stops cleanly and `--resume` continues with the goal that was interrupted.
 """
 
@@ -50,6 +50,7 @@ from .run import StopSignals, claim_folder, release_folder
 
 if TYPE_CHECKING:
     from ..core.model import TraversabilityModel
+    from ..learning.learner import Learner
     from ..pipeline.build import Pipeline
     from ..plugin.observers import Observers
 
@@ -214,6 +215,8 @@ class Navigation:
         self.cameras = [sim.front_camera(*size)]
         self.pipeline: Pipeline | None = None
         self.model: TraversabilityModel | None = None
+        self.learner: Learner | None = None  # learning online (navigation.learn_online)
+        self.learn_t0, self.steps_at_start = 0.0, 0
 
     # --- phase 1 -------------------------------------------------------------------------
 
@@ -239,11 +242,39 @@ class Navigation:
         pipeline = self.pipeline = build_pipeline(self.config)
         pipeline.check_feature_size(model.dim, f"model '{model_file}'")
         self.model = model.to(pipeline.device)
+        if self.config.navigation.learn_online:
+            self.continue_learning(folder)
+
+    def continue_learning(self, folder: Path) -> None:
+        """The teach replay's learner from its checkpoint, to go on learning while driving: its stream time goes on
+        1 s after the demonstration's last state."""
+        from ..core import checkpoint
+        from ..core.files import CHECKPOINT
+        from ..data.recording import Recording
+        from ..learning.learner import Learner
+
+        assert self.pipeline is not None
+        recording = Recording(folder / "recording", lenient=True)
+        self.learner = Learner(self.config, recording.robot, recording.cameras, self.pipeline.backbone.dim,
+                               self.pipeline.new_score(), self.pipeline.device)
+        self.learner.load_state_dict(checkpoint.load(folder / "run" / CHECKPOINT, "wvn-mission")["learner"])
+        self.learn_t0 = (self.learner.last_state_t or 0.0) + 1.0 - self.mission_t
+        self.steps_at_start = self.learner.trainer.steps
+
+    def learn_state(self, t: float, x: float, y: float, yaw: float, v: tuple[float, float], cmd: float) -> None:
+        """One kinematics step for the online learner (its traction score), when it learns online."""
+        if self.learner is not None:
+            from ..core.types import RobotState
+
+            self.learner.add_state(RobotState(t=self.learn_t0 + t, T_world_base=sim.base_pose(x, y, yaw), v=v,
+                                              cmd=(cmd, 0.0)))
 
     # --- phase 2 -------------------------------------------------------------------------
 
-    def perceive(self, camera, image: np.ndarray, classes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Per-pixel traversability and confidence from this run's baseline."""
+    def perceive(self, camera, image: np.ndarray, classes: np.ndarray, t: float = 0.0,
+                 pose=None) -> tuple[np.ndarray, np.ndarray]:
+        """Per-pixel traversability and confidence from this run's baseline; learning online, the frame goes to the
+        learner (time `t` of the mission, base `pose`) and the steps due are trained before the model predicts."""
         fam = family(self.world_name)
         obstacle = np.isin(classes, fam.obstacles)
         sky = classes == sim.SKY
@@ -256,6 +287,10 @@ class Navigation:
         else:
             assert self.pipeline is not None and self.model is not None
             extraction = self.pipeline.extractor(image, camera.name)
+            if self.learner is not None and pose is not None:
+                self.learner.add_frame(self.learn_t0 + t, camera.name, pose, extraction.image, extraction.segments)
+                if self.learner.train_until(self.learn_t0 + t):
+                    self.model.load_state_dict(self.learner.model.state_dict())
             prediction = self.pipeline.predict(self.model, extraction, image.shape[:2])
             trav = calibrated(prediction.traversability, float(self.model.threshold))
             conf = prediction.confidence.astype(np.float32)
@@ -306,7 +341,7 @@ class Navigation:
                                                           rng, now, with_depth=True)
                     self.timings["render"].append((time.perf_counter() - begun) * 1000)
                     begun = time.perf_counter()
-                    trav, conf = self.perceive(camera, image, classes)
+                    trav, conf = self.perceive(camera, image, classes, now, pose)
                     self.timings["perception"].append((time.perf_counter() - begun) * 1000)
                     begun = time.perf_counter()
                     update_fn(now, pose, camera, trav, conf, depth)
@@ -348,7 +383,7 @@ class Navigation:
                     outcome.status, outcome.message = "plugin_error", str(exc)
                     break
                 for k in range(steps):
-                    nx, ny, nyaw, traction, vx, _, _ = sim.advance(self.scene.world, x, y, yaw, traction, cmd[0], cmd[1],
+                    nx, ny, nyaw, traction, vx, vy, _ = sim.advance(self.scene.world, x, y, yaw, traction, cmd[0], cmd[1],
                                                                    1.0 / RATE, rng)
                     if self.scene.blocked(nx, ny, nyaw):  # the step is not taken: the bumper's reflex backs off
                         now_s = t + k / RATE
@@ -361,6 +396,7 @@ class Navigation:
                         break
                     outcome.path_length_m += math.hypot(nx - x, ny - y)
                     x, y, yaw = nx, ny, nyaw
+                    self.learn_state(t_base + t + (k + 1) / RATE, x, y, yaw, (vx, vy), cmd[0])
                     if self.scene.classes[self.scene.cell((x, y))][0] in self.scene.low_traction:
                         outcome.mud_s += 1.0 / RATE
                 t += frame_dt
@@ -369,6 +405,8 @@ class Navigation:
                 bar.set_postfix_str(f"{math.hypot(goal[0] - x, goal[1] - y):.1f} m to go, {outcome.collisions} "
                                     "collisions", refresh=False)
                 bar.refresh() if len(outcome.trajectory) % 20 == 0 else None
+        except PluginError as exc:  # the mapper failed (a camera without intrinsics): the robot stops, on to the next goal
+            outcome.status, outcome.message = "plugin_error", str(exc)
         finally:
             bar.close()
         outcome.time_s = t
@@ -441,6 +479,7 @@ class Navigation:
             "timings_ms": stats, "teach": self.teach_summary,
             "observer_errors": {"count": len(self.observer_errors), "first": self.observer_errors[:3]},
             "observer_outputs": self.observers.outputs(),
+            "online_training_steps": None if self.learner is None else self.learner.trainer.steps - self.steps_at_start,
             "finished": len(done) == len(self.goals), "interrupted": interrupted,
         }
 
