@@ -50,8 +50,8 @@ BENCHES = [
     # make bench: the dev and test worlds at 60 and 240 s (the full 5 x 4 grid: benchmarks/quality.py alone)
     Bench("quality", 1, {"seeds": (0, 1), "durations": (60, 240), "workers": 2},
           {"worlds": ("park", "photo"), "seeds": (0,), "durations": (60,)}, key=("world", "seed", "duration")),
-    # the study is of a 30 s recording; 10 s (100 frames a cell) keeps make bench within the hour here
-    Bench("study", 1, {"duration": 10.0}, {"duration": 8.0, "seeds": 2}, key=("part", "backend", "cache", "backbone_batch")),
+    # the study: a 30 s recording (300 frames a cell)
+    Bench("study", 1, {"duration": 30.0}, {"duration": 8.0, "seeds": 2}, key=("part", "backend", "cache", "backbone_batch")),
 ]
 
 

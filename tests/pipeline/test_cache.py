@@ -2,10 +2,8 @@
 entries are recomputed, several processes write one folder at once, the folder keeps to its limit, and a
 folder that cannot be written leaves the run going."""
 
-import contextlib
 import json
 import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -20,6 +18,7 @@ from wvn_plugins.core.cache import FeatureCache, parse_size
 from wvn_plugins.pipeline.cache import fingerprint, image_key
 from wvn_plugins.runtime.replay import run_replay
 from tests.support.cli import WVN
+from tests.support.readonly import read_only
 
 FAST = ["runtime.overlays=0", "runtime.checkpoint_period=1000"]
 
@@ -158,27 +157,6 @@ def test_the_folder_keeps_to_its_limit_least_recently_used_out(tmp_path):
     assert info["bytes"] <= 1.1 * 2**20 and info["entries"] >= 3 and cache.counts["evicted"] == 8 - info["entries"]
     kept = {path.stem for path in entries(tmp_path / "c")}
     assert keys[-1] in kept and keys[1] not in kept  # the newest stays, the least recently used went first
-
-
-@contextlib.contextmanager
-def read_only(folder: Path):
-    """A folder nothing can be written into, also by root (who ignores permission bits): immutable."""
-    dirs = [folder, *[p for p in folder.rglob("*") if p.is_dir()]]
-    if os.geteuid() == 0:
-        if shutil.which("chattr") is None:
-            pytest.skip("root without chattr: no way to make a folder read-only here")
-        subprocess.run(["chattr", "+i", *map(str, dirs)], check=True)
-    else:
-        for d in dirs:
-            d.chmod(0o555)
-    try:
-        yield
-    finally:
-        if os.geteuid() == 0:
-            subprocess.run(["chattr", "-i", *map(str, dirs)], check=True)
-        else:
-            for d in dirs:
-                d.chmod(0o755)
 
 
 def test_a_read_only_cache_is_read_and_the_run_goes_on_saying_so_once(walk, uncached, tmp_path):

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import heapq
+import itertools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -92,13 +93,16 @@ class Recording:
             yield RobotState(t=values[0], T_world_base=pose, v=(values[8], values[9]),
                              cmd=(values[10], values[11]), extra=extra)
 
-    def frames(self, camera: str, on_error: Callable[[RecordingError], None] | None = None) -> Iterator[Frame]:
-        """The frames of one camera in time order, decoded to RGB.
+    def frames(self, camera: str, on_error: Callable[[RecordingError], None] | None = None,
+               select: slice = slice(None)) -> Iterator[Frame]:
+        """The frames of one camera in time order, decoded to RGB; `select` takes some of them (e.g. every
+        other: ``slice(1, None, 2)``) without decoding the others.
 
         A file that does not decode raises `RecordingError`, or, given `on_error`, is handed
         to it and skipped.
         """
-        for ref in self._frame_refs(self._camera_name(camera)):
+        for ref in itertools.islice(self._frame_refs(self._camera_name(camera)), select.start, select.stop,
+                                    select.step):
             frame = self._decode(ref, on_error)
             if frame is not None:
                 yield frame

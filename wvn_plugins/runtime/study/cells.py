@@ -12,7 +12,7 @@ import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Protocol
+from typing import Callable, Protocol, Sequence
 
 from ...core.errors import CheckpointError, ConfigError
 from ...core.files import CHECKPOINT, METRICS
@@ -43,11 +43,13 @@ class Cell:
 class Backend(Protocol):
     """Runs cells, each through `worker.run_cell` in a process of its own, and calls `done(cell, status,
     seconds)` in the calling thread as each one ends, and `tick()` (if given) there about every half second
-    while it waits. Ctrl-C or SIGTERM stops the running cells (once, with SIGTERM: the replay checkpoints)
+    while it waits. The jobs of `before` (the feature pre-pass) run first, the same way: no cell starts before
+    they all ended. Ctrl-C or SIGTERM stops the running cells (once, with SIGTERM: the replay checkpoints)
     and raises KeyboardInterrupt."""
 
     def run(self, cells: list[Cell], states: dict[str, str], out: Path,
-            done: Callable[[Cell, Status, float], None], tick: Callable[[], None] | None = None) -> None: ...
+            done: Callable[[Cell, Status, float], None], tick: Callable[[], None] | None = None,
+            before: Sequence[Cell] = ()) -> None: ...
 
 
 def cell_state(cell: Cell, out: Path) -> str:

@@ -18,6 +18,7 @@ from ...report.study import CellResult, ReportSpec, cell_values, column_names, w
 from .cells import LOG, Backend, Cell, Status, cell_state, finished_metrics, heldout_result, last_line
 from ...core.cache import DEFAULT_LIMIT
 from .pool import ProcessPool
+from .prepass import PrepassJob, prepass_jobs
 from .spec import Study, load_study, simulate_missing
 
 CACHE = "feature-cache"  # OUT/feature-cache: the study's own feature cache by default
@@ -52,7 +53,9 @@ def run_study(path: str | Path, out: str | Path | None = None, workers: int = 1,
          f"{len(spec.recordings)} recordings); skipped: {len(study.cells) - len(todo)} done; running {len(todo)} "
          f"with {getattr(backend, 'description', type(backend).__name__)} -> {out}"
          + (f"; feature cache {cache}" if cache else ""))
-    failed = _run(backend, todo, states, out, echo, study, status_period)
+    replays = [cell for cell in todo if states[cell.name] != "heldout"]
+    jobs = prepass_jobs(replays, getattr(backend, "workers", workers)) if cache else []
+    failed = _run(backend, jobs, todo, states, out, echo, study, status_period)
     files = write_results(study, out)
     echo(files["table"])
     echo("wrote: " + ", ".join(str(files[k]) for k in ("csv", "md", "cells", "curves")))
@@ -62,42 +65,60 @@ def run_study(path: str | Path, out: str | Path | None = None, workers: int = 1,
             "failed": failed, "out": out, **files}
 
 
-def _run(backend: Backend, todo: list[Cell], states: dict[str, str], out: Path, echo, study: Study,
-         status_period: float | None = None) -> dict[str, str]:
-    """The cells on the backend, a line as each ends (and where the running ones are, every `status_period`
-    seconds); returns why each failed cell failed."""
+def _run(backend: Backend, jobs: list[PrepassJob], todo: list[Cell], states: dict[str, str], out: Path, echo,
+         study: Study, status_period: float | None = None) -> dict[str, str]:
+    """The pre-pass's jobs, then the cells, on the backend: a line as each ends (and where the running ones are,
+    every `status_period` seconds); returns why each failed cell failed. A failed job leaves its frames to
+    the cells."""
     failed: dict[str, str] = {}
-    ended = 0
-    begin = time.monotonic()
     ended_names: set[str] = set()
+    begin = time.monotonic()
+    started = {"jobs": begin, "cells": begin}  # when the first cell started: the cells' time left counts from it
     next_status = [begin + status_period if status_period else math.inf]
+    if jobs:
+        groups = len({(job.config, job.recording) for job in jobs})
+        echo(f"feature pre-pass: {groups} group{'s' * (groups > 1)} of cells with the same features, "
+             f"{len(jobs)} jobs, each a share of the frames")
 
     def tick() -> None:
         now = time.monotonic()
         if now < next_status[0]:
             return
         next_status[0] = now + (status_period or math.inf)
-        running = [cell for cell in todo if cell.name not in ended_names and _started_since(cell.folder(out), begin)]
+        pre = len([name for name in ended_names if name.startswith("pre-pass ")]) < len(jobs)
+        items, noun = (jobs, "pre-pass jobs") if pre else (todo, "cells")
+        running = [c for c in items if c.name not in ended_names and _started_since(c.folder(out), begin)]
         if running:
-            echo(f"{now - begin:.0f} s, {ended}/{len(todo)} cells ended; running: " +
-                 "; ".join(f"{cell.name}: {last_line(cell.folder(out) / LOG)}" for cell in running))
+            ended = len([c for c in items if c.name in ended_names])
+            echo(f"{now - begin:.0f} s, {ended}/{len(items)} {noun} ended; running: " +
+                 "; ".join(f"{c.name}: {last_line(c.folder(out) / LOG)}" for c in running))
 
     def done(cell: Cell, rc: Status, seconds: float) -> None:
-        nonlocal ended
-        ended += 1
         ended_names.add(cell.name)
         folder = cell.folder(out)
-        how = {"new": "done", "resume": "resumed, done", "heldout": "held-out views predicted"}[states[cell.name]]
+        why = rc if isinstance(rc, str) else f"exit status {rc}"
+        if isinstance(cell, PrepassJob):
+            ended = len([job for job in jobs if job.name in ended_names])
+            if rc == 0:
+                echo(f"[pre-pass {ended}/{len(jobs)}] {last_line(folder / LOG)}")
+            else:
+                echo(f"[pre-pass {ended}/{len(jobs)}] {cell.name}: FAILED after {seconds:.1f} s, {why}: "
+                     f"{last_line(folder / LOG)} (log: {folder / LOG}); its cells compute the features they miss")
+            if ended == len(jobs):
+                echo(f"feature pre-pass done in {time.monotonic() - begin:.1f} s")
+                started["cells"] = time.monotonic()
+            return
+        ended = len([c for c in todo if c.name in ended_names])
+        eta = _eta(started["cells"], ended, len(todo))
         if rc == 0:
+            how = {"new": "done", "resume": "resumed, done", "heldout": "held-out views predicted"}[states[cell.name]]
             brief = _brief(folder, study.spec.report, study.starts[cell.recording])
-            echo(f"[{ended}/{len(todo)}] {cell.name}: {how} in {seconds:.1f} s{brief}{_eta(begin, ended, len(todo))}")
+            echo(f"[{ended}/{len(todo)}] {cell.name}: {how} in {seconds:.1f} s{brief}{eta}")
         else:
-            why = rc if isinstance(rc, str) else f"exit status {rc}"
             failed[cell.name] = f"{why}: {last_line(folder / LOG)} (log: {folder / LOG})"
-            echo(f"[{ended}/{len(todo)}] {cell.name}: FAILED after {seconds:.1f} s, {failed[cell.name]}"
-                 f"{_eta(begin, ended, len(todo))}")
+            echo(f"[{ended}/{len(todo)}] {cell.name}: FAILED after {seconds:.1f} s, {failed[cell.name]}{eta}")
 
-    backend.run(todo, states, out, done, tick)
+    backend.run(todo, {**states, **{job.name: "new" for job in jobs}}, out, done, tick, before=jobs)
     return failed
 
 

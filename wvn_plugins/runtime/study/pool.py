@@ -19,7 +19,7 @@ import threading
 import time
 from collections import deque
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Sequence
 
 from ..run import StopSignals
 from .cells import LOG, Cell, Status, prepare
@@ -42,22 +42,30 @@ class ProcessPool:
         return f"{self.workers} workers x {self.threads} torch threads"
 
     def run(self, cells: list[Cell], states: dict[str, str], out: Path,
-            done: Callable[[Cell, Status, float], None], tick: Callable[[], None] | None = None) -> None:
+            done: Callable[[Cell, Status, float], None], tick: Callable[[], None] | None = None,
+            before: Sequence[Cell] = ()) -> None:
         env = {**os.environ, "PYTHONUNBUFFERED": "1",
                **{k: str(self.threads) for k in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")}}
-        pending = deque(cells)
+        first, pending = deque(before), deque(cells)
         finished: queue.Queue[tuple[Cell, Status, float]] = queue.Queue()
         live: set[subprocess.Popen] = set()
-        lock, stopping = threading.Lock(), threading.Event()
+        lock, stopping = threading.Condition(), threading.Event()
+        first_left = [len(first)]  # `before` jobs not ended yet: no cell starts until they all have
+
+        def take() -> tuple[Cell, bool] | None:
+            """The next job of `before` (True), else once they all ended the next cell (False); None: no more."""
+            with lock:
+                lock.wait_for(lambda: first or not first_left[0] or stopping.is_set())
+                if stopping.is_set() or not (first or pending):
+                    return None
+                return (first.popleft(), True) if first else (pending.popleft(), False)
 
         def feed() -> None:
             """One worker's thread: the next cell to it, its answer back; a fresh worker after one died."""
             proc = None
-            while True:
+            while (took := take()) is not None:
+                cell, is_first = took
                 with lock:
-                    if stopping.is_set() or not pending:
-                        break
-                    cell = pending.popleft()
                     if proc is None:
                         proc = subprocess.Popen([sys.executable, "-m", "wvn_plugins.runtime.study", str(self.threads)],
                                                 env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
@@ -83,6 +91,10 @@ class ProcessPool:
                     rc = f"its worker process died ({_exit(proc.wait())})"
                     proc = None
                 finished.put((cell, rc, time.monotonic() - begin))
+                if is_first:
+                    with lock:
+                        first_left[0] -= 1
+                        lock.notify_all()
             if proc is not None:
                 assert proc.stdin is not None
                 proc.stdin.close()
@@ -90,16 +102,18 @@ class ProcessPool:
                 with lock:
                     live.discard(proc)
 
-        feeders = [threading.Thread(target=feed, daemon=True) for _ in range(min(self.workers, len(cells)))]
+        most = max(len(first), len(pending))
+        feeders = [threading.Thread(target=feed, daemon=True) for _ in range(min(self.workers, most))]
         for feeder in feeders:
             feeder.start()
         try:
             with StopSignals() as signals:  # SIGTERM stops the study like Ctrl-C
-                for _ in range(len(cells)):
+                for _ in range(len(cells) + len(before)):
                     done(*_next_done(finished, feeders, signals, tick))
         except KeyboardInterrupt:
             with lock:
                 stopping.set()
+                lock.notify_all()
                 for proc in live:
                     proc.terminate()
             for feeder in feeders:

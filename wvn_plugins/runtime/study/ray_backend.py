@@ -17,7 +17,7 @@ import os
 import socket
 import time
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Sequence
 
 from ...core.errors import ConfigError
 from ..run import StopSignals
@@ -57,28 +57,30 @@ class RayBackend:
         return ray
 
     def run(self, cells: list[Cell], states: dict[str, str], out: Path,
-            done: Callable[[Cell, Status, float], None], tick: Callable[[], None] | None = None) -> None:
+            done: Callable[[Cell, Status, float], None], tick: Callable[[], None] | None = None,
+            before: Sequence[Cell] = ()) -> None:
         ray = self.connect()
         task = ray.remote(num_cpus=self.threads, num_gpus=self.gpus, max_retries=self.retries)(ray_cell)
         pending: dict = {}
-        for cell in cells:
-            try:
-                folder = prepare(cell, out, states[cell.name])
-            except OSError as exc:
-                done(cell, f"cannot prepare its folder: {exc}", 0.0)
-                continue
-            pending[task.remote(str(folder), self.threads)] = (cell, time.monotonic())
         try:
             with StopSignals() as signals:  # SIGTERM stops the study like Ctrl-C
-                while pending:
-                    ready, _ = ray.wait(list(pending), num_returns=1, timeout=0.5)
-                    if tick is not None:
-                        tick()
-                    if signals.requested:
-                        raise KeyboardInterrupt
-                    for ref in ready:
-                        cell, begin = pending.pop(ref)
-                        done(cell, _status(ray, ref), time.monotonic() - begin)
+                for batch in (before, cells):  # the pre-pass's jobs all end before a cell starts
+                    for cell in batch:
+                        try:
+                            folder = prepare(cell, out, states[cell.name])
+                        except OSError as exc:
+                            done(cell, f"cannot prepare its folder: {exc}", 0.0)
+                            continue
+                        pending[task.remote(str(folder), self.threads)] = (cell, time.monotonic())
+                    while pending:
+                        ready, _ = ray.wait(list(pending), num_returns=1, timeout=0.5)
+                        if tick is not None:
+                            tick()
+                        if signals.requested:
+                            raise KeyboardInterrupt
+                        for ref in ready:
+                            cell, begin = pending.pop(ref)
+                            done(cell, _status(ray, ref), time.monotonic() - begin)
         except KeyboardInterrupt:
             for ref in pending:  # a KeyboardInterrupt in each running task: its replay checkpoints
                 ray.cancel(ref)

@@ -3,6 +3,7 @@
 `run_cell(folder, threads)` reads the cell's identity from its folder (cell.json), runs
 its replay (continuing from its checkpoint where there is one: `resume_replay`, bit for
 bit the uninterrupted run), then predicts its held-out views; it returns the exit status.
+A job of the study's feature pre-pass goes to `prepass.run_prepass` instead.
 """
 
 from __future__ import annotations
@@ -35,6 +36,10 @@ def run_cell(folder: Path, threads: int) -> int:
     # The replay's progress bar goes into the cell's log (stderr is the log here), a line every 10 s: the
     # study's status lines show its last one. tqdm reads TQDM_* variables as its defaults.
     os.environ["TQDM_MININTERVAL"] = "10"
+    if "prepass" in cell:  # not a cell: a share of the study's features, into its cache
+        from .prepass import run_prepass
+
+        return run_prepass(folder, cell["prepass"], feature_cache)
     if finished_metrics(folder) is None:
         metrics = None
         if (folder / CHECKPOINT).is_file():
