@@ -14,7 +14,7 @@ Every cell's model.pt of each cached run is compared bit for bit with the uncach
 The replay rows: frames/s of one `wvn run` of the recording with `runtime.backbone_batch`
 1 and `batch` (the replay's own throughput, metrics.json).
 
-    .venv/bin/python benchmarks/study.py [--duration 30] [--seeds 5] [--no-ray]
+    .venv/bin/python benchmarks/study.py [--duration 30] [--seeds 5] [--no-ray] [--parts study replay]
 """
 
 from __future__ import annotations
@@ -63,7 +63,8 @@ def _replay_fps(recording: Path, out: Path, batch: int) -> float:
     return float(json.loads((out / "metrics.json").read_text())["throughput"]["frames_per_s"])
 
 
-def main(duration: float = 30.0, seeds: int = 5, batch: int = 8, ray: bool = True) -> list[dict]:
+def main(duration: float = 30.0, seeds: int = 5, batch: int = 8, ray: bool = True,
+         parts: tuple[str, ...] = ("study", "replay")) -> list[dict]:
     from wvn_plugins.data.sim import simulate
 
     root = Path(tempfile.mkdtemp(prefix="wvn-bench-study-"))
@@ -74,29 +75,31 @@ def main(duration: float = 30.0, seeds: int = 5, batch: int = 8, ray: bool = Tru
         (root / "study.yaml").write_text(yaml.safe_dump(study))
         base = {"preset": "paper-slic", "recording_s": duration, "cells": seeds, "backbone_batch": 1}
         rows = []
-        uncached = _study(root, root / "none", "--no-feature-cache")
-        reference = _models(root / "none")
-        rows.append({**base, "part": "study", "backend": "process", "cache": "none", "wall_s": uncached,
-                     "speedup": 1.0, "models_identical": True})
-        cold = _study(root, root / "cold")
-        rows.append({**base, "part": "study", "backend": "process", "cache": "empty at the start", "wall_s": cold,
-                     "speedup": uncached / cold, "models_identical": _identical(reference, _models(root / "cold"))})
-        warm = _study(root, root / "warm", "--feature-cache", str(root / "cold" / "feature-cache"))
-        rows.append({**base, "part": "study", "backend": "process", "cache": "filled by the run before",
-                     "wall_s": warm, "speedup": uncached / warm,
-                     "models_identical": _identical(reference, _models(root / "warm"))})
-        if ray:
-            on_ray = _study(root, root / "ray", "--backend", "ray")
-            rows.append({**base, "part": "study", "backend": "ray (local)", "cache": "empty at the start",
-                         "wall_s": on_ray, "speedup": uncached / on_ray, "vs_process": on_ray / cold,
-                         "models_identical": _identical(reference, _models(root / "ray"))})
-        one = _replay_fps(root / "rec", root / "run1", 1)
-        many = _replay_fps(root / "rec", root / f"run{batch}", batch)
-        same = _identical({"": _model(root / "run1")}, {"": _model(root / f"run{batch}")})
-        rows.append({**base, "cells": 1, "part": "replay", "backend": "-", "cache": "none",
-                     "frames_per_s": one, "speedup": 1.0, "models_identical": True})
-        rows.append({**base, "cells": 1, "part": "replay", "backend": "-", "cache": "none", "backbone_batch": batch,
-                     "frames_per_s": many, "speedup": many / one, "models_identical": same})
+        if "study" in parts:
+            uncached = _study(root, root / "none", "--no-feature-cache")
+            reference = _models(root / "none")
+            rows.append({**base, "part": "study", "backend": "process", "cache": "none", "wall_s": uncached,
+                         "speedup": 1.0, "models_identical": True})
+            cold = _study(root, root / "cold")
+            rows.append({**base, "part": "study", "backend": "process", "cache": "empty at the start", "wall_s": cold,
+                         "speedup": uncached / cold, "models_identical": _identical(reference, _models(root / "cold"))})
+            warm = _study(root, root / "warm", "--feature-cache", str(root / "cold" / "feature-cache"))
+            rows.append({**base, "part": "study", "backend": "process", "cache": "filled by the run before",
+                         "wall_s": warm, "speedup": uncached / warm,
+                         "models_identical": _identical(reference, _models(root / "warm"))})
+            if ray:
+                on_ray = _study(root, root / "ray", "--backend", "ray")
+                rows.append({**base, "part": "study", "backend": "ray (local)", "cache": "empty at the start",
+                             "wall_s": on_ray, "speedup": uncached / on_ray, "vs_process": on_ray / cold,
+                             "models_identical": _identical(reference, _models(root / "ray"))})
+        if "replay" in parts:
+            one = _replay_fps(root / "rec", root / "run1", 1)
+            many = _replay_fps(root / "rec", root / f"run{batch}", batch)
+            same = _identical({"": _model(root / "run1")}, {"": _model(root / f"run{batch}")})
+            rows.append({**base, "cells": 1, "part": "replay", "backend": "-", "cache": "none",
+                         "frames_per_s": one, "speedup": 1.0, "models_identical": True})
+            rows.append({**base, "cells": 1, "part": "replay", "backend": "-", "cache": "none", "backbone_batch": batch,
+                         "frames_per_s": many, "speedup": many / one, "models_identical": same})
         for row in rows:
             print(json.dumps(row), file=sys.stderr, flush=True)  # kept in the log, whatever the caller does
         return rows
@@ -114,6 +117,7 @@ if __name__ == "__main__":
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--batch", type=int, default=8)
     parser.add_argument("--no-ray", action="store_true")
+    parser.add_argument("--parts", nargs="+", choices=("study", "replay"), default=("study", "replay"))
     args = parser.parse_args()
-    for row in main(args.duration, args.seeds, args.batch, not args.no_ray):
+    for row in main(args.duration, args.seeds, args.batch, not args.no_ray, tuple(args.parts)):
         print(json.dumps(row))

@@ -204,19 +204,32 @@ def test_dino_gives_a_batch_the_features_it_gives_each_image():
 
 def test_a_batched_replay_extracts_each_frame_once_ahead_and_learns_the_same_model(walk, uncached, tmp_path,
                                                                                     monkeypatch):
-    from wvn_builtins.backbones.multiscale import MultiscaleBackbone
+    import threading
 
-    batches: list[int] = []
-    real = MultiscaleBackbone.extract_batch
+    from wvn_builtins.backbones.multiscale import MultiscaleBackbone
+    from wvn_plugins.data.recording import Recording
+
+    batches: list[tuple[int, str]] = []
+    decoded: list[str] = []
+    real, decode = MultiscaleBackbone.extract_batch, Recording._decode
 
     def counted(self, images):
-        batches.append(len(images))
+        batches.append((len(images), threading.current_thread().name))
         return real(self, images)
 
+    def counted_decode(self, ref, on_error):
+        decoded.append(str(ref.file))
+        return decode(self, ref, on_error)
+
     monkeypatch.setattr(MultiscaleBackbone, "extract_batch", counted)
+    monkeypatch.setattr(Recording, "_decode", counted_decode)
     metrics = run_replay(load_config("offline", [*FAST, "runtime.backbone_batch=4"]), walk, tmp_path, progress=False)
     frames = metrics["frames"]["processed"]
     assert frames == uncached[1]["frames"]["processed"]
-    assert sum(batches) == frames and set(batches[:-1]) == {4}  # every frame once, four at a time
+    sizes = [size for size, _ in batches]
+    assert sum(sizes) == frames and set(sizes[:-1]) == {4}  # every frame once, four at a time
+    # the first batch holds up its frame; each later one ran on the backbone lane, beside the frames before it
+    assert batches[0][1] == "MainThread" and all(name.startswith("backbone") for _, name in batches[1:])
+    assert len(decoded) == len(set(decoded)) == frames  # each image decoded once: the batch's copy is the frame's
     assert same_model(uncached[0], tmp_path)
     assert metrics["training"]["t"] == uncached[1]["training"]["t"]  # each frame still at its own time

@@ -23,10 +23,11 @@ import copy
 import statistics
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor, wait
+from concurrent.futures import Future, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import torch
 from tqdm import tqdm
 
 from ..config import Config, validate
@@ -106,6 +107,7 @@ class Replay:
         self.cache = feature_cache
         # features computed ahead in a batch (runtime.backbone_batch), by (camera, t): with their ms share
         self._ahead: dict[tuple[str, float], tuple[Features, float]] = {}
+        self._coming: Future | None = None  # the next batch, on the backbone lane
         self.outputs = RunOutputs(out, overwrite=overwrite, keep=keep, claimed=claimed)
         self.out = self.outputs.path
         try:
@@ -130,6 +132,11 @@ class Replay:
                                self.pipeline.new_score(), self.pipeline.device)
         self.inference_model = copy.deepcopy(self.learner.model).eval()
         self._lane = ThreadPoolExecutor(1, thread_name_prefix="frame", initializer=one_torch_thread)
+        # the batched backbone's thread (runtime.backbone_batch): it runs beside the frames' own work, which
+        # keeps one core busy, so one torch thread fewer than here
+        threads = max(1, torch.get_num_threads() - 1)
+        self._backbone_lane = ThreadPoolExecutor(1, thread_name_prefix="backbone",
+                                                 initializer=lambda: torch.set_num_threads(threads))
         self.scheduler = CameraScheduler({name: cam.weight for name, cam in rec.cameras.items()})
         self.state = ReplayState()
         self.framer = FramePoser(lambda cause, message: self.state.ledger.skip(cause, message))
@@ -235,6 +242,7 @@ class Replay:
             bar.close()
             st.wall_s = wall_before + time.monotonic() - started
             self._lane.shutdown()
+            self._backbone_lane.shutdown(cancel_futures=True)
             self.pipeline.close()
             if self.cache is not None and self.progress:
                 print(self.cache.summary(), file=sys.stderr, flush=True)
@@ -367,28 +375,42 @@ class Replay:
                 threshold=float(self.inference_model.threshold), scores=scores)))
 
     def _features_ahead(self, frame: Frame) -> tuple[Features, float] | None:
-        """This frame's features if an earlier batch made them; else, with runtime.backbone_batch N > 1,
-        those of it and the next N - 1 frames of the recording in one batch (theirs kept for later). A batch
-        that fails leaves each frame to its own extraction, where the failure is the frame's."""
+        """This frame's features if a batch made them ahead; else, with runtime.backbone_batch N > 1, those of
+        it and the next N - 1 frames in one batch now. Each time a batch is taken up the next N frames go to
+        the backbone lane, where their batch runs while these frames are segmented and trained beside (the
+        backbone owes nothing to what is learned). A batch that fails leaves each of its frames to its own
+        extraction, where the failure is the frame's."""
         n = self.config.runtime.backbone_batch
+        if n == 1:
+            return None
         key = (frame.camera, frame.t)
-        ahead = self._ahead.pop(key, None)
+        if key not in self._ahead and self._coming is not None:  # it may be in the batch on the backbone lane
+            self._ahead.update(self._coming.result())
+            self._coming = None
         for old in [k for k in self._ahead if k[1] < frame.t]:  # frames the scheduler superseded
             del self._ahead[old]
-        if ahead is not None or n == 1:
-            return ahead
+        if key not in self._ahead:
+            upcoming = [f for f in self.recording.frames_after(frame.t, n - 1) if (f.camera, f.t) not in self._ahead]
+            self._ahead.update(self._batch([frame, *upcoming]))
+        ahead = self._ahead.pop(key, None)
+        if self._coming is None and ahead is not None:
+            last = max([t for _, t in self._ahead] + [frame.t])
+            self._coming = self._backbone_lane.submit(lambda: self._batch(self.recording.frames_after(last, n)))
+        return ahead
+
+    def _batch(self, frames: list[Frame]) -> dict[tuple[str, float], tuple[Features, float]]:
+        """The features of `frames` by (camera, t), with each one's share of the batch's milliseconds; none
+        when the batch fails."""
+        if not frames:
+            return {}
         extractor = self.pipeline.extractor
-        upcoming = [f for f in self.recording.frames_after(frame.t, n - 1) if (f.camera, f.t) not in self._ahead]
         try:
             begin = time.perf_counter()
-            images = [extractor.resized(f.image, f.source)[0] for f in (frame, *upcoming)]
-            features = extractor.backbone_features(images)
+            features = extractor.backbone_features([extractor.resized(f.image, f.source)[0] for f in frames])
         except Exception:  # noqa: BLE001  (the frame that breaks it fails alone, in its own extraction)
-            return None
-        share = (time.perf_counter() - begin) * 1000 / len(images)
-        for f, feats in zip(upcoming, features[1:]):
-            self._ahead[(f.camera, f.t)] = (feats, share)
-        return features[0], share
+            return {}
+        share = (time.perf_counter() - begin) * 1000 / len(frames)
+        return {(f.camera, f.t): (feats, share) for f, feats in zip(frames, features)}
 
     def _evaluate(self, frame: Frame, prediction) -> dict[str, float] | None:
         """Scores the frame against its label when one is due (returned, for observers); writes an overlay when

@@ -13,6 +13,7 @@ import csv
 import heapq
 import itertools
 import math
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterator, Sequence
@@ -66,6 +67,9 @@ class Recording:
         }
         for name, labels in self._labels.items():
             self._check_label_times(name, labels)
+        # frames `frames_after` decoded (the replay's backbone lane): the event stream takes them as they are
+        self._soon: dict[Path, Frame] = {}  # by file; those the stream has passed are dropped as it goes
+        self._soon_lock = threading.Lock()
         self._states_path = self.path / "states.csv"
         if not _is(self._states_path, "file"):
             raise RecordingError(f"{self._states_path} is missing; expected columns {','.join(STATE_COLUMNS)}")
@@ -122,6 +126,14 @@ class Recording:
         for t, file, line in zip(index.times.tolist(), index.files, index.lines):
             yield _FrameRef(t, camera, file, f"{index.path} line {line}")
 
+    def _take(self, ref: _FrameRef, on_error) -> Frame | None:
+        """The event stream's frame: decoded by `frames_after` already, or now."""
+        with self._soon_lock:
+            soon = self._soon.pop(ref.file, None)
+            for file in [file for file, frame in self._soon.items() if frame.t < ref.t]:
+                del self._soon[file]
+        return soon if soon is not None else self._decode(ref, on_error)
+
     def _decode(self, ref: _FrameRef, on_error) -> Frame | None:
         info = self.cameras[ref.camera]
         image = _imread(ref.file, cv2.IMREAD_COLOR)
@@ -139,7 +151,8 @@ class Recording:
     def frames_after(self, t: float, n: int, cameras: list[str] | None = None) -> list[Frame]:
         """The next `n` frames after time `t` (of `cameras`, default all), merged by time: what a replay will
         see soon (its backbone batches them). Files that do not decode are left out silently: the event
-        stream reports them when it reaches them."""
+        stream reports them when it reaches them. The event stream takes these frames as they are instead of
+        decoding them again."""
         refs: list[_FrameRef] = []
         for name in cameras if cameras is not None else list(self.cameras):
             index = self._images[name]
@@ -147,8 +160,10 @@ class Recording:
             refs += [_FrameRef(float(index.times[i]), name, index.files[i], f"{index.path} line {index.lines[i]}")
                      for i in range(first, min(first + n, len(index.times)))]
         refs.sort(key=lambda ref: ref.t)
-        frames = [self._decode(ref, lambda error: None) for ref in refs[:n]]
-        return [frame for frame in frames if frame is not None]
+        frames = [frame for ref in refs[:n] if (frame := self._decode(ref, lambda error: None)) is not None]
+        with self._soon_lock:  # decoded once: kept for the event stream, which takes them soon
+            self._soon.update((Path(frame.source), frame) for frame in frames)
+        return frames
 
     def frame_count(self, camera: str) -> int:
         return len(self._images[self._camera_name(camera)].times)
@@ -308,7 +323,7 @@ class EventStream:
             self.position += 1
             if not isinstance(item, _FrameRef):
                 return item
-            frame = self._recording._decode(item, self._on_error)
+            frame = self._recording._take(item, self._on_error)
             if frame is not None:
                 return frame
 
