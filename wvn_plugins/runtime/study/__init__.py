@@ -3,6 +3,7 @@
 - `spec`: the STUDY.yaml, everything checked before any cell runs (`load_study`);
 - `cells`: a cell and what its folder holds; the `Backend` protocol that runs cells;
 - `worker`: one cell, in a process of its own (`run_cell`);
+- `prepass`: the feature pre-pass, the features of every frame into the study's cache before the cells;
 - `pool`: the process backend (`ProcessPool`), workers on this machine;
 - `driver`: `run_study`, which plans, runs the cells not done on a backend and writes the results
   (the tables and the picture: `wvn_plugins.report.study`).
