@@ -116,6 +116,14 @@ def test_a_study_runs_as_ray_tasks_retrying_a_killed_worker(cluster, scene):
             assert float(row["steps"]) == metrics.training.steps > 0
     assert (out / "study.md").is_file() and (out / "loss_curves.png").stat().st_size > 10_000
     assert list((out / "feature-cache").glob("*/*.bin"))  # the cells shared the study's feature cache
+    # the feature pre-pass ran first as Ray tasks, a job per cell the 2-CPU cluster runs at once; the broken
+    # config's jobs failed alone, leaving its frames to its cells
+    assert "feature pre-pass: 2 groups of cells with the same features, 4 jobs, each a share of the frames" in lines
+    jobs = [line for line in lines if line.startswith("[pre-pass ")]
+    assert len(jobs) == 4 and lines.index(jobs[-1]) < min(lines.index(line) for line in done), stdout
+    assert sum("pre-pass broken/walk part" in line and "FAILED" in line for line in jobs) == 2
+    assert sum(re.search(r"pre-pass part \d/2: \d+ frames of .* entries stored", line) is not None
+               for line in jobs) == 2
 
 
 def test_an_address_nobody_answers_is_one_line_and_exit_status_2(scene):

@@ -54,7 +54,7 @@ def run_study(path: str | Path, out: str | Path | None = None, workers: int = 1,
          f"with {getattr(backend, 'description', type(backend).__name__)} -> {out}"
          + (f"; feature cache {cache}" if cache else ""))
     replays = [cell for cell in todo if states[cell.name] != "heldout"]
-    jobs = prepass_jobs(replays, getattr(backend, "workers", workers)) if cache else []
+    jobs = prepass_jobs(replays, getattr(backend, "workers", workers)) if cache else []  # a job per worker
     failed = _run(backend, jobs, todo, states, out, echo, study, status_period)
     files = write_results(study, out)
     echo(files["table"])

@@ -38,6 +38,14 @@ class RayBackend:
         return (f"Ray at {self.address}" if self.address else "a local Ray instance") + \
             f", {self.threads} CPU{'s' * (self.threads > 1)}{f' and {self.gpus:g} GPU' if self.gpus else ''} per cell"
 
+    @property
+    def workers(self) -> int:
+        """The cells the cluster runs at once (its CPUs, and GPUs where cells declare some, per cell): the
+        feature pre-pass's jobs per group of cells."""
+        resources = self.connect().cluster_resources()
+        fit = [resources.get("CPU", 1) // self.threads] + ([resources.get("GPU", 0) // self.gpus] if self.gpus else [])
+        return max(1, int(min(fit)))
+
     def connect(self):
         """Ray, connected: a refusal that says what to install, or which address does not answer."""
         if self._ray is not None:
