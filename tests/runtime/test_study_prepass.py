@@ -114,3 +114,17 @@ def test_a_read_only_cache_stops_the_prepass_and_the_cells_go_on(root, uncached)
         assert log.count("cannot write") == 1, log
     assert not list(cache.iterdir())
     assert same_models(root / "none", root / "read-only")
+
+
+def test_a_backbone_the_cache_may_not_keep_gets_no_prepass(root, tmp_path, monkeypatch, capsys):
+    from wvn_builtins.backbones.multiscale import MultiscaleBackbone
+    from wvn_plugins.config import load_config
+    from wvn_plugins.core.cache import FeatureCache
+    from wvn_plugins.runtime.study.prepass import run_prepass
+
+    monkeypatch.setattr(MultiscaleBackbone, "cacheable", False)
+    job = {"config": load_config("offline").model_dump(), "recording": str(root / "walk"), "part": 0, "parts": 2}
+    cache = FeatureCache(tmp_path / "cache")
+    assert run_prepass(tmp_path, job, cache) == 0
+    assert "nothing to do, backbone 'multiscale' is not cached" in capsys.readouterr().out
+    assert cache.counts["stored"] == 0 and not (tmp_path / "cache").exists()

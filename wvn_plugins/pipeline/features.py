@@ -99,6 +99,11 @@ class FeatureExtractor:
                       "subsampler": fingerprint(subsampler) if cache is not None and subsampler.cacheable
                       and not subsampler.needs_features else None}
 
+    @property
+    def caches_backbone(self) -> bool:
+        """The cache keeps this extractor's backbone features (there is a cache and the backbone allows it)."""
+        return self._keys["backbone"] is not None
+
     def __call__(self, image: np.ndarray, source: str = "") -> Extraction:
         return self.finish(self.begin(image, source))
 

@@ -72,6 +72,11 @@ def run_prepass(folder: Path, job: dict, cache) -> int:
     total = sum(len(range(part, recording.frame_count(name), parts)) for name in recording.cameras)
     begin = time.monotonic()
     pipeline = build_pipeline(config, parallel=True, cache=cache)  # as a replay builds it: the same entries
+    if not pipeline.extractor.caches_backbone:
+        pipeline.close()
+        print(f"pre-pass part {part + 1}/{parts}: nothing to do, backbone '{config.backbone.name}' is not cached "
+              "(Backbone.cacheable is False); each cell computes its own features")
+        return 0
     done = 0
     try:
         with tqdm(total=total, unit="frame", desc=f"pre-pass part {part + 1}/{parts}", file=sys.stderr) as bar:
