@@ -255,6 +255,9 @@ def build_parser(prog: str = "wvn") -> argparse.ArgumentParser:
     p.add_argument("--address", metavar="HOST:PORT",
                    help="--backend ray: the cluster's head node (default: a local Ray instance of this machine)")
     p.add_argument("--gpus-per-cell", type=float, default=0.0, help="--backend ray: GPUs each cell's task declares")
+    p.add_argument("--ship-recordings", action="store_true",
+                   help="--backend ray: send the recordings to the nodes through Ray's object store, for nodes that "
+                   "do not mount them (OUT and the feature cache must still be shared)")
     p.set_defaults(func=cmd_study)
 
     cache = sub.add_parser("cache", help="inspect or empty a feature cache folder",
@@ -627,14 +630,16 @@ def cmd_study(args) -> int:
 
     if args.no_feature_cache and args.feature_cache:
         raise ConfigError("--feature-cache DIR and --no-feature-cache contradict each other; give one")
-    if args.backend != "ray" and (args.address or args.gpus_per_cell):
-        raise ConfigError("--address and --gpus-per-cell are for --backend ray; add it, or leave them out")
+    if args.backend != "ray" and (args.address or args.gpus_per_cell or args.ship_recordings):
+        raise ConfigError("--address, --gpus-per-cell and --ship-recordings are for --backend ray; add it, or leave "
+                          "them out")
     cache = False if args.no_feature_cache else args.feature_cache
     backend = None
     if args.backend == "ray":
         from .runtime.study.ray_backend import RayBackend
 
-        backend = RayBackend(args.address, threads=args.threads or 1, gpus=args.gpus_per_cell)
+        backend = RayBackend(args.address, threads=args.threads or 1, gpus=args.gpus_per_cell,
+                             ship=args.ship_recordings)
         backend.connect()  # an address that does not answer stops the study before anything runs
     return 1 if run_study(args.study, out=args.out, workers=args.workers, threads=args.threads,
                           feature_cache=cache, feature_cache_limit=cache_limit(args), backend=backend)["failed"] else 0

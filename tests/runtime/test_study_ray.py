@@ -3,6 +3,7 @@ ended by its pid): the cells run as Ray tasks, a worker killed with -9 has its c
 failing cell fails alone with its error in its log, and the tables are those of the process backend."""
 
 import csv
+import json
 import os
 import re
 import shutil
@@ -15,10 +16,13 @@ import time
 from pathlib import Path
 
 import pytest
+import torch
 import yaml
 
 from tests.support import scenes
 from tests.support.waiting import wait_for
+from wvn_plugins.config import load_config
+from wvn_plugins.runtime.replay import run_replay
 from wvn_plugins.runtime.study import finished_metrics
 from tests.support.cli import WVN
 
@@ -137,3 +141,39 @@ def test_an_address_nobody_answers_is_one_line_and_exit_status_2(scene):
     wrong = subprocess.run([WVN, "study", str(scene / "study.yaml"), "--address", address], capture_output=True,
                            text=True, timeout=60)
     assert wrong.returncode == 2 and "--backend ray" in wrong.stderr and time.monotonic() - started < 60
+
+
+def test_recordings_shipped_with_the_tasks(cluster, tmp_path):
+    """--ship-recordings: each task runs on the node's unpacked copy of its recording, which Ray's object store
+    brought (the cell's identity still names the driver's folder); the model is the one of a plain replay."""
+    scenes.write_walk(tmp_path / "walk", length=3.0)
+    study = {"configs": {"slic": "offline"}, "seeds": [0, 1], "recordings": {"walk": "walk"},
+             "set": ["runtime.overlays=0"]}
+    (tmp_path / "study.yaml").write_text(yaml.safe_dump(study))
+    out = tmp_path / "out"
+    result = subprocess.run([WVN, "study", str(tmp_path / "study.yaml"), "--out", str(out), "--backend", "ray",
+                             "--address", cluster, "--ship-recordings"], capture_output=True, text=True, timeout=300,
+                            env=ENV)
+    assert result.returncode == 0, result.stdout + result.stderr
+    copies = set()
+    try:
+        logs = [*(out / "cells" / "slic" / "walk").glob("seed*/log.txt"), *(out / "prepass").glob("*/*/*/log.txt")]
+        assert len(logs) == 4  # two cells, two pre-pass jobs (the 2-CPU cluster runs two cells at once)
+        for log in logs:
+            copies.update(re.findall(r"recording shipped with the task, at (\S+)", log.read_text()))
+        assert len(copies) == 1 and (copy := Path(copies.pop())).name != "walk" and copy.parent.name == "wvn-recordings"
+        copies.add(str(copy))
+        cell = out / "cells" / "slic" / "walk" / "seed0"
+        assert json.loads((cell / "cell.json").read_text())["recording"] == str((tmp_path / "walk").resolve())
+        assert json.loads((cell / "metrics.json").read_text())["source"] == str(copy)
+        ref = tmp_path / "ref"
+        run_replay(load_config("offline", ["runtime.overlays=0", "learning.seed=0"]), tmp_path / "walk", ref,
+                   progress=False)
+        a, b = (torch.load(folder / "model.pt", weights_only=True)["model"]["state_dict"] for folder in (cell, ref))
+        assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    finally:
+        for copy in copies:
+            shutil.rmtree(copy, ignore_errors=True)
+    wrong = subprocess.run([WVN, "study", str(tmp_path / "study.yaml"), "--ship-recordings"], capture_output=True,
+                           text=True, timeout=60)
+    assert wrong.returncode == 2 and "--backend ray" in wrong.stderr

@@ -153,7 +153,9 @@ class Replay:
 
     @classmethod
     def resume(cls, out: str | Path, *, progress: bool = True, stop_at: float | None = None,
-               feature_cache: FeatureCache | None = None) -> Replay:
+               feature_cache: FeatureCache | None = None, recording: str | Path | None = None) -> Replay:
+        """`recording`: where the checkpoint's recording is on this machine, if not where it was (a copy shipped
+        to a cluster node)."""
         path = Path(out) / CHECKPOINT
         saved = checkpoint.load(path, "wvn-mission")
         from ..plugin.registry import get_registry
@@ -161,7 +163,7 @@ class Replay:
         broken = (KeyError, TypeError, ValueError, IndexError, AttributeError, RuntimeError)
         try:
             config = validate(saved["config"], f"config saved in {path}", get_registry())
-            replay = cls(config, saved["recording"], out, progress=progress, stop_at=stop_at, claimed=True,
+            replay = cls(config, recording or saved["recording"], out, progress=progress, stop_at=stop_at, claimed=True,
                          feature_cache=feature_cache)
         except broken as exc:
             raise _not_a_mission(path, exc) from None
@@ -513,5 +515,6 @@ def run_replay(config: Config, recording, out, *, progress: bool = True, stop_at
 
 
 def resume_replay(out, *, progress: bool = True, stop_at: float | None = None,
-                  feature_cache: FeatureCache | None = None) -> dict:
-    return Replay.resume(out, progress=progress, stop_at=stop_at, feature_cache=feature_cache).run()
+                  feature_cache: FeatureCache | None = None, recording: str | Path | None = None) -> dict:
+    return Replay.resume(out, progress=progress, stop_at=stop_at, feature_cache=feature_cache,
+                         recording=recording).run()

@@ -5,16 +5,23 @@ cell through `worker.run_cell` in a Ray worker process and returns its exit stat
 everything the cell prints (tracebacks included) goes to the cell's log.txt, as with the
 process pool. A task whose worker dies (a segfault, the OOM killer, a node lost) is
 retried by Ray (`retries` times; the cell continues from its checkpoint); a cell that
-raises fails alone. The cell folders, recordings and the feature cache are paths: every
-node must see them at the same place (a shared file system).
+raises fails alone. The cell folders and the feature cache are paths: every node must see
+them at the same place (a shared file system); so must the recordings, unless `ship`: then
+each recording goes into Ray's object store once and each node unpacks it once into its
+temporary folder (`--ship-recordings`).
 
 Ray is an optional extra (`pip install wvn-plugins[ray]`): nothing else imports this module.
 """
 
 from __future__ import annotations
 
+import hashlib
+import io
 import os
+import shutil
 import socket
+import tarfile
+import tempfile
 import time
 from pathlib import Path
 from typing import Callable, Sequence
@@ -29,8 +36,10 @@ class RayBackend:
 
     `threads`: torch threads (and so CPUs declared) per cell; `gpus`: GPUs declared per cell."""
 
-    def __init__(self, address: str | None = None, threads: int = 1, gpus: float = 0, retries: int = 2):
+    def __init__(self, address: str | None = None, threads: int = 1, gpus: float = 0, retries: int = 2,
+                 ship: bool = False):
         self.address, self.threads, self.gpus, self.retries = address, threads, gpus, retries
+        self.ship = ship  # recordings go to the nodes in Ray's object store, not through a shared file system
         self._ray = None
 
     @property
@@ -69,6 +78,11 @@ class RayBackend:
             before: Sequence[Cell] = ()) -> None:
         ray = self.connect()
         task = ray.remote(num_cpus=self.threads, num_gpus=self.gpus, max_retries=self.retries)(ray_cell)
+        shipped: dict[str, tuple] = {}  # recording folder -> (its archive's digest, the archive in the object store)
+        if self.ship:
+            for recording in dict.fromkeys(_recording(cell) for cell in [*before, *cells]):
+                archive = pack(recording)
+                shipped[recording] = (hashlib.sha256(archive).hexdigest(), ray.put(archive))
         pending: dict = {}
         try:
             with StopSignals() as signals:  # SIGTERM stops the study like Ctrl-C
@@ -79,7 +93,8 @@ class RayBackend:
                         except OSError as exc:
                             done(cell, f"cannot prepare its folder: {exc}", 0.0)
                             continue
-                        pending[task.remote(str(folder), self.threads)] = (cell, time.monotonic())
+                        ship = shipped.get(_recording(cell), (None, None))
+                        pending[task.remote(str(folder), self.threads, *ship)] = (cell, time.monotonic())
                     while pending:
                         ready, _ = ray.wait(list(pending), num_returns=1, timeout=0.5)
                         if tick is not None:
@@ -95,8 +110,9 @@ class RayBackend:
             raise
 
 
-def ray_cell(folder: str, threads: int) -> int:
-    """A Ray task: one cell, its output (tracebacks included) into its log.txt; returns the exit status."""
+def ray_cell(folder: str, threads: int, digest: str | None = None, archive: bytes | None = None) -> int:
+    """A Ray task: one cell, its output (tracebacks included) into its log.txt; returns the exit status.
+    `archive` (Ray hands over the object store's copy): the cell's recording, unpacked on this node once."""
     import traceback
 
     from ...core.errors import WvnError
@@ -110,7 +126,10 @@ def ray_cell(folder: str, threads: int) -> int:
         os.dup2(log.fileno(), 1)
         os.dup2(log.fileno(), 2)
         try:
-            return run_cell(Path(folder), threads)
+            recording = unpack(digest, archive) if digest and archive is not None else None
+            if recording is not None:
+                print(f"recording shipped with the task, at {recording}", flush=True)
+            return run_cell(Path(folder), threads, recording)
         except WvnError as exc:
             print(f"error: {exc}", flush=True)
             return 2
@@ -126,6 +145,34 @@ def ray_cell(folder: str, threads: int) -> int:
             os.dup2(saved[1], 2)
             os.close(saved[0])
             os.close(saved[1])
+
+
+def _recording(cell: Cell) -> str:
+    return cell.identity["prepass"]["recording"] if "prepass" in cell.identity else cell.identity["recording"]
+
+
+def pack(folder: str) -> bytes:
+    """A recording folder as a tar archive in memory (its images are PNG or JPEG already: not compressed again)."""
+    buffer = io.BytesIO()
+    with tarfile.open(fileobj=buffer, mode="w") as tar:
+        tar.add(folder, arcname=".")
+    return buffer.getvalue()
+
+
+def unpack(digest: str, archive: bytes) -> str:
+    """The archive's recording in this node's temporary folder, unpacked by the first task that needs it
+    (renamed into place whole, so tasks side by side each see all of it or unpack their own)."""
+    target = Path(tempfile.gettempdir()) / "wvn-recordings" / digest
+    if not (target / "recording.yaml").is_file():
+        partial = target.with_name(f".{digest}.{os.getpid()}")
+        shutil.rmtree(partial, ignore_errors=True)
+        with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
+            tar.extractall(partial, filter="data")
+        try:
+            os.rename(partial, target)
+        except OSError:  # another task on this node was first
+            shutil.rmtree(partial, ignore_errors=True)
+    return str(target)
 
 
 def _status(ray, ref) -> Status:

@@ -16,8 +16,9 @@ from ...core.files import CHECKPOINT, MODEL
 from .cells import CELL, HELDOUT, HELDOUT_RESULT, LOG, finished_metrics
 
 
-def run_cell(folder: Path, threads: int) -> int:
-    """0 when done; 130 when the replay was interrupted (the next invocation resumes it)."""
+def run_cell(folder: Path, threads: int, recording: str | None = None) -> int:
+    """0 when done; 130 when the replay was interrupted (the next invocation resumes it). `recording`: the
+    cell's recording on this machine, where not at the path its cell.json names (shipped with a Ray task)."""
     import cv2
     import torch
 
@@ -39,17 +40,18 @@ def run_cell(folder: Path, threads: int) -> int:
     if "prepass" in cell:  # not a cell: a share of the study's features, into its cache
         from .prepass import run_prepass
 
-        return run_prepass(folder, cell["prepass"], feature_cache)
+        return run_prepass(folder, {**cell["prepass"], "recording": recording or cell["prepass"]["recording"]},
+                           feature_cache)
     if finished_metrics(folder) is None:
         metrics = None
         if (folder / CHECKPOINT).is_file():
             try:
-                metrics = resume_replay(folder, progress=True, feature_cache=feature_cache)
+                metrics = resume_replay(folder, progress=True, feature_cache=feature_cache, recording=recording)
             except CheckpointError as exc:
                 print(f"cannot resume ({exc}); starting afresh")
         if metrics is None:
             config = validate(cell["config"], str(folder / CELL), get_registry())
-            metrics = run_replay(config, cell["recording"], folder, progress=True, overwrite=True,
+            metrics = run_replay(config, recording or cell["recording"], folder, progress=True, overwrite=True,
                                  keep=(CELL, LOG, HELDOUT, HELDOUT_RESULT), feature_cache=feature_cache)
         if not metrics["finished"]:
             print("interrupted; the next invocation resumes from the checkpoint")
