@@ -2,10 +2,8 @@
 entries are recomputed, several processes write one folder at once, the folder keeps to its limit, and a
 folder that cannot be written leaves the run going."""
 
-import contextlib
 import json
 import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -20,6 +18,7 @@ from wvn_plugins.core.cache import FeatureCache, parse_size
 from wvn_plugins.pipeline.cache import fingerprint, image_key
 from wvn_plugins.runtime.replay import run_replay
 from tests.support.cli import WVN
+from tests.support.readonly import read_only
 
 FAST = ["runtime.overlays=0", "runtime.checkpoint_period=1000"]
 
@@ -160,27 +159,6 @@ def test_the_folder_keeps_to_its_limit_least_recently_used_out(tmp_path):
     assert keys[-1] in kept and keys[1] not in kept  # the newest stays, the least recently used went first
 
 
-@contextlib.contextmanager
-def read_only(folder: Path):
-    """A folder nothing can be written into, also by root (who ignores permission bits): immutable."""
-    dirs = [folder, *[p for p in folder.rglob("*") if p.is_dir()]]
-    if os.geteuid() == 0:
-        if shutil.which("chattr") is None:
-            pytest.skip("root without chattr: no way to make a folder read-only here")
-        subprocess.run(["chattr", "+i", *map(str, dirs)], check=True)
-    else:
-        for d in dirs:
-            d.chmod(0o555)
-    try:
-        yield
-    finally:
-        if os.geteuid() == 0:
-            subprocess.run(["chattr", "-i", *map(str, dirs)], check=True)
-        else:
-            for d in dirs:
-                d.chmod(0o755)
-
-
 def test_a_read_only_cache_is_read_and_the_run_goes_on_saying_so_once(walk, uncached, tmp_path):
     folder = tmp_path / "cache"
     half = FeatureCache(folder)
@@ -226,19 +204,32 @@ def test_dino_gives_a_batch_the_features_it_gives_each_image():
 
 def test_a_batched_replay_extracts_each_frame_once_ahead_and_learns_the_same_model(walk, uncached, tmp_path,
                                                                                     monkeypatch):
-    from wvn_builtins.backbones.multiscale import MultiscaleBackbone
+    import threading
 
-    batches: list[int] = []
-    real = MultiscaleBackbone.extract_batch
+    from wvn_builtins.backbones.multiscale import MultiscaleBackbone
+    from wvn_plugins.data.recording import Recording
+
+    batches: list[tuple[int, str]] = []
+    decoded: list[str] = []
+    real, decode = MultiscaleBackbone.extract_batch, Recording._decode
 
     def counted(self, images):
-        batches.append(len(images))
+        batches.append((len(images), threading.current_thread().name))
         return real(self, images)
 
+    def counted_decode(self, ref, on_error):
+        decoded.append(str(ref.file))
+        return decode(self, ref, on_error)
+
     monkeypatch.setattr(MultiscaleBackbone, "extract_batch", counted)
+    monkeypatch.setattr(Recording, "_decode", counted_decode)
     metrics = run_replay(load_config("offline", [*FAST, "runtime.backbone_batch=4"]), walk, tmp_path, progress=False)
     frames = metrics["frames"]["processed"]
     assert frames == uncached[1]["frames"]["processed"]
-    assert sum(batches) == frames and set(batches[:-1]) == {4}  # every frame once, four at a time
+    sizes = [size for size, _ in batches]
+    assert sum(sizes) == frames and set(sizes[:-1]) == {4}  # every frame once, four at a time
+    # the first batch holds up its frame; each later one ran on the backbone lane, beside the frames before it
+    assert batches[0][1] == "MainThread" and all(name.startswith("backbone") for _, name in batches[1:])
+    assert len(decoded) == len(set(decoded)) == frames  # each image decoded once: the batch's copy is the frame's
     assert same_model(uncached[0], tmp_path)
     assert metrics["training"]["t"] == uncached[1]["training"]["t"]  # each frame still at its own time
