@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from tests.support import scenes
-from wvn_plugins import Observer, hookimpl
+from wvn_plugins import Observer, colorize, hookimpl
 from wvn_plugins.cli import main as wvn
 from wvn_plugins.config import load_config
 from wvn_plugins.data.sources import RecordingPlayback
@@ -221,6 +221,18 @@ def test_the_rerun_observer_draws_the_closed_loops_map_plan_goal_and_commands(wi
     assert rows["/world/map"] == sum(s.grid is not None for s in plans) > 5
     assert rows["/world/plan"] == sum(s.path is not None for s in plans) and rows["/world/goal"] == 1
     assert first == 0.0 and last == pytest.approx(steps[-1].t, abs=1e-3)
+    # each step's camera image, and the traversability and confidence the baseline gave the mapper for it
+    perceived = metrics["timings_ms"]["perception"]["n"]
+    assert len(steps) == perceived and all(set(s.images) == set(s.predictions) == {"front"} for s in steps)
+    image, prediction = steps[-1].images["front"], steps[-1].predictions["front"]
+    assert image.shape == (72, 96, 3) and prediction.traversability.shape == prediction.confidence.shape == (72, 96)
+    for layer in ("image", "traversability", "confidence"):
+        assert rows[f"/world/robot/front/{layer}"] == perceived, layer
+    # the last ones as the viewer decodes them: the image, and the traversability in the map's colours (JPEG: near)
+    assert np.abs(last_image(rrd, "image") - image.astype(float)).mean() < 8
+    colours = colorize(prediction.traversability, 0.5).astype(float)
+    assert prediction.traversability.min() < 0.5 < prediction.traversability.max()  # both colours of the scale
+    assert np.abs(last_image(rrd, "traversability") - colours).mean() < 8
     # the last map, as the viewer gets it: a texture of the grid's cells on the ground under the grid's extent
     grid = plans[-1].grid
     texture, size, corners, uv = last_map(rrd)
@@ -234,6 +246,20 @@ def test_the_rerun_observer_draws_the_closed_loops_map_plan_goal_and_commands(wi
     x0, x1, y0, y1 = grid.extent()
     assert np.allclose(corners[:, :2], [[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
     assert np.allclose(uv[0], [0, 0]) and np.allclose(uv[2], [1, 1])  # texture row 0 (Rerun's top) at the grid's y0
+
+
+def last_image(path, layer: str) -> np.ndarray:
+    """The last logged `layer` of the front camera in a recording, decoded from its JPEG (H x W x 3 float)."""
+    import io
+
+    import rerun as rr
+    from PIL import Image
+
+    with rr.server.Server(host="127.0.0.1", datasets={"run": [str(path)]}) as server:
+        client = server.client()
+        table = client.get_dataset("run").reader(index="recording").to_arrow_table()
+    blobs = [v for v in table.column(f"/world/robot/front/{layer}:EncodedImage:blob").to_pylist() if v is not None]
+    return np.asarray(Image.open(io.BytesIO(bytes(blobs[-1][0]))).convert("RGB"), float)
 
 
 def last_map(path):

@@ -15,9 +15,10 @@ Needs the optional extra: ``pip install 'wvn-plugins[viz]'`` (rerun-sdk). Entity
   ``curves/auroc``, ``curves/accuracy``, ``timings/<stage>`` (ms per frame)
 
 `wvn navigate` (``on_navigation_step``, on ``recording``: seconds of the closed loop): ``world/robot`` and
-``world/path`` as above, ``world/map`` (the map of each plan as a textured patch on the ground: the
-traversability in the overlays' colours around 0.5, unknown cells grey), ``world/plan`` (the planned path),
-``world/goal`` and ``curves/command/{forward,turn}``.
+``world/path`` as above, ``world/robot/<camera>/{image,traversability,confidence}`` as above from each step's
+rendered images and the baseline's values (coloured around 0.5, as the map), ``world/map`` (the map of each plan
+as a textured patch on the ground: the traversability in the overlays' colours around 0.5, unknown cells grey),
+``world/plan`` (the planned path), ``world/goal`` and ``curves/command/{forward,turn}``.
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ from matplotlib import colormaps
 from pydantic import Field
 
 from wvn_plugins import (FrameEvent, GridMap, MissionEvent, NavigationStepEvent, Observer, Params, PluginError,
-                         RunStartedEvent, RunSummary, TrainingStepEvent, colorize, hookimpl)
+                         Prediction, RunStartedEvent, RunSummary, TrainingStepEvent, colorize, hookimpl)
 
 INSTALL = "pip install 'wvn-plugins[viz]'"
 PATH_STEP = 0.05  # m: the base's path keeps a point each time the base moved this far
@@ -92,7 +93,7 @@ class RerunObserver(Observer):
         out = Path(event.out_dir).resolve()
         # one recording id per output folder: a resumed run's file joins the first one's in the viewer
         stream = rr.RecordingStream("wvn-plugins", recording_id=str(uuid.uuid5(uuid.NAMESPACE_URL, out.as_uri())))
-        layout = blueprint([] if event.runtime == "navigate" else list(event.cameras), event.runtime)
+        layout = blueprint(list(event.cameras), event.runtime)
         if params.connect:
             stream.connect_grpc(params.connect, default_blueprint=layout)
         else:
@@ -126,21 +127,10 @@ class RerunObserver(Observer):
         for key, value in (event.scores or {}).items():
             if value is not None and math.isfinite(value):
                 stream.log(f"curves/{key}", rr.Scalars(float(value)))
-        n = self.frames.get(frame.camera, 0)
-        self.frames[frame.camera] = n + 1
-        if n % self.params.image_every:
-            return
-        camera = f"world/robot/{frame.camera}"
-        stream.log(f"{camera}/image", rr.Image(frame.image).compress(jpeg_quality=self.params.jpeg_quality))
-        if event.prediction is not None:
-            threshold = 0.5 if event.threshold is None else float(event.threshold)
-            if threshold != self._lut_threshold:  # the colour map of this threshold, once per threshold
-                self._trav_lut, self._lut_threshold = colorize(LEVELS[None, :], threshold)[0], threshold
-            for layer, values, lut in (("traversability", event.prediction.traversability, self._trav_lut),
-                                       ("confidence", event.prediction.confidence, VIRIDIS)):
-                stream.log(f"{camera}/{layer}", rr.Image(lut[_levels(values)])
-                           .compress(jpeg_quality=self.params.jpeg_quality))
-        if event.segment_map is not None:
+        threshold = 0.5 if event.threshold is None else float(event.threshold)
+        if threshold != self._lut_threshold:  # the colour map of this threshold, once per threshold
+            self._trav_lut, self._lut_threshold = colorize(LEVELS[None, :], threshold)[0], threshold
+        if self._images(frame.camera, frame.image, event.prediction, self._trav_lut) and event.segment_map is not None:
             stream.log(f"cameras/{frame.camera}/segments",
                        rr.SegmentationImage((event.segment_map + 1).astype(np.uint16)))  # -1 (no segment): 0
 
@@ -186,6 +176,8 @@ class RerunObserver(Observer):
         stream.log("world/robot", rr.Transform3D(translation=[x, y, 0.0], mat3x3=[[c, -s, 0], [s, c, 0], [0, 0, 1]]))
         if not self.path or math.hypot(x - self.path[-1][0], y - self.path[-1][1]) >= PATH_STEP:
             self.path.append(np.array([x, y, 0.0]))
+        for camera, image in event.images.items():  # on the scale of the map: 0.5 is the threshold
+            self._images(camera, image, event.predictions.get(camera), self._map_lut)
         stream.log("curves/command/forward", rr.Scalars(event.command[0]))
         stream.log("curves/command/turn", rr.Scalars(event.command[1]))
         if event.goal_index != self.goal_index:
@@ -216,6 +208,21 @@ class RerunObserver(Observer):
 
     # --- helpers --------------------------------------------------------------------------------
 
+    def _images(self, camera: str, image: np.ndarray, prediction: Prediction | None, trav_lut: np.ndarray) -> bool:
+        """A camera's image with its traversability (coloured by `trav_lut`) and confidence, if this is an
+        `image_every`-th frame of the camera: whether it was logged."""
+        n = self.frames.get(camera, 0)
+        self.frames[camera] = n + 1
+        if n % self.params.image_every:
+            return False
+        entity, quality = f"world/robot/{camera}", self.params.jpeg_quality
+        self.stream.log(f"{entity}/image", self.rr.Image(image).compress(jpeg_quality=quality))
+        if prediction is not None:
+            for layer, values, lut in (("traversability", prediction.traversability, trav_lut),
+                                       ("confidence", prediction.confidence, VIRIDIS)):
+                self.stream.log(f"{entity}/{layer}", self.rr.Image(lut[_levels(values)]).compress(jpeg_quality=quality))
+        return True
+
     def _map(self, grid: GridMap) -> None:
         """The grid as a texture on a patch of ground in the world frame: row 0 (the lowest y) at the texture's top
         (Rerun's uv origin), so each cell lies where it covers."""
@@ -240,19 +247,22 @@ class RerunObserver(Observer):
 
 def blueprint(cameras: list[str], runtime: str = "replay"):
     """The viewer's layout: the world in 3D above the curves, each camera's image and maps beside (the closed
-    loop: the world above the commands)."""
+    loop: the world above the commands, each camera's image, traversability and confidence beside)."""
     import rerun.blueprint as rrb
 
-    def camera_views(name: str) -> list:
+    def camera_views(name: str, segments: bool = True) -> list:
         base = f"world/robot/{name}"
         return [rrb.Spatial2DView(origin=base, contents=f"{base}/{layer}", name=f"{name} {layer}")
                 for layer in ("image", "traversability", "confidence")] + \
-            [rrb.Spatial2DView(origin=f"cameras/{name}/segments", name=f"{name} segments")]
+            ([rrb.Spatial2DView(origin=f"cameras/{name}/segments", name=f"{name} segments")] if segments else [])
 
-    if runtime == "navigate":
-        return rrb.Blueprint(rrb.Vertical(rrb.Spatial3DView(origin="world", name="world"),
-                                          rrb.TimeSeriesView(origin="curves/command", name="command"), row_shares=[3, 1]),
-                             rrb.TimePanel(timeline="recording"), collapse_panels=True)
+    if runtime == "navigate":  # no segment map: the closed loop's baselines give per-pixel values
+        return rrb.Blueprint(
+            rrb.Horizontal(rrb.Vertical(rrb.Spatial3DView(origin="world", name="world"),
+                                        rrb.TimeSeriesView(origin="curves/command", name="command"), row_shares=[3, 1]),
+                           rrb.Grid(*[view for name in cameras for view in camera_views(name, False)], grid_columns=1),
+                           column_shares=[3, 1]),
+            rrb.TimePanel(timeline="recording"), collapse_panels=True)
     curves = rrb.Horizontal(rrb.TimeSeriesView(origin="curves/loss", name="training loss"),
                             rrb.TimeSeriesView(origin="curves", contents=["curves/threshold", "curves/auroc",
                                                                           "curves/accuracy"], name="threshold, AUROC"),

@@ -186,6 +186,9 @@ class NavigationStepEvent:
     path: np.ndarray | None  # N x 2 world xy of the latest plan; None when the planner found no path
     command: tuple[float, float]  # the follower's command: forward m/s, turn rate rad/s
     replanned: bool  # this step planned: `grid` and `path` are new
+    images: Mapping[str, np.ndarray]  # per camera the H x W x 3 uint8 RGB image rendered this step
+    predictions: Mapping[str, Prediction]  # per camera the baseline's per-pixel traversability (0.5: its threshold;
+    # obstacles 0) and confidence on that image, as the mapper got them
 
 
 @dataclass(frozen=True, eq=False)

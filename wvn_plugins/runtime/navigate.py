@@ -11,8 +11,8 @@ scales the achieved velocity) at 50 Hz. A step that would put the footprint into
 obstacle is not taken and counts as a collision (contacts less than 1 s apart count once);
 the robot then backs off 0.3 m where it can (a bumper's reflex) and plans again.
 Observers (`observers:`, `--rerun`) watch the closed loop: `on_run_started`, one
-`on_navigation_step` per step and `on_run_finished`; the teach phase's replay runs without
-the `Observer` classes.
+`on_navigation_step` per step (with each camera's image, traversability and confidence) and
+`on_run_finished`; the teach phase's replay runs without the `Observer` classes.
 
 The baselines differ only in the per-pixel source: `oracle` (the ground truth: traction
 of the ground, 0 on obstacles), `geometry` (obstacles 0, all ground 1: mud looks like
@@ -40,7 +40,7 @@ from ..config import Config, ObserverConfig, validate
 from ..core.errors import InputError, PluginError, WvnError
 from ..core.files import METRICS
 from ..core.grid import GridMap
-from ..core.types import NavigationStepEvent, RunStartedEvent, RunSummary
+from ..core.types import NavigationStepEvent, Prediction, RunStartedEvent, RunSummary
 from ..data import sim
 from ..data.worlds import family
 from ..plugin.boundary import check_command, check_grid, check_path, guarded, plugin_label
@@ -335,6 +335,7 @@ class Navigation:
                 now = t_base + t
                 pose = sim.base_pose(x, y, yaw)
                 loop_ms = 0.0
+                images, predictions = {}, {}  # what the cameras saw this step, for the observers
                 for camera in self.cameras:
                     begun = time.perf_counter()
                     image, _, classes, depth = sim.render(self.scene.world, camera, pose @ camera.T_base_camera,
@@ -343,6 +344,7 @@ class Navigation:
                     begun = time.perf_counter()
                     trav, conf = self.perceive(camera, image, classes, now, pose)
                     self.timings["perception"].append((time.perf_counter() - begun) * 1000)
+                    images[camera.name], predictions[camera.name] = image, Prediction(trav, conf)
                     begun = time.perf_counter()
                     update_fn(now, pose, camera, trav, conf, depth)
                     ms = (time.perf_counter() - begun) * 1000
@@ -378,7 +380,8 @@ class Navigation:
                     self.timings["loop"].append(loop_ms + ms)
                     self.observed("on_navigation_step", event=NavigationStepEvent(
                         t=now, goal_index=index, goal=goal, pose=(x, y, yaw), grid=grid, path=path,
-                        command=(float(cmd[0]), float(cmd[1])), replanned=replanned))
+                        command=(float(cmd[0]), float(cmd[1])), replanned=replanned, images=images,
+                        predictions=predictions))
                 except PluginError as exc:  # the robot stops; the run goes on with the next goal
                     outcome.status, outcome.message = "plugin_error", str(exc)
                     break
