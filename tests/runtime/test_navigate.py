@@ -1,5 +1,6 @@
 """`wvn navigate`: the closed loop in the simulator, run for real on small worlds and short goals."""
 
+import dataclasses
 import json
 import signal
 import subprocess
@@ -40,6 +41,16 @@ def test_the_oracle_drives_around_the_mud_that_geometry_drives_through(tmp_path,
     assert {"mapping", "planning", "following", "loop"} <= set(oracle["timings_ms"])
     for name in ("goal_01.png", "frames_goal_01.png", "metrics.json", "navigate.json"):
         assert (tmp_path / "oracle" / name).stat().st_size > 1000 or name.endswith("json")
+
+
+def test_the_dwa_planner_chosen_from_the_config_reaches_the_goal_beyond_the_mud_around_it(tmp_path, across_mud):
+    config = load_config("offline", ["planner.name=dwa"])
+    metrics = navigate(config, tmp_path / "dwa", baseline="oracle", goals=[across_mud], **SMALL)
+    goal = metrics["goals"][0]
+    assert metrics["plugins"]["planner"]["name"] == "dwa"
+    assert goal["status"] == "reached" and goal["collisions"] == 0
+    assert goal["mud_s"] < 1.0  # geometry's way through it spends more than 2 s there (the test above)
+    assert goal["path_length_m"] < 1.3 * goal["straight_m"] + 2.0
 
 
 def test_goals_outside_the_world_or_in_an_obstacle_are_refused_before_the_run(tmp_path):
@@ -90,6 +101,19 @@ def test_a_failing_planner_is_named_the_robot_stops_and_the_run_goes_on(tmp_path
     assert metrics["finished"]
 
 
+def test_a_camera_without_usable_intrinsics_is_named_the_robot_stops_and_the_run_goes_on(tmp_path):
+    nav = Navigation(load_config("offline"), tmp_path / "run", baseline="oracle", goals=[(5.0, 1.0), (6.0, 2.0)], **SMALL)
+    K = np.array(nav.cameras[0].K, float)
+    K[0, 0], K[1, 1] = -K[0, 0], -K[1, 1]  # signs lost in calibration: the simulator still renders (upside down)
+    nav.cameras = [dataclasses.replace(nav.cameras[0], K=K)]
+    metrics = nav.run()
+    first, second = metrics["goals"]
+    assert first["status"] == second["status"] == "plugin_error"
+    assert first["message"].startswith("mapper 'local_grid' (distribution 'wvn-plugins'")
+    assert "camera 'front' has no usable intrinsics: K = [[-76.8, 0.0, 47.5]," in first["message"] and "fx, fy > 0" in first["message"]
+    assert first["path_length_m"] == second["path_length_m"] == 0.0 and metrics["finished"]
+
+
 def test_an_unreachable_goal_is_reported_after_a_bounded_search(tmp_path):
     config = load_config("offline", ["planner.params.max_expansions=1", "navigation.give_up_after=0.5"])
     begun = time.monotonic()
@@ -131,3 +155,23 @@ def test_the_learned_baseline_teaches_through_the_replay_and_drives_on_its_model
     assert metrics["teach"]["training_steps"] > 0 and 0 <= metrics["teach"]["threshold"] <= 1
     assert metrics["goals"][0]["status"] == "reached"
     assert metrics["timings_ms"]["perception"]["n"] == metrics["timings_ms"]["mapping"]["n"] > 0  # each frame through the model
+    assert metrics["online_training_steps"] is None  # navigation.learn_online is off by default
+
+
+@pytest.mark.slow  # about 30 s here: as above, learning on while it drives
+def test_learning_online_the_teach_phases_learner_keeps_training_while_the_robot_drives(tmp_path):
+    import torch
+
+    from wvn_plugins.learning.model_file import load_model
+
+    config = load_config("offline", ["image_size=[64, 64]", "navigation.learn_online=true"])
+    nav = Navigation(config, tmp_path / "run", baseline="learned", goals=[(2.0, 0.2)], **{**SMALL, "teach": 8.0})
+    metrics = nav.run()
+    assert metrics["goals"][0]["status"] == "reached"
+    assert metrics["online_training_steps"] > 5
+    assert nav.learner is not None and nav.learner.trainer.steps == metrics["teach"]["training_steps"] + \
+        metrics["online_training_steps"]  # the teach phase's learner, continued
+    assert nav.learner.last_state_t > 8.0  # states of the drive, after the demonstration's
+    _, taught, _ = load_model(tmp_path / "run/teach/run/model.pt")
+    now = dict(nav.model.named_parameters())
+    assert any(not torch.equal(p, now[name]) for name, p in taught.named_parameters())  # the model it drives on moved on

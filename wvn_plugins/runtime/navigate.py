@@ -10,13 +10,16 @@ moves the robot with the demonstration's kinematics (`sim.advance`: the terrain'
 scales the achieved velocity) at 50 Hz. A step that would put the footprint into an
 obstacle is not taken and counts as a collision (contacts less than 1 s apart count once);
 the robot then backs off 0.3 m where it can (a bumper's reflex) and plans again.
+Observers (`observers:`, `--rerun`) watch the closed loop: `on_run_started`, one
+`on_navigation_step` per step (with each camera's image, traversability and confidence) and
+`on_run_finished`; the teach phase's replay runs without the `Observer` classes.
 
 The baselines differ only in the per-pixel source: `oracle` (the ground truth: traction
 of the ground, 0 on obstacles), `geometry` (obstacles 0, all ground 1: mud looks like
 ground, as to an elevation map) and `learned` (the model's traversability on the ground,
 rescaled so its threshold is 0.5 and never below 0.1, with its confidence; obstacles as
-geometry knows them). A failing planner or follower is named like every plugin failure;
-the robot stops and the run goes on to the next goal. Each finished goal is saved, so
+geometry knows them). A failing mapper (a camera without intrinsics), planner or follower is
+named like every plugin failure; the robot stops and the run goes on to the next goal. Each finished goal is saved, so
 Ctrl-C stops cleanly and `--resume` continues with the goal that was interrupted.
 """
 
@@ -24,6 +27,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,10 +36,11 @@ from typing import TYPE_CHECKING
 import numpy as np
 from tqdm import tqdm
 
-from ..config import Config, validate
+from ..config import Config, ObserverConfig, validate
 from ..core.errors import InputError, PluginError, WvnError
 from ..core.files import METRICS
 from ..core.grid import GridMap
+from ..core.types import NavigationStepEvent, Prediction, RunStartedEvent, RunSummary
 from ..data import sim
 from ..data.worlds import family
 from ..plugin.boundary import check_command, check_grid, check_path, guarded, plugin_label
@@ -45,7 +50,9 @@ from .run import StopSignals, claim_folder, release_folder
 
 if TYPE_CHECKING:
     from ..core.model import TraversabilityModel
+    from ..learning.learner import Learner
     from ..pipeline.build import Pipeline
+    from ..plugin.observers import Observers
 
 BASELINES = ("learned", "geometry", "oracle")
 RATE = 50.0  # Hz of the robot's kinematics
@@ -192,12 +199,15 @@ class Navigation:
         self.teach_summary: dict = {}
         self.pose = self.start
         registry = get_registry()
-        from ..pipeline.build import construct  # the same construction, and failure naming, as every slot
+        from ..pipeline.build import build_observers, construct  # the same construction, and failure naming, as a run's
 
+        self.resumed = resumed
+        self.observer_errors: list[str] = []
         try:
             self.mapper = construct(registry.get("mapper", config.mapper.name), config, _cpu())
             self.planner = construct(registry.get("planner", config.planner.name), config, _cpu())
             self.follower = construct(registry.get("follower", config.follower.name), config, _cpu())
+            self.observers: Observers = build_observers(config, registry)
         except BaseException:
             release_folder(self.out, self.created)
             raise
@@ -205,6 +215,8 @@ class Navigation:
         self.cameras = [sim.front_camera(*size)]
         self.pipeline: Pipeline | None = None
         self.model: TraversabilityModel | None = None
+        self.learner: Learner | None = None  # learning online (navigation.learn_online)
+        self.learn_t0, self.steps_at_start = 0.0, 0
 
     # --- phase 1 -------------------------------------------------------------------------
 
@@ -220,18 +232,49 @@ class Navigation:
             started = time.monotonic()
             recording = sim.simulate(folder / "recording", world=self.world_name, seed=self.seed, duration=self.teach_s,
                                      size=self.size, heldout=0, progress=self.progress)
-            metrics = run_replay(self.config, recording, folder / "run", progress=self.progress, overwrite=True)
+            # the closed loop's observers watch the closed loop: the teach replay runs without the Observer classes
+            quiet = {name: ObserverConfig(enabled=False) for name in get_registry().plugins["observer"]}
+            config = self.config.model_copy(update={"observers": {**self.config.observers, **quiet}})
+            metrics = run_replay(config, recording, folder / "run", progress=self.progress, overwrite=True)
             self.teach_summary = {"seconds": self.teach_s, "wall_s": time.monotonic() - started,
                                   "training_steps": metrics["training"]["steps"], "threshold": metrics["threshold"]}
         _, model, _ = load_model(model_file)
         pipeline = self.pipeline = build_pipeline(self.config)
         pipeline.check_feature_size(model.dim, f"model '{model_file}'")
         self.model = model.to(pipeline.device)
+        if self.config.navigation.learn_online:
+            self.continue_learning(folder)
+
+    def continue_learning(self, folder: Path) -> None:
+        """The teach replay's learner from its checkpoint, to go on learning while driving: its stream time goes on
+        1 s after the demonstration's last state."""
+        from ..core import checkpoint
+        from ..core.files import CHECKPOINT
+        from ..data.recording import Recording
+        from ..learning.learner import Learner
+
+        assert self.pipeline is not None
+        recording = Recording(folder / "recording", lenient=True)
+        self.learner = Learner(self.config, recording.robot, recording.cameras, self.pipeline.backbone.dim,
+                               self.pipeline.new_score(), self.pipeline.device)
+        self.learner.load_state_dict(checkpoint.load(folder / "run" / CHECKPOINT, "wvn-mission")["learner"])
+        self.learn_t0 = (self.learner.last_state_t or 0.0) + 1.0 - self.mission_t
+        self.steps_at_start = self.learner.trainer.steps
+
+    def learn_state(self, t: float, x: float, y: float, yaw: float, v: tuple[float, float], cmd: float) -> None:
+        """One kinematics step for the online learner (its traction score), when it learns online."""
+        if self.learner is not None:
+            from ..core.types import RobotState
+
+            self.learner.add_state(RobotState(t=self.learn_t0 + t, T_world_base=sim.base_pose(x, y, yaw), v=v,
+                                              cmd=(cmd, 0.0)))
 
     # --- phase 2 -------------------------------------------------------------------------
 
-    def perceive(self, camera, image: np.ndarray, classes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Per-pixel traversability and confidence from this run's baseline."""
+    def perceive(self, camera, image: np.ndarray, classes: np.ndarray, t: float = 0.0,
+                 pose=None) -> tuple[np.ndarray, np.ndarray]:
+        """Per-pixel traversability and confidence from this run's baseline; learning online, the frame goes to the
+        learner (time `t` of the mission, base `pose`) and the steps due are trained before the model predicts."""
         fam = family(self.world_name)
         obstacle = np.isin(classes, fam.obstacles)
         sky = classes == sim.SKY
@@ -244,6 +287,10 @@ class Navigation:
         else:
             assert self.pipeline is not None and self.model is not None
             extraction = self.pipeline.extractor(image, camera.name)
+            if self.learner is not None and pose is not None:
+                self.learner.add_frame(self.learn_t0 + t, camera.name, pose, extraction.image, extraction.segments)
+                if self.learner.train_until(self.learn_t0 + t):
+                    self.model.load_state_dict(self.learner.model.state_dict())
             prediction = self.pipeline.predict(self.model, extraction, image.shape[:2])
             trav = calibrated(prediction.traversability, float(self.model.threshold))
             conf = prediction.confidence.astype(np.float32)
@@ -288,14 +335,16 @@ class Navigation:
                 now = t_base + t
                 pose = sim.base_pose(x, y, yaw)
                 loop_ms = 0.0
+                images, predictions = {}, {}  # what the cameras saw this step, for the observers
                 for camera in self.cameras:
                     begun = time.perf_counter()
                     image, _, classes, depth = sim.render(self.scene.world, camera, pose @ camera.T_base_camera,
                                                           rng, now, with_depth=True)
                     self.timings["render"].append((time.perf_counter() - begun) * 1000)
                     begun = time.perf_counter()
-                    trav, conf = self.perceive(camera, image, classes)
+                    trav, conf = self.perceive(camera, image, classes, now, pose)
                     self.timings["perception"].append((time.perf_counter() - begun) * 1000)
+                    images[camera.name], predictions[camera.name] = image, Prediction(trav, conf)
                     begun = time.perf_counter()
                     update_fn(now, pose, camera, trav, conf, depth)
                     ms = (time.perf_counter() - begun) * 1000
@@ -304,7 +353,8 @@ class Navigation:
                     if len(frames) == 0 or now - frames[-1][0] >= 2.0:
                         frames.append((now, image, grid, (x, y, yaw)))
                 try:
-                    if t >= next_plan:
+                    replanned = t >= next_plan
+                    if replanned:
                         begun = time.perf_counter()
                         grid = check_grid(self.labels["mapper"], map_fn(now, (x, y, yaw)))
                         path = check_path(self.labels["planner"], plan_fn(grid, (x, y, yaw), goal))
@@ -328,11 +378,15 @@ class Navigation:
                     ms = (time.perf_counter() - begun) * 1000
                     self.timings["following"].append(ms)
                     self.timings["loop"].append(loop_ms + ms)
+                    self.observed("on_navigation_step", event=NavigationStepEvent(
+                        t=now, goal_index=index, goal=goal, pose=(x, y, yaw), grid=grid, path=path,
+                        command=(float(cmd[0]), float(cmd[1])), replanned=replanned, images=images,
+                        predictions=predictions))
                 except PluginError as exc:  # the robot stops; the run goes on with the next goal
                     outcome.status, outcome.message = "plugin_error", str(exc)
                     break
                 for k in range(steps):
-                    nx, ny, nyaw, traction, vx, _, _ = sim.advance(self.scene.world, x, y, yaw, traction, cmd[0], cmd[1],
+                    nx, ny, nyaw, traction, vx, vy, _ = sim.advance(self.scene.world, x, y, yaw, traction, cmd[0], cmd[1],
                                                                    1.0 / RATE, rng)
                     if self.scene.blocked(nx, ny, nyaw):  # the step is not taken: the bumper's reflex backs off
                         now_s = t + k / RATE
@@ -345,6 +399,7 @@ class Navigation:
                         break
                     outcome.path_length_m += math.hypot(nx - x, ny - y)
                     x, y, yaw = nx, ny, nyaw
+                    self.learn_state(t_base + t + (k + 1) / RATE, x, y, yaw, (vx, vy), cmd[0])
                     if self.scene.classes[self.scene.cell((x, y))][0] in self.scene.low_traction:
                         outcome.mud_s += 1.0 / RATE
                 t += frame_dt
@@ -353,6 +408,8 @@ class Navigation:
                 bar.set_postfix_str(f"{math.hypot(goal[0] - x, goal[1] - y):.1f} m to go, {outcome.collisions} "
                                     "collisions", refresh=False)
                 bar.refresh() if len(outcome.trajectory) % 20 == 0 else None
+        except PluginError as exc:  # the mapper failed (a camera without intrinsics): the robot stops, on to the next goal
+            outcome.status, outcome.message = "plugin_error", str(exc)
         finally:
             bar.close()
         outcome.time_s = t
@@ -378,6 +435,9 @@ class Navigation:
         try:
             if self.baseline == "learned":
                 self.teach()
+            self.observed("on_run_started", event=RunStartedEvent(
+                out_dir=str(self.out), resumed=self.resumed, runtime="navigate", config=self.config.model_dump(),
+                cameras={camera.name: camera for camera in self.cameras}, robot=sim.ROBOT, t_start=0.0))
             with StopSignals() as signals:
                 for index in range(len(self.outcomes), len(self.goals)):
                     outcome = self.drive(index, signals)
@@ -393,7 +453,15 @@ class Navigation:
                 self.pipeline.close()
         metrics = self.metrics(interrupted)
         (self.out / METRICS).write_text(json.dumps(metrics, indent=1))
+        self.observed("on_run_finished", summary=RunSummary(out_dir=str(self.out), metrics=metrics))
         return metrics
+
+    def observed(self, hook: str, **event) -> None:
+        """Tell the observers; one that raises is named once on stderr and counted (metrics' `observer_errors`)."""
+        for problem in self.observers.notify(hook, **event):
+            if not self.observer_errors:
+                tqdm.write(f"warning: {problem} (the run goes on; later failures are only counted)", file=sys.stderr)
+            self.observer_errors.append(problem)
 
     # --- outputs and resume ----------------------------------------------------------------
 
@@ -412,6 +480,9 @@ class Navigation:
                 "path_length_m": sum(o.path_length_m for o in done), "time_s": sum(o.time_s for o in done),
             },
             "timings_ms": stats, "teach": self.teach_summary,
+            "observer_errors": {"count": len(self.observer_errors), "first": self.observer_errors[:3]},
+            "observer_outputs": self.observers.outputs(),
+            "online_training_steps": None if self.learner is None else self.learner.trainer.steps - self.steps_at_start,
             "finished": len(done) == len(self.goals), "interrupted": interrupted,
         }
 
