@@ -22,6 +22,7 @@ the rest in a minute instead of a replay's five; what it suggests is confirmed b
 from __future__ import annotations
 
 import argparse
+import bisect
 import json
 import sys
 from pathlib import Path
@@ -99,11 +100,12 @@ def relearn(run, recording, learning: dict | None = None, at=(), lag: float = 2.
     views = heldout_segments(config, Path(recording))
     trainer = Trainer(nodes[0].embeddings.shape[1], settings)
     t0, t_end = min(n.t for n in mission.nodes), max(n.t for n in mission.nodes)
+    available = [n.t + lag for n in nodes]  # sorted, as the nodes are: the first bisect of them are in
     pending, curve, k = sorted(at), {}, 0
     while (t := t0 + k / settings.train_rate) <= t_end:
         if pending and t - t0 >= pending[0]:
             curve[pending.pop(0)] = score(trainer.model, views)[0]
-        trainer.step([n for n in nodes if n.t + lag <= t], t)
+        trainer.step(nodes[:bisect.bisect_right(available, t)], t)
         k += 1
     auroc, medians = score(trainer.model, views)
     return {"run": str(run), "learning": learning or {}, "auroc": auroc, "at": curve, "class_medians": medians,
