@@ -40,6 +40,7 @@ defaults:
   learning.novelty: "paper Sec. 3.5.1 (the auto-encoder's reconstruction loss); release confidence_generator.py fed the reconstruction loss"
   learning.memory_size: "project: novelty 'nearest' only (docs/learning.md); unused with reconstruction"
   learning.memory_gap: "project: novelty 'nearest' only (docs/learning.md); unused with reconstruction"
+  learning.memory_keep: "project: novelty 'nearest' only, a uniform sample (docs/learning.md); unused with reconstruction"
   learning.confidence_window: "paper Sec. 3.5.1 (mu, sigma of the current batch); release confidence_generator.py latest_measurement"
   learning.confidence_quantile: "paper Sec. 3.5.1 (c = 1 up to the mean); release confidence_generator.py latest_measurement"
   learning.reduction: "paper Sec. 3.5.2 (sums of squared errors; release: means, loss.py anomaly_balanced)"
@@ -202,6 +203,7 @@ presets:
     learning.novelty: [reconstruction, "release: traversability_estimator.py, the confidence of the reconstruction loss (confidence_generator.py)"]
     learning.memory_size: [4096, "project: novelty 'nearest' only; unused with reconstruction, as in the release"]
     learning.memory_gap: [2.0, "project: novelty 'nearest' only; unused with reconstruction, as in the release"]
+    learning.memory_keep: [uniform, "project: novelty 'nearest' only; unused with reconstruction, as in the release"]
     learning.confidence_window: [1, "release: confidence_generator.py latest_measurement (this batch's losses)"]
     learning.confidence_quantile: [null, "release: confidence_generator.py latest_measurement (the mean of this batch's losses)"]
     learning.reduction: [mean, "release: experiment_params.py LossParams.anomaly_balanced, loss.py"]

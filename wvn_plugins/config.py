@@ -101,6 +101,10 @@ class LearningConfig(Section):
         "(paper) or the distance to the nearest remembered walked segment"
     )
     memory_size: int = Field(4096, ge=1, le=1_000_000, description="novelty 'nearest': walked segments remembered")
+    memory_keep: Literal["uniform", "coverage"] = Field(
+        "uniform", description="novelty 'nearest', a full memory: keep a uniform sample of the walked segments, or "
+        "'coverage': drop the most redundant one, so that rare terrain stays as well covered as frequent terrain"
+    )
     memory_gap: float = Field(
         2.0, ge=0, description="novelty 'nearest': in training, compare with walked segments at least this many s apart"
     )

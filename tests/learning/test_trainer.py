@@ -445,6 +445,44 @@ def test_walked_memory_offers_each_traversed_segment_once_and_samples_them_unifo
     assert 0.4 < early < 0.6  # the first half of the walked segments holds about half of the memory
 
 
+def test_a_coverage_memory_keeps_a_rarely_walked_terrain_that_a_uniform_one_thins_out():
+    # terrain A walked in every node (10 segments), B in one node of twenty (1 segment): 1/201 of the walked
+    dim, g = 4, torch.Generator().manual_seed(0)
+    centres = {"A": torch.zeros(dim), "B": 4 * torch.ones(dim)}
+    nodes = []
+    for i in range(200):
+        rows = [centres["A"] + 0.5 * torch.randn(10, dim, generator=g)]
+        if i % 20 == 0:
+            rows.append(centres["B"] + 0.5 * torch.randn(1, dim, generator=g))
+        x = torch.cat(rows)
+        nodes.append(Node(x, torch.ones(len(x)), id=i, t=float(i)))
+    kept, reach = {}, {}
+    for keep in ("uniform", "coverage"):
+        trainer = Trainer(dim, LearningConfig(min_valid_nodes=0, batch_nodes=8, memory_keep=keep,
+                                              **{**NEAREST, "memory_size": 100}))
+        for step in range(700):  # nodes become valid over time, then all are drawn
+            trainer.step(nodes[: 10 + step // 3], t=float(step))
+        assert trainer.memory.offered_count == 2010 and int(trainer.model.memory_count) == 100
+        memory = trainer.model.memory
+        kept[keep] = int(((memory - centres["B"]).norm(dim=1) < (memory - centres["A"]).norm(dim=1)).sum())
+        walked_b = torch.cat([n.embeddings[10:] for n in nodes])
+        reach[keep] = torch.cdist(walked_b, memory).min(dim=1).values.max().item()
+        if keep == "coverage":  # the nearest-slot bookkeeping equals the brute-force one after ~1900 offers
+            distances = torch.cdist(memory, memory)
+            distances.fill_diagonal_(float("inf"))
+            nearest, slot = distances.min(dim=1)
+            assert torch.allclose(trainer.memory.nearest, nearest, atol=1e-4)
+            assert torch.equal(trainer.memory.nearest_slot, slot)
+            # each remembered row is still stamped with its own node's time
+            owner = [min(range(len(nodes)), key=lambda i: (nodes[i].embeddings - row).abs().sum(1).min().item())
+                     for row in memory[:20]]
+            assert trainer.memory.times[:20].tolist() == [float(nodes[i].t) for i in owner]
+    # uniform: B holds about its share of the memory (100 / 201 of its 10 walked segments) and a
+    # walked B segment may lie far from every memory; coverage keeps most of them, all within A's spacing
+    assert kept["coverage"] > 2 * kept["uniform"] and kept["coverage"] >= 6
+    assert reach["coverage"] < 0.5 * reach["uniform"]
+
+
 def rare_terrain_nodes(n: int = 80, dim: int = 8, seed: int = 0) -> tuple[list[Node], dict]:
     """Walked terrain A in every node; terrain B walked in 1 node of 10 and seen unwalked in all; never-walked C."""
     g = torch.Generator().manual_seed(seed)
@@ -511,9 +549,10 @@ def test_a_model_without_nearest_novelty_keeps_the_state_and_description_older_m
     assert nearest.describe()["memory_size"] == 64
 
 
-def test_resume_with_nearest_novelty_equals_training_straight_through():
-    nodes, _ = rare_terrain_nodes(40)
-    config = LearningConfig(seed=1, confidence_window=5, confidence_quantile=0.9, **NEAREST)
+@pytest.mark.parametrize("keep", ["uniform", "coverage"])
+def test_resume_with_nearest_novelty_equals_training_straight_through(keep):
+    nodes, _ = rare_terrain_nodes(40)  # 40 nodes x 10-14 walked segments into 64 slots: full after a few steps
+    config = LearningConfig(seed=1, confidence_window=5, confidence_quantile=0.9, memory_keep=keep, **NEAREST)
     straight = Trainer(8, config)
     expected = train(straight, nodes, 60)
     first = Trainer(8, config)

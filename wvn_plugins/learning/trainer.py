@@ -155,7 +155,8 @@ class Trainer:
         self.roc_window: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=config.threshold_window)
         # novelty of the traversed segments of the latest confidence_window batches
         self.novelty_window: deque[torch.Tensor] = deque(maxlen=config.confidence_window)
-        self.memory = WalkedMemory(self.model, self.generator) if config.novelty == "nearest" else None
+        self.memory = (WalkedMemory(self.model, self.generator, config.memory_keep)
+                       if config.novelty == "nearest" else None)
 
     def step(self, valid_nodes: Sequence[NodeLike], t: float = 0.0) -> StepResult | None:
         """One update on a random batch of valid nodes; None until more than min_valid_nodes exist."""
@@ -244,22 +245,37 @@ class Trainer:
 
 
 class WalkedMemory:
-    """A uniform random sample of every walked segment seen in training, in the model's `memory` buffer.
+    """The walked segments seen in training, in the model's `memory` buffer, and the time of each one's node.
 
-    Reservoir sampling (Vitter's algorithm R): the k-th segment offered is kept with
-    probability size / k in place of a random one, so every walked segment, early or late,
-    frequent terrain or rare, is equally likely to be remembered. Each traversed segment is
-    offered once, the first time its node is sampled with that segment traversed. The
-    memory also keeps the time of each segment's node, so that a segment can be compared
-    with walked segments of other moments only (`distance`).
+    Each traversed segment is offered once, the first time its node is sampled with that
+    segment traversed; every one is kept until the memory is full. Then `keep` decides:
+
+    - 'uniform': reservoir sampling (Vitter's algorithm R): the k-th segment offered is kept
+      with probability size / k in place of a random one, so the memory is a uniform sample
+      of everything walked: a terrain walked 1 % of the time holds 1 % of it.
+    - 'coverage': a segment is kept in place of one of the two closest remembered segments
+      unless it is itself at least that close to the memory. The memory then thins where
+      the walked segments are densest and keeps the rare ones, so that its spacing, which
+      sets how far a segment may lie from the memory and still count as walked-like, is
+      about the same for every walked terrain, however long the drive and however little
+      of it a terrain took. Each slot's distance to its nearest other slot is kept
+      (`nearest`, `nearest_slot`) and updated as segments come and go: ~0.4 ms an offer
+      at E = 14, after one search of all pairs when the memory first fills.
+
+    The times let a segment be compared with walked segments of other moments only (`distance`).
     """
 
-    def __init__(self, model: TraversabilityModel, generator: torch.Generator):
-        self.model, self.generator = model, generator
+    def __init__(self, model: TraversabilityModel, generator: torch.Generator, keep: str = "uniform"):
+        if keep not in ("uniform", "coverage"):
+            raise ValueError(f"memory_keep = {keep!r}: expected 'uniform' or 'coverage'")
+        self.model, self.generator, self.keep = model, generator, keep
         size = model.memory.shape[0]
         self.times = torch.zeros(size, dtype=torch.float64)
         self.offered_count = 0  # walked segments offered so far
         self.offered: dict[int, torch.Tensor] = {}  # node id -> its segments already offered
+        # 'coverage', once full: the distance of each slot to its nearest other slot, and that slot
+        self.nearest = torch.empty(0)
+        self.nearest_slot = torch.empty(0, dtype=torch.int64)
 
     def distance(self, x: torch.Tensor, nodes: Sequence[NodeLike], gap: float) -> torch.Tensor:
         """Distance of each row of x (the nodes' segments, in order) to the nearest remembered segment
@@ -286,7 +302,7 @@ class WalkedMemory:
             new = walked if seen is None else walked & ~seen
             self.offered[node.id] = walked if seen is None else seen | walked
             for row in (torch.nonzero(new).flatten() + start).tolist():
-                self._keep(x[row], float(node.t))
+                self._keep(x[row].detach(), float(node.t))
             start += n
 
     def _keep(self, row: torch.Tensor, t: float) -> None:
@@ -296,20 +312,61 @@ class WalkedMemory:
         if count < size:
             slot = count
             self.model.memory_count += 1
-        else:
+        elif self.keep == "uniform":
             slot = int(torch.randint(self.offered_count, (1,), generator=self.generator))
             if slot >= size:
                 return
-        memory[slot] = row.detach()
+        else:
+            slot = self._redundant_slot(row)
+            if slot is None:
+                return
+        memory[slot] = row
         self.times[slot] = t
+        if self.keep == "coverage" and count == size:
+            self._update_nearest(slot)
+
+    def _distances(self, rows: torch.Tensor) -> torch.Tensor:
+        """Euclidean distances of rows (k x E) to every slot (k x size), on the CPU."""
+        memory = self.model.memory
+        # the direct kernel: the matrix-product form is not faster at one row and is less exact
+        return torch.cdist(rows.to(memory.device), memory, compute_mode="donot_use_mm_for_euclid_dist").cpu()
+
+    def _redundant_slot(self, row: torch.Tensor) -> int | None:
+        """The slot the row replaces (one of the closest remembered pair), or None: the row is the more redundant."""
+        if not len(self.nearest):  # just filled: every slot's nearest other slot, once
+            distances = torch.cat([self._distances(rows) for rows in self.model.memory.split(512)])
+            distances.fill_diagonal_(float("inf"))
+            self.nearest, self.nearest_slot = distances.min(dim=1)
+        slot = int(torch.argmin(self.nearest))
+        if float(self._distances(row[None]).min()) <= float(self.nearest[slot]):
+            return None
+        return slot
+
+    def _update_nearest(self, slot: int) -> None:
+        """Slot's new segment: its own nearest slot, the slots it is now nearest to, and those that lost theirs."""
+        distances = self._distances(self.model.memory[slot][None])[0]
+        distances[slot] = float("inf")
+        orphans = self.nearest_slot == slot
+        closer = distances < self.nearest
+        self.nearest[closer], self.nearest_slot[closer] = distances[closer], slot
+        self.nearest[slot], self.nearest_slot[slot] = distances.min(dim=0)
+        lost = torch.nonzero(orphans & ~closer).flatten()
+        lost = lost[lost != slot]
+        if len(lost):  # their nearest slot was the segment just replaced: searched again, all at once
+            again = self._distances(self.model.memory[lost])
+            again[torch.arange(len(lost)), lost] = float("inf")
+            self.nearest[lost], self.nearest_slot[lost] = again.min(dim=1)
 
     def state_dict(self) -> dict:
         ids = sorted(self.offered)
         return {"times": self.times.clone(), "offered_count": self.offered_count,
                 "offered_ids": torch.tensor(ids, dtype=torch.int64),
-                "offered": [self.offered[i].clone() for i in ids]}
+                "offered": [self.offered[i].clone() for i in ids],
+                "nearest": self.nearest.clone(), "nearest_slot": self.nearest_slot.clone()}
 
     def load_state_dict(self, state: dict) -> None:
         self.times = state["times"].clone()
         self.offered_count = int(state["offered_count"])
         self.offered = {int(i): m.clone() for i, m in zip(state["offered_ids"].tolist(), state["offered"])}
+        self.nearest = state.get("nearest", torch.empty(0)).clone()
+        self.nearest_slot = state.get("nearest_slot", torch.empty(0, dtype=torch.int64)).clone()
