@@ -317,9 +317,10 @@ class WalkedMemory:
             if slot >= size:
                 return
         else:
-            slot = self._redundant_slot(row)
-            if slot is None:
+            redundant = self._redundant_slot(row)
+            if redundant is None:
                 return
+            slot = redundant
         memory[slot] = row
         self.times[slot] = t
         if self.keep == "coverage" and count == size:
