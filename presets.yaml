@@ -56,6 +56,8 @@ presets:
     # - confidence from the distance to the nearest walked segment (a memory of 4096), not
     #   the reconstruction error: a terrain walked rarely but seen often unwalked keeps a
     #   low error, so its unwalked segments counted as sure negatives and pulled it to 0;
+    #   once full, the memory drops its most redundant segment rather than a random one, so
+    #   that in a long drive a terrain walked 1 % of the time keeps its memories;
     # - confidence fitted over 20 batches and held at 1 up to the 0.9 quantile of the
     #   walked segments' novelty (the paper: this batch, its mean), so that walked-like
     #   ground is not a negative in half the batches;
@@ -69,6 +71,7 @@ presets:
       novelty: nearest
       memory_size: 4096
       memory_gap: 2.0
+      memory_keep: coverage
       confidence_window: 20
       confidence_quantile: 0.9
 
