@@ -8,7 +8,9 @@ Median and 90th percentile over `steps` steps after `warmup`, whole `Trainer.ste
 this batch and over the latest 20 (`learning.threshold_window`), the `offline` preset's
 learning (novelty `nearest`, its memory of 4096 walked segments full, as after ~1 min) at
 the preset's own E = 14 (`multiscale`) and, for a DINO backbone, at E = 384 with memories
-of 4096 and 1024, and the ROC threshold of one batch alone. The budget is 10 ms a step:
+of 4096 and 1024, the ROC threshold of one batch alone, and one walked segment offered to
+a full memory that keeps coverage (`learning.memory_keep`, the offline preset's), which a
+step does for each walked segment it sees for the first time (~7 a step in a drive). The budget is 10 ms a step:
 10 % of one core at 10 Hz; `budget` marks the rows of a shipped preset's learning.
 """
 
@@ -68,6 +70,17 @@ def full_memory_trainer(dim: int, memory_size: int) -> Trainer:
     return trainer
 
 
+def _offer(trainer: Trainer):
+    """One new walked segment offered to the trainer's full memory per call (the first call pays the all-pairs search)."""
+    g = torch.Generator().manual_seed(2)
+    dim = trainer.model.memory.shape[1]
+
+    @torch.no_grad()
+    def offer():
+        trainer.memory._keep(torch.randn(dim, generator=g), 0.0)
+    return offer
+
+
 OFFLINE_DIM = 14  # the `multiscale` backbone's E in the offline preset
 
 
@@ -92,6 +105,9 @@ def main(steps: int = 300, warmup: int = 50, threads=(None, 1), dim: int = 384, 
                 nearest = full_memory_trainer(dim, size)
                 parts.append(("step", f"nearest, memory {size}", dim, False,
                               _timed(lambda: nearest.step(nodes), steps, warmup)))
+            for e in (OFFLINE_DIM, dim):  # the offline preset's memory_keep: one walked segment offered, memory full
+                offer = _offer(full_memory_trainer(e, 4096))
+                parts.append(("offer", "coverage, memory 4096", e, False, _timed(offer, steps, warmup)))
             x = torch.cat([node.embeddings for node in nodes[:8]])
             traversed = torch.cat([node.labels for node in nodes[:8]]) > 0
             trav, conf = Trainer(dim, LearningConfig()).model.score(x)
