@@ -109,7 +109,7 @@ presets:
     learning.novelty: "project: nearest walked segment, chosen on the dev worlds park and meadow (docs/learning.md: a rarely walked terrain was pulled to 0)"
     learning.memory_size: "project: 4096 walked segments, dev worlds (docs/learning.md; 1024: -0.005 AUROC, 4x cheaper)"
     learning.memory_gap: "project: 2 s, dev worlds (docs/learning.md; without it 0.865 instead of 0.967, park 240 s)"
-    learning.memory_keep: "project: coverage, dev worlds (docs/learning.md; park 600 s: 0.842 instead of 0.532 with a uniform sample)"
+    learning.memory_keep: "project: coverage, dev worlds (docs/learning.md; park 600 s seed 0: 0.842 instead of 0.532 with a uniform sample, seed 1: 0.404 instead of 0.473)"
     learning.confidence_window: "project: 20 batches, dev worlds (docs/learning.md; 1 batch: 0.506 instead of 0.967, park 240 s)"
     learning.confidence_quantile: "project: 0.9, dev worlds (docs/learning.md; the mean: 0.511 instead of 0.967, park 240 s)"
   paper-stego:
