@@ -71,13 +71,15 @@ def full_memory_trainer(dim: int, memory_size: int) -> Trainer:
 
 
 def _offer(trainer: Trainer):
-    """One new walked segment offered to the trainer's full memory per call (the first call pays the all-pairs search)."""
+    """One new walked segment offered to the trainer's full memory per call, as a step offers a node's first
+    traversed segment (the first call pays the all-pairs search)."""
     g = torch.Generator().manual_seed(2)
-    dim = trainer.model.memory.shape[1]
+    dim, ids = trainer.model.memory.shape[1], iter(range(10**9))
+    walked = torch.ones(1, dtype=torch.bool)
 
-    @torch.no_grad()
     def offer():
-        trainer.memory._keep(torch.randn(dim, generator=g), 0.0)
+        node = Node(torch.randn(1, dim, generator=g), torch.ones(1), id=next(ids), t=0.0)
+        trainer.memory.offer([node], node.embeddings, walked)
     return offer
 
 

@@ -259,8 +259,9 @@ class WalkedMemory:
       sets how far a segment may lie from the memory and still count as walked-like, is
       about the same for every walked terrain, however long the drive and however little
       of it a terrain took. Each slot's distance to its nearest other slot is kept
-      (`nearest`, `nearest_slot`) and updated as segments come and go: ~0.4 ms an offer
-      at E = 14, after one search of all pairs when the memory first fills.
+      (`nearest`, `nearest_slot`) and updated as segments come and go: one search of all
+      pairs when the memory first fills, then one row of distances an offer and a search
+      again for the slots that had the replaced one as nearest (`benchmarks/training.py`).
 
     The times let a segment be compared with walked segments of other moments only (`distance`).
     """
@@ -317,14 +318,15 @@ class WalkedMemory:
             if slot >= size:
                 return
         else:
-            redundant = self._redundant_slot(row)
+            distances = self._distances(row[None])[0]  # to every slot: decides, then updates the neighbours
+            redundant = self._redundant_slot(distances)
             if redundant is None:
                 return
             slot = redundant
         memory[slot] = row
         self.times[slot] = t
         if self.keep == "coverage" and count == size:
-            self._update_nearest(slot)
+            self._update_nearest(slot, distances)
 
     def _distances(self, rows: torch.Tensor) -> torch.Tensor:
         """Euclidean distances of rows (k x E) to every slot (k x size), on the CPU."""
@@ -332,20 +334,24 @@ class WalkedMemory:
         # the direct kernel: the matrix-product form is not faster at one row and is less exact
         return torch.cdist(rows.to(memory.device), memory, compute_mode="donot_use_mm_for_euclid_dist").cpu()
 
-    def _redundant_slot(self, row: torch.Tensor) -> int | None:
-        """The slot the row replaces (one of the closest remembered pair), or None: the row is the more redundant."""
-        if not len(self.nearest):  # just filled: every slot's nearest other slot, once
-            distances = torch.cat([self._distances(rows) for rows in self.model.memory.split(512)])
-            distances.fill_diagonal_(float("inf"))
-            self.nearest, self.nearest_slot = distances.min(dim=1)
+    def _redundant_slot(self, distances: torch.Tensor) -> int | None:
+        """The slot a row at these distances replaces (one of the closest remembered pair), or None: the row
+        is the more redundant."""
+        if not len(self.nearest):  # just filled: every slot's nearest other slot, once, 512 slots at a time
+            memory, found = self.model.memory, []
+            for start in range(0, len(memory), 512):
+                block = self._distances(memory[start:start + 512])
+                block[torch.arange(len(block)), torch.arange(start, start + len(block))] = float("inf")
+                found.append(block.min(dim=1))
+            self.nearest = torch.cat([values for values, _ in found])
+            self.nearest_slot = torch.cat([slots for _, slots in found])
         slot = int(torch.argmin(self.nearest))
-        if float(self._distances(row[None]).min()) <= float(self.nearest[slot]):
-            return None
-        return slot
+        return None if float(distances.min()) <= float(self.nearest[slot]) else slot
 
-    def _update_nearest(self, slot: int) -> None:
-        """Slot's new segment: its own nearest slot, the slots it is now nearest to, and those that lost theirs."""
-        distances = self._distances(self.model.memory[slot][None])[0]
+    def _update_nearest(self, slot: int, distances: torch.Tensor) -> None:
+        """Slot's new segment, at these distances from the slots before it came: its own nearest slot, the slots
+        it is now nearest to, and those that lost theirs (searched again, all at once)."""
+        distances = distances.clone()
         distances[slot] = float("inf")
         orphans = self.nearest_slot == slot
         closer = distances < self.nearest
@@ -353,7 +359,7 @@ class WalkedMemory:
         self.nearest[slot], self.nearest_slot[slot] = distances.min(dim=0)
         lost = torch.nonzero(orphans & ~closer).flatten()
         lost = lost[lost != slot]
-        if len(lost):  # their nearest slot was the segment just replaced: searched again, all at once
+        if len(lost):
             again = self._distances(self.model.memory[lost])
             again[torch.arange(len(lost)), lost] = float("inf")
             self.nearest[lost], self.nearest_slot[lost] = again.min(dim=1)
