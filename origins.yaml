@@ -41,6 +41,7 @@ defaults:
   learning.memory_size: "project: novelty 'nearest' only (docs/learning.md); unused with reconstruction"
   learning.memory_gap: "project: novelty 'nearest' only (docs/learning.md); unused with reconstruction"
   learning.memory_keep: "project: novelty 'nearest' only, a uniform sample (docs/learning.md); unused with reconstruction"
+  learning.memory_replay: "project: novelty 'nearest' only, none: the batch's own segments alone, as the paper trains (docs/learning.md); unused with reconstruction"
   learning.confidence_window: "paper Sec. 3.5.1 (mu, sigma of the current batch); release confidence_generator.py latest_measurement"
   learning.confidence_quantile: "paper Sec. 3.5.1 (c = 1 up to the mean); release confidence_generator.py latest_measurement"
   learning.reduction: "paper Sec. 3.5.2 (sums of squared errors; release: means, loss.py anomaly_balanced)"
@@ -110,6 +111,7 @@ presets:
     learning.memory_size: "project: 4096 walked segments, dev worlds (docs/learning.md; 1024: -0.005 AUROC, 4x cheaper)"
     learning.memory_gap: "project: 2 s, dev worlds (docs/learning.md; without it 0.865 instead of 0.967, park 240 s)"
     learning.memory_keep: "project: coverage, dev worlds (docs/learning.md; park 600 s seed 0: 0.842 instead of 0.532 with a uniform sample, seed 1: 0.404 instead of 0.473)"
+    learning.memory_replay: "project: 128 remembered walked segments a batch, about as many as its own walked ones; the one value tried, on the dev worlds (docs/learning.md; park 600 s seeds 0 / 1: 0.899 / 0.943 instead of 0.842 / 0.404)"
     learning.confidence_window: "project: 20 batches, dev worlds (docs/learning.md; 1 batch: 0.506 instead of 0.967, park 240 s)"
     learning.confidence_quantile: "project: 0.9, dev worlds (docs/learning.md; the mean: 0.511 instead of 0.967, park 240 s)"
   paper-stego:
@@ -205,6 +207,7 @@ presets:
     learning.memory_size: [4096, "project: novelty 'nearest' only; unused with reconstruction, as in the release"]
     learning.memory_gap: [2.0, "project: novelty 'nearest' only; unused with reconstruction, as in the release"]
     learning.memory_keep: [uniform, "project: novelty 'nearest' only; unused with reconstruction, as in the release"]
+    learning.memory_replay: [0, "project: novelty 'nearest' only; unused with reconstruction, as in the release"]
     learning.confidence_window: [1, "release: confidence_generator.py latest_measurement (this batch's losses)"]
     learning.confidence_quantile: [null, "release: confidence_generator.py latest_measurement (the mean of this batch's losses)"]
     learning.reduction: [mean, "release: experiment_params.py LossParams.anomaly_balanced, loss.py"]

@@ -57,7 +57,9 @@ presets:
     #   the reconstruction error: a terrain walked rarely but seen often unwalked keeps a
     #   low error, so its unwalked segments counted as sure negatives and pulled it to 0;
     #   once full, the memory drops its most redundant segment rather than a random one, so
-    #   that in a long drive a terrain walked 1 % of the time keeps its memories;
+    #   that in a long drive a terrain walked 1 % of the time keeps its memories; and 128
+    #   of those memories join every batch as walked segments, so that such a terrain is
+    #   trained on as often as the memory holds it, not once in a hundred batches;
     # - confidence fitted over 20 batches and held at 1 up to the 0.9 quantile of the
     #   walked segments' novelty (the paper: this batch, its mean), so that walked-like
     #   ground is not a negative in half the batches;
@@ -72,6 +74,7 @@ presets:
       memory_size: 4096
       memory_gap: 2.0
       memory_keep: coverage
+      memory_replay: 128
       confidence_window: 20
       confidence_quantile: 0.9
 

@@ -6,7 +6,8 @@
 Median and 90th percentile over `steps` steps after `warmup`, whole `Trainer.step`
 (sampling, forward, losses, confidence, ROC threshold, backward, Adam) with the ROC over
 this batch and over the latest 20 (`learning.threshold_window`), the `offline` preset's
-learning (novelty `nearest`, its memory of 4096 walked segments full, as after ~1 min) at
+learning (novelty `nearest`, its memory of 4096 walked segments full, as after ~1 min,
+128 of them replayed a step; and without the replay, `learning.memory_replay` 0) at
 the preset's own E = 14 (`multiscale`) and, for a DINO backbone, at E = 384 with memories
 of 4096 and 1024, the ROC threshold of one batch alone, and one walked segment offered to
 a full memory that keeps coverage (`learning.memory_keep`, the offline preset's), which a
@@ -58,14 +59,15 @@ def _timed(fn, steps: int, warmup: int) -> np.ndarray:
     return times * 1e3
 
 
-def full_memory_trainer(dim: int, memory_size: int) -> Trainer:
+def full_memory_trainer(dim: int, memory_size: int, *overrides: str) -> Trainer:
     """The offline preset's learning with its memory of walked segments already full."""
-    config = load_config("offline", [f"learning.memory_size={memory_size}"]).learning
+    config = load_config("offline", [f"learning.memory_size={memory_size}", *overrides]).learning
     trainer = Trainer(dim, config)
     g = torch.Generator().manual_seed(1)
     trainer.model.memory.copy_(torch.randn(memory_size, dim, generator=g))
     trainer.model.memory_count.fill_(memory_size)
     trainer.memory.times = -100.0 * torch.rand(memory_size, generator=g, dtype=torch.float64)  # all long ago
+    trainer.memory.taus.fill_(1.0)
     trainer.memory.offered_count = memory_size
     return trainer
 
@@ -103,6 +105,8 @@ def main(steps: int = 300, warmup: int = 50, threads=(None, 1), dim: int = 384, 
                 parts.append(("step", f"window {window}", dim, True, _timed(lambda: trainer.step(nodes), steps, warmup)))
             offline = full_memory_trainer(OFFLINE_DIM, 4096)
             parts.append(("step", "offline preset", OFFLINE_DIM, True, _timed(lambda: offline.step(small), steps, warmup)))
+            alone = full_memory_trainer(OFFLINE_DIM, 4096, "learning.memory_replay=0")
+            parts.append(("step", "... memory_replay 0", OFFLINE_DIM, False, _timed(lambda: alone.step(small), steps, warmup)))
             for size in memories:
                 nearest = full_memory_trainer(dim, size)
                 parts.append(("step", f"nearest, memory {size}", dim, False,

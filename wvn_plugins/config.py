@@ -105,6 +105,10 @@ class LearningConfig(Section):
         "uniform", description="novelty 'nearest', a full memory: keep a uniform sample of the walked segments, or "
         "'coverage': drop the most redundant one, so that rare terrain stays as well covered as frequent terrain"
     )
+    memory_replay: int = Field(
+        0, ge=0, le=65536, description="novelty 'nearest': remembered walked segments added to each batch as traversed "
+        "ones (their tau when offered), so that terrain walked rarely is trained on as often as the memory holds it"
+    )
     memory_gap: float = Field(
         2.0, ge=0, description="novelty 'nearest': in training, compare with walked segments at least this many s apart"
     )

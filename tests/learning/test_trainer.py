@@ -525,6 +525,44 @@ def test_nearest_novelty_keeps_a_rarely_walked_terrain_traversable_where_reconst
     assert conf["B"] > 0.9 and conf["A"] > 0.9 and fixed.model.score(probes["C"])[1].max().item() < 0.01
 
 
+def test_memory_replay_trains_a_rarely_walked_familiar_terrain_as_traversable():
+    # A walked in every node; B walked in one node of 20 and seen unwalked in all; D, near B, and C never walked
+    g = torch.Generator().manual_seed(0)
+    centres = {k: 3 * torch.eye(8)[i] for i, k in enumerate("ABC")}
+    centres["D"] = centres["B"] + 1.2 * torch.eye(8)[5]
+
+    def sample(k, m):
+        return centres[k] + 0.3 * torch.randn(m, 8, generator=g)
+
+    nodes = []
+    for i in range(200):
+        x = torch.cat([sample("A", 10), sample("B", 12), sample("D", 12), sample("C", 6)])
+        labels = torch.zeros(len(x))
+        labels[:10] = 0.95
+        if i % 20 == 0:
+            labels[10:14] = 0.95
+        nodes.append(Node(x, labels, id=i, t=0.5 * i))
+    probes = {k: sample(k, 300) for k in "ABCD"}
+    medians = {}
+    for replay in (0, 128):
+        trainer = Trainer(8, LearningConfig(seed=0, confidence_window=20, confidence_quantile=0.9,
+                                            memory_keep="coverage", memory_replay=replay,
+                                            **{**NEAREST, "memory_size": 256}))
+        for step in range(800):  # nodes become valid over time
+            trainer.step(nodes[: 10 + step // 4], t=0.1 * step)
+        count = int(trainer.model.memory_count)
+        assert count == 256 and torch.equal(trainer.memory.taus[:count], torch.full((count,), 0.95))  # as walked
+        scores = {k: trainer.model.score(x) for k, x in probes.items()}
+        assert scores["B"][1].median() > 0.95  # B is familiar either way: its walked segments are remembered
+        medians[replay] = {k: trav.median().item() for k, (trav, _) in scores.items()}
+        medians[replay]["threshold"] = trainer.model.threshold.item()
+    # without replay, B's few walked segments lose against its many unwalked ones, each weighted by a small
+    # 1 - c; replayed from the memory, they count in every batch
+    before, after = medians[0], medians[128]
+    assert before["B"] < 0.4 and after["B"] > 0.6 > after["threshold"]
+    assert after["A"] > 0.9 and after["C"] < 0.05 and after["D"] < 0.05  # what was never walked stays low
+
+
 def test_confidence_quantile_and_window_fit_the_pooled_novelty():
     model = TraversabilityModel(4)
     values = torch.arange(1.0, 101.0)
@@ -549,10 +587,11 @@ def test_a_model_without_nearest_novelty_keeps_the_state_and_description_older_m
     assert nearest.describe()["memory_size"] == 64
 
 
-@pytest.mark.parametrize("keep", ["uniform", "coverage"])
-def test_resume_with_nearest_novelty_equals_training_straight_through(keep):
+@pytest.mark.parametrize("keep, replay", [("uniform", 0), ("coverage", 0), ("coverage", 16)])
+def test_resume_with_nearest_novelty_equals_training_straight_through(keep, replay):
     nodes, _ = rare_terrain_nodes(40)  # 40 nodes x 10-14 walked segments into 64 slots: full after a few steps
-    config = LearningConfig(seed=1, confidence_window=5, confidence_quantile=0.9, memory_keep=keep, **NEAREST)
+    config = LearningConfig(seed=1, confidence_window=5, confidence_quantile=0.9, memory_keep=keep,
+                            memory_replay=replay, **NEAREST)
     straight = Trainer(8, config)
     expected = train(straight, nodes, 60)
     first = Trainer(8, config)

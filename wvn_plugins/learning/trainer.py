@@ -173,6 +173,7 @@ class Trainer:
                 f"expected N x {model.dim} and N"
             )
         traversed = tau > 0
+        replayed = self.memory.sample(cfg.memory_replay) if self.memory is not None and cfg.memory_replay else None
 
         pred, reco = model(x)
         per_segment = model.reconstruction_loss(x, reco)
@@ -186,6 +187,10 @@ class Trainer:
         model.fit_confidence(torch.cat(tuple(self.novelty_window)), cfg.confidence_quantile)
         confidence = model.confidence(novelty)
         loss_trav = traversability_loss(pred, tau, confidence, cfg.reduction)
+        if replayed is not None:  # remembered walked segments: traversed, at the tau they were walked with
+            rows, rows_tau = replayed
+            loss_trav = loss_trav + _reduce((model(rows.to(self.device))[0] - rows_tau.to(self.device)) ** 2,
+                                            cfg.reduction)
         loss_reco = reconstruction_loss(per_segment, traversed, cfg.reduction)
         loss = cfg.w_trav * loss_trav + cfg.w_reco * loss_reco
 
@@ -263,7 +268,9 @@ class WalkedMemory:
       pairs when the memory first fills, then one row of distances an offer and a search
       again for the slots that had the replaced one as nearest (`benchmarks/training.py`).
 
-    The times let a segment be compared with walked segments of other moments only (`distance`).
+    The times let a segment be compared with walked segments of other moments only (`distance`);
+    each slot's tau, the one its segment was offered with, lets `sample` replay it in training
+    (`learning.memory_replay`).
     """
 
     def __init__(self, model: TraversabilityModel, generator: torch.Generator, keep: str = "uniform"):
@@ -272,6 +279,7 @@ class WalkedMemory:
         self.model, self.generator, self.keep = model, generator, keep
         size = model.memory.shape[0]
         self.times = torch.zeros(size, dtype=torch.float64)
+        self.taus = torch.zeros(size)  # each slot's tau when it was offered (memory_replay)
         self.offered_count = 0  # walked segments offered so far
         self.offered: dict[int, torch.Tensor] = {}  # node id -> its segments already offered
         # 'coverage', once full: the distance of each slot to its nearest other slot, and that slot
@@ -303,10 +311,18 @@ class WalkedMemory:
             new = walked if seen is None else walked & ~seen
             self.offered[node.id] = walked if seen is None else seen | walked
             for row in (torch.nonzero(new).flatten() + start).tolist():
-                self._keep(x[row].detach(), float(node.t))
+                self._keep(x[row].detach(), float(node.t), float(node.labels[row - start]))
             start += n
 
-    def _keep(self, row: torch.Tensor, t: float) -> None:
+    def sample(self, k: int) -> tuple[torch.Tensor, torch.Tensor] | None:
+        """k remembered walked segments drawn uniformly (with replacement) and their taus; None while empty."""
+        count = int(self.model.memory_count)
+        if not count:
+            return None
+        slots = torch.randint(count, (k,), generator=self.generator)
+        return self.model.memory[slots.to(self.model.memory.device)], self.taus[slots]
+
+    def _keep(self, row: torch.Tensor, t: float, tau: float) -> None:
         memory, size = self.model.memory, self.model.memory.shape[0]
         self.offered_count += 1
         count = int(self.model.memory_count)
@@ -324,7 +340,7 @@ class WalkedMemory:
                 return
             slot = redundant
         memory[slot] = row
-        self.times[slot] = t
+        self.times[slot], self.taus[slot] = t, tau
         if self.keep == "coverage" and count == size:
             self._update_nearest(slot, distances)
 
@@ -366,13 +382,14 @@ class WalkedMemory:
 
     def state_dict(self) -> dict:
         ids = sorted(self.offered)
-        return {"times": self.times.clone(), "offered_count": self.offered_count,
+        return {"times": self.times.clone(), "taus": self.taus.clone(), "offered_count": self.offered_count,
                 "offered_ids": torch.tensor(ids, dtype=torch.int64),
                 "offered": [self.offered[i].clone() for i in ids],
                 "nearest": self.nearest.clone(), "nearest_slot": self.nearest_slot.clone()}
 
     def load_state_dict(self, state: dict) -> None:
         self.times = state["times"].clone()
+        self.taus = state.get("taus", torch.ones_like(self.times, dtype=torch.float32)).clone()  # older: walked = 1
         self.offered_count = int(state["offered_count"])
         self.offered = {int(i): m.clone() for i, m in zip(state["offered_ids"].tolist(), state["offered"])}
         self.nearest = state.get("nearest", torch.empty(0)).clone()
