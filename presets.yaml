@@ -59,7 +59,7 @@ presets:
     #   once full, the memory drops its most redundant segment rather than a random one, so
     #   that in a long drive a terrain walked 1 % of the time keeps its memories; and 128
     #   of those memories join every batch as walked segments, so that such a terrain is
-    #   trained on as often as the memory holds it, not once in a hundred batches;
+    #   trained on as often as the memory holds it, not in one batch of a dozen;
     # - confidence fitted over 20 batches and held at 1 up to the 0.9 quantile of the
     #   walked segments' novelty (the paper: this batch, its mean), so that walked-like
     #   ground is not a negative in half the batches;
