@@ -77,11 +77,9 @@ def _offer(trainer: Trainer):
     traversed segment (the first call pays the all-pairs search)."""
     g = torch.Generator().manual_seed(2)
     dim, ids = trainer.model.memory.shape[1], iter(range(10**9))
-    walked = torch.ones(1, dtype=torch.bool)
-
     def offer():
         node = Node(torch.randn(1, dim, generator=g), torch.ones(1), id=next(ids), t=0.0)
-        trainer.memory.offer([node], node.embeddings, walked)
+        trainer.memory.offer([node], node.embeddings, node.labels)
     return offer
 
 

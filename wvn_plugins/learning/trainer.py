@@ -181,16 +181,16 @@ class Trainer:
             novelty = per_segment.detach()
         else:  # compared with walked segments of other times, then the new ones remembered
             novelty = self.memory.distance(x, nodes, cfg.memory_gap)
-            self.memory.offer(nodes, x, traversed)
+            self.memory.offer(nodes, x, tau)
         walked = novelty[traversed]
         self.novelty_window.append(walked[torch.isfinite(walked)])
         model.fit_confidence(torch.cat(tuple(self.novelty_window)), cfg.confidence_quantile)
         confidence = model.confidence(novelty)
         loss_trav = traversability_loss(pred, tau, confidence, cfg.reduction)
-        if replayed is not None:  # remembered walked segments: traversed, at the tau they were walked with
-            rows, rows_tau = replayed
-            loss_trav = loss_trav + _reduce((model(rows.to(self.device))[0] - rows_tau.to(self.device)) ** 2,
-                                            cfg.reduction)
+        if replayed is not None:  # remembered walked segments: traversed (tau > 0), at the tau they were walked with
+            rows, rows_tau = (t.to(self.device) for t in replayed)
+            loss_trav = loss_trav + traversability_loss(model(rows)[0], rows_tau, torch.ones_like(rows_tau),
+                                                        cfg.reduction)
         loss_reco = reconstruction_loss(per_segment, traversed, cfg.reduction)
         loss = cfg.w_trav * loss_trav + cfg.w_reco * loss_reco
 
@@ -301,17 +301,18 @@ class WalkedMemory:
         return self.model.nearest_distance(x.detach(), excluded)
 
     @torch.no_grad()
-    def offer(self, nodes: Sequence[NodeLike], x: torch.Tensor, traversed: torch.Tensor) -> None:
-        """Offer the batch's traversed segments that were not offered before (x, traversed: the batch's rows)."""
+    def offer(self, nodes: Sequence[NodeLike], x: torch.Tensor, tau: torch.Tensor) -> None:
+        """Offer the batch's traversed segments (tau > 0) that were not offered before (x, tau: the batch's rows)."""
+        traversed, tau = (tau > 0).cpu(), tau.cpu()
         start = 0
         for node in nodes:
             n = len(node.labels)
-            walked = traversed[start:start + n].cpu()
+            walked = traversed[start:start + n]
             seen = self.offered.get(node.id)
             new = walked if seen is None else walked & ~seen
             self.offered[node.id] = walked if seen is None else seen | walked
             for row in (torch.nonzero(new).flatten() + start).tolist():
-                self._keep(x[row].detach(), float(node.t), float(node.labels[row - start]))
+                self._keep(x[row].detach(), float(node.t), float(tau[row]))
             start += n
 
     def sample(self, k: int) -> tuple[torch.Tensor, torch.Tensor] | None:
