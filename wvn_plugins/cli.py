@@ -647,7 +647,7 @@ def cache_limit(args) -> int:
 
 def cmd_study(args) -> int:
     from .core.errors import ConfigError
-    from .runtime.study import run_study
+    from .runtime.study.pool import ProcessPool  # a light import: the workers start before the heavy ones below
 
     if args.no_feature_cache and args.feature_cache:
         raise ConfigError("--feature-cache DIR and --no-feature-cache contradict each other; give one")
@@ -655,15 +655,23 @@ def cmd_study(args) -> int:
         raise ConfigError("--address, --gpus-per-cell and --ship-recordings are for --backend ray; add it, or leave "
                           "them out")
     cache = False if args.no_feature_cache else args.feature_cache
-    backend = None
+    ray = pool = None
     if args.backend == "ray":
         from .runtime.study.ray_backend import RayBackend
 
-        backend = RayBackend(args.address, threads=args.threads or 1, gpus=args.gpus_per_cell,
-                             ship=args.ship_recordings)
-        backend.connect()  # an address that does not answer stops the study before anything runs
-    return 1 if run_study(args.study, out=args.out, workers=args.workers, threads=args.threads,
-                          feature_cache=cache, feature_cache_limit=cache_limit(args), backend=backend)["failed"] else 0
+        ray = RayBackend(args.address, threads=args.threads or 1, gpus=args.gpus_per_cell, ship=args.ship_recordings)
+        ray.connect()  # an address that does not answer stops the study before anything runs
+    elif args.workers >= 1 and (args.threads is None or args.threads >= 1):  # else run_study says what is wrong
+        pool = ProcessPool(args.workers, args.threads).start()
+    try:
+        from .runtime.study import run_study
+
+        return 1 if run_study(args.study, out=args.out, workers=args.workers, threads=args.threads,
+                              feature_cache=cache, feature_cache_limit=cache_limit(args),
+                              backend=ray or pool)["failed"] else 0
+    finally:
+        if pool is not None:
+            pool.close()
 
 
 def cmd_cache(args) -> int:

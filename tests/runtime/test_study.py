@@ -163,6 +163,19 @@ def test_third_invocation_runs_nothing(scene, third):
     assert "skipped: 4 done; running 0" in output and "[1/" not in output
     assert all(cell_mtime(scene, name) == mtime for name, mtime in mtimes.items())
     assert "| slic | 2/2 |" in output and "| random | 2/2 |" in output and "broken" not in output
+    assert not psutil.Process().children(recursive=True)  # the workers started before the study loaded are gone
+
+
+def test_a_pool_started_early_runs_its_workers_until_closed():
+    from wvn_plugins.runtime.study import ProcessPool
+
+    pool = ProcessPool(2, 1).start()
+    workers = psutil.Process().children()
+    assert len(workers) == 2 and all(w.cmdline()[-3:] == ["-m", "wvn_plugins.runtime.study", "1"] for w in workers)
+    time.sleep(1.0)  # still importing, or waiting for a cell: alive either way
+    assert all(w.is_running() and w.status() != psutil.STATUS_ZOMBIE for w in workers)
+    pool.close()
+    assert not psutil.Process().children() and not any(w.is_running() for w in workers)
 
 
 def recompute(metrics: dict, predictions: dict) -> dict:
@@ -285,6 +298,7 @@ def test_malformed_study_is_refused_before_anything_runs(scene, tmp_path, change
     message = str(error.value)
     assert message.startswith(f"{path}: ") and all(w in message for w in words), message
     assert not (tmp_path / "out").exists()
+    assert not psutil.Process().children()  # the worker started while it loaded was stopped
 
 
 def test_relative_paths_are_relative_to_the_study_file(scene):

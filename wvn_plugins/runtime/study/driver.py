@@ -9,7 +9,6 @@ written from what the cell folders hold, so they always describe every finished 
 from __future__ import annotations
 
 import math
-import os
 import time
 from pathlib import Path
 
@@ -32,18 +31,30 @@ def run_study(path: str | Path, out: str | Path | None = None, workers: int = 1,
     The cells share one feature cache: `feature_cache` names its folder (None: OUT/feature-cache; False:
     none), `feature_cache_limit` its size in bytes.
 
-    The cells run on `backend`, by default a `ProcessPool` of `workers` x `threads`. Each cell's line as it
+    The cells run on `backend`, by default a `ProcessPool` of `workers` x `threads` (None: the cores shared
+    out), started before the study is loaded. Each cell's line as it
     ends gives the time left at the rate so far; every `status_period` wall-clock seconds (None: never) a
     line says where each running cell is (the last line of its log: the replay's progress)."""
     if workers < 1 or (threads is not None and threads < 1):
         raise ConfigError(f"--workers {workers}, --threads {threads}: expected integers >= 1")
+    pool = None
+    if backend is None:  # started now: its workers import torch and the runtime while the study loads
+        backend = pool = ProcessPool(workers, threads).start()
+    try:
+        return _plan_and_run(path, out, workers, echo, backend, status_period, feature_cache, feature_cache_limit)
+    finally:
+        if pool is not None:
+            pool.close()
+
+
+def _plan_and_run(path, out, workers: int, echo, backend: Backend, status_period, feature_cache,
+                  feature_cache_limit: int) -> dict:
+    """`run_study` once its backend is chosen (and its workers started)."""
     study = load_study(path, out)
     out = study.out
-    threads = threads or max(1, (os.cpu_count() or 1) // workers)
     states = {cell.name: cell_state(cell, out) for cell in study.cells}
     simulate_missing(study, echo)
     todo = [cell for cell in study.cells if states[cell.name] != "done"]
-    backend = backend or ProcessPool(workers, threads)
     cache = None if feature_cache is False else \
         Path(feature_cache if isinstance(feature_cache, (str, Path)) else out / CACHE).resolve()
     for cell in todo:

@@ -1,7 +1,9 @@
 """The process backend of `wvn study`: cells to worker processes on this machine, one cell at a time each.
 
 A worker is ``python -m wvn_plugins.runtime.study THREADS`` (`serve`): torch and the
-plugins are imported once per worker, not once per cell. Cell folders go in on its
+runtime are imported once per worker, not once per cell, and `start` launches the workers
+before the study is loaded, so those ~4 s of imports overlap its checks and the CLI's own
+imports (this module imports nothing heavy for that reason). Cell folders go in on its
 stdin, one exit status per cell comes back on its stdout; everything a cell prints
 (tracebacks included) goes to the cell's log.txt. A cell that raises fails alone; a
 worker that dies (a segfault, the OOM killer) fails only the cell it ran and the next
@@ -19,11 +21,12 @@ import threading
 import time
 from collections import deque
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import TYPE_CHECKING, Callable, Sequence
 
-from ..run import StopSignals
 from .cells import LOG, Cell, Status, prepare
-from .worker import run_cell
+
+if TYPE_CHECKING:
+    from ..run import StopSignals
 
 
 class ProcessPool:
@@ -34,18 +37,41 @@ class ProcessPool:
     invocation resumes).
     """
 
-    def __init__(self, workers: int, threads: int):
-        self.workers, self.threads = workers, threads
+    def __init__(self, workers: int, threads: int | None = None):
+        """`threads` None: the cores shared out among the workers."""
+        self.workers, self.threads = workers, threads or max(1, (os.cpu_count() or 1) // max(1, workers))
+        self._started: list[subprocess.Popen] = []  # launched by `start`, not given a cell yet
 
     @property
     def description(self) -> str:
         return f"{self.workers} workers x {self.threads} torch threads"
 
+    def start(self) -> ProcessPool:
+        """Launch the workers now (`run` would launch them as it needs them): each imports torch and the
+        runtime while the caller still loads and checks the study. `close` stops those `run` did not use."""
+        while len(self._started) < self.workers:
+            self._started.append(self._launch())
+        return self
+
+    def close(self) -> None:
+        """Stop the workers `start` launched that no cell went to (a study that failed its checks, or had
+        fewer cells than workers)."""
+        for proc in self._started:
+            proc.terminate()
+            proc.wait()
+        self._started.clear()
+
+    def _launch(self) -> subprocess.Popen:
+        env = {**os.environ, "PYTHONUNBUFFERED": "1",
+               **{k: str(self.threads) for k in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")}}
+        return subprocess.Popen([sys.executable, "-m", "wvn_plugins.runtime.study", str(self.threads)], env=env,
+                                stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, start_new_session=True)
+
     def run(self, cells: list[Cell], states: dict[str, str], out: Path,
             done: Callable[[Cell, Status, float], None], tick: Callable[[], None] | None = None,
             before: Sequence[Cell] = ()) -> None:
-        env = {**os.environ, "PYTHONUNBUFFERED": "1",
-               **{k: str(self.threads) for k in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")}}
+        from ..run import StopSignals
+
         first, pending = deque(before), deque(cells)
         finished: queue.Queue[tuple[Cell, Status, float]] = queue.Queue()
         live: set[subprocess.Popen] = set()
@@ -67,9 +93,7 @@ class ProcessPool:
                 cell, is_first = took
                 with lock:
                     if proc is None:
-                        proc = subprocess.Popen([sys.executable, "-m", "wvn_plugins.runtime.study", str(self.threads)],
-                                                env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
-                                                start_new_session=True)
+                        proc = self._started.pop() if self._started else self._launch()
                         live.add(proc)
                 assert proc.stdin is not None and proc.stdout is not None  # both are pipes
                 begin = time.monotonic()
@@ -121,6 +145,7 @@ class ProcessPool:
             raise
         for feeder in feeders:
             feeder.join()
+        self.close()  # workers started for cells there were not
 
 
 def _next_done(finished: queue.Queue, feeders: list[threading.Thread], signals: StopSignals,
@@ -153,7 +178,9 @@ def serve(threads: int) -> None:
     import traceback
 
     from ...core.errors import WvnError
+    from .worker import run_cell, warm_up
 
+    warm_up()  # before the first cell arrives: the imports overlap the study's own start
     answers = os.fdopen(os.dup(1), "w")
     quiet = os.open(os.devnull, os.O_WRONLY)
     os.dup2(quiet, 1)  # nothing else may write into the answers

@@ -16,6 +16,18 @@ from ...core.files import CHECKPOINT, MODEL
 from .cells import CELL, HELDOUT, HELDOUT_RESULT, LOG, finished_metrics
 
 
+def warm_up() -> None:
+    """Import what a cell needs (torch, OpenCV, the plugins' entry points, the replay and predict) ahead
+    of the first cell; a process that will run cells calls it while it waits for one."""
+    import cv2  # noqa: F401
+    import torch  # noqa: F401
+
+    from ...plugin.registry import get_registry
+    from .. import predict, replay  # noqa: F401
+
+    get_registry()
+
+
 def run_cell(folder: Path, threads: int, recording: str | None = None) -> int:
     """0 when done; 130 when the replay was interrupted (the next invocation resumes it). `recording`: the
     cell's recording on this machine, where not at the path its cell.json names (shipped with a Ray task)."""
