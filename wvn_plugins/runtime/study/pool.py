@@ -180,10 +180,14 @@ def serve(threads: int) -> None:
     from ...core.errors import WvnError
     from .worker import run_cell, warm_up
 
-    warm_up()  # before the first cell arrives: the imports overlap the study's own start
     answers = os.fdopen(os.dup(1), "w")
     quiet = os.open(os.devnull, os.O_WRONLY)
     os.dup2(quiet, 1)  # nothing else may write into the answers
+    os.dup2(quiet, 2)  # nor, between cells, to the study's terminal (the study says once what the registry says)
+    try:
+        warm_up()  # before the first cell arrives: the imports overlap the study's own start
+    except Exception:  # noqa: BLE001  (the first cell meets it again, in its own log)
+        pass
     for line in sys.stdin:
         folder = Path(line.strip())
         with open(folder / LOG, "a") as log:
