@@ -243,7 +243,9 @@ def kept_with(old: str, new: list[str], rerun: list[str]) -> list[str]:
     commit = next(line for line in new_head if line.startswith("- commit"))
     head = [line for line in head if not line.startswith(mark)]
     at = max(i for i, line in enumerate(head) if line.startswith("- ")) + 1
-    head = head[:at] + [f"{mark} {commit[2:]}"] + head[at:]
+    machine_now = next(line for line in new_head if line.startswith("- machine:"))
+    elsewhere = "" if machine_now in head else f", on another machine ({machine_now[2:]})"  # not the header's
+    head = head[:at] + [f"{mark} {commit[2:]}{elsewhere}"] + head[at:]
     return (head + [line for section in sections.values() for line in section])[:-1]
 
 
