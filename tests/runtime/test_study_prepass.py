@@ -128,3 +128,18 @@ def test_a_backbone_the_cache_may_not_keep_gets_no_prepass(root, tmp_path, monke
     assert run_prepass(tmp_path, job, cache) == 0
     assert "nothing to do, backbone 'multiscale' is not cached" in capsys.readouterr().out
     assert cache.counts["stored"] == 0 and not (tmp_path / "cache").exists()
+
+
+def test_a_cache_smaller_than_the_features_evicts_and_the_cells_recompute_what_it_lost(root, uncached, prepassed):
+    full = sum(entry.stat().st_size for entry in (root / "cached" / "feature-cache").glob("*/*.bin"))
+    limit = full // 4  # room for a quarter of the study's features
+    _, lines = study(root, "small", feature_cache_limit=limit)
+    assert sum(int(m.group(1)) for line in job_lines(lines) if (m := re.search(r"(\d+) entries stored", line)))
+    for cell in CELLS:  # each cell found some of its frames evicted, computed them again and stored them
+        log = (root / "small" / "cells" / cell / "log.txt").read_text()
+        used, stored = map(int, re.search(r"(\d+) entries used, (\d+) stored", log).groups())  # type: ignore[union-attr]
+        processed = json.loads((root / "small" / "cells" / cell / "metrics.json").read_text())["frames"]["processed"]
+        assert stored > 0 and used + stored == 2 * processed and "evicted" in log, log
+    kept = sum(entry.stat().st_size for entry in (root / "small" / "feature-cache").glob("*/*.bin"))
+    assert kept <= limit
+    assert same_models(root / "none", root / "small")
