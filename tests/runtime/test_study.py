@@ -163,19 +163,32 @@ def test_third_invocation_runs_nothing(scene, third):
     assert "skipped: 4 done; running 0" in output and "[1/" not in output
     assert all(cell_mtime(scene, name) == mtime for name, mtime in mtimes.items())
     assert "| slic | 2/2 |" in output and "| random | 2/2 |" in output and "broken" not in output
-    assert not psutil.Process().children(recursive=True)  # the workers started before the study loaded are gone
+    assert not study_workers()  # the workers started before the study loaded are gone
+
+
+def study_workers() -> list[psutil.Process]:
+    """This process's study workers (`python -m wvn_plugins.runtime.study THREADS`), not other tests' children."""
+    found = []
+    for child in psutil.Process().children(recursive=True):
+        try:
+            if child.cmdline()[-3:-1] == ["-m", "wvn_plugins.runtime.study"]:
+                found.append(child)
+        except psutil.Error:  # ended meanwhile
+            pass
+    return found
 
 
 def test_a_pool_started_early_runs_its_workers_until_closed():
     from wvn_plugins.runtime.study import ProcessPool
 
+    assert not study_workers()
     pool = ProcessPool(2, 1).start()
-    workers = psutil.Process().children()
-    assert len(workers) == 2 and all(w.cmdline()[-3:] == ["-m", "wvn_plugins.runtime.study", "1"] for w in workers)
+    workers = study_workers()
+    assert len(workers) == 2 and all(w.cmdline()[-1] == "1" for w in workers)
     time.sleep(1.0)  # still importing, or waiting for a cell: alive either way
     assert all(w.is_running() and w.status() != psutil.STATUS_ZOMBIE for w in workers)
     pool.close()
-    assert not psutil.Process().children() and not any(w.is_running() for w in workers)
+    assert not study_workers() and not any(w.is_running() for w in workers)
 
 
 def recompute(metrics: dict, predictions: dict) -> dict:
@@ -298,7 +311,7 @@ def test_malformed_study_is_refused_before_anything_runs(scene, tmp_path, change
     message = str(error.value)
     assert message.startswith(f"{path}: ") and all(w in message for w in words), message
     assert not (tmp_path / "out").exists()
-    assert not psutil.Process().children()  # the worker started while it loaded was stopped
+    assert not study_workers()  # the worker started while it loaded was stopped
 
 
 def test_relative_paths_are_relative_to_the_study_file(scene):
