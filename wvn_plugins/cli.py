@@ -661,7 +661,7 @@ def cmd_study(args) -> int:
 
         ray = RayBackend(args.address, threads=args.threads or 1, gpus=args.gpus_per_cell, ship=args.ship_recordings)
         ray.connect()  # an address that does not answer stops the study before anything runs
-    elif args.workers >= 1 and (args.threads is None or args.threads >= 1):  # else run_study says what is wrong
+    else:
         pool = ProcessPool(args.workers, args.threads).start()
     try:
         from .runtime.study import run_study

@@ -12,11 +12,10 @@ import math
 import time
 from pathlib import Path
 
-from ...core.errors import ConfigError
 from ...report.study import CellResult, ReportSpec, cell_values, column_names, write_tables
 from .cells import LOG, Backend, Cell, Status, cell_state, finished_metrics, heldout_result, last_line
 from ...core.cache import DEFAULT_LIMIT
-from .pool import ProcessPool
+from .pool import ProcessPool, check_workers
 from .prepass import PrepassJob, prepass_jobs
 from .spec import Study, load_study, simulate_missing
 
@@ -35,8 +34,7 @@ def run_study(path: str | Path, out: str | Path | None = None, workers: int = 1,
     out), started before the study is loaded. Each cell's line as it
     ends gives the time left at the rate so far; every `status_period` wall-clock seconds (None: never) a
     line says where each running cell is (the last line of its log: the replay's progress)."""
-    if workers < 1 or (threads is not None and threads < 1):
-        raise ConfigError(f"--workers {workers}, --threads {threads}: expected integers >= 1")
+    check_workers(workers, threads)
     pool = None
     if backend is None:  # started now: its workers import torch and the runtime while the study loads
         backend = pool = ProcessPool(workers, threads).start()

@@ -23,6 +23,7 @@ from collections import deque
 from pathlib import Path
 from typing import TYPE_CHECKING, Callable, Sequence
 
+from ...core.errors import ConfigError
 from .cells import LOG, Cell, Status, prepare
 
 if TYPE_CHECKING:
@@ -39,6 +40,7 @@ class ProcessPool:
 
     def __init__(self, workers: int, threads: int | None = None):
         """`threads` None: the cores shared out among the workers."""
+        check_workers(workers, threads)
         self.workers, self.threads = workers, threads or max(1, (os.cpu_count() or 1) // max(1, workers))
         self._started: list[subprocess.Popen] = []  # launched by `start`, not given a cell yet
 
@@ -146,6 +148,12 @@ class ProcessPool:
         for feeder in feeders:
             feeder.join()
         self.close()  # workers started for cells there were not
+
+
+def check_workers(workers: int, threads: int | None) -> None:
+    """--workers and --threads, whatever the backend: integers >= 1 (threads None: chosen for them)."""
+    if workers < 1 or (threads is not None and threads < 1):
+        raise ConfigError(f"--workers {workers}, --threads {threads}: expected integers >= 1")
 
 
 def _next_done(finished: queue.Queue, feeders: list[threading.Thread], signals: StopSignals,
