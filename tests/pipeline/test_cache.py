@@ -6,6 +6,7 @@ import json
 import os
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -170,6 +171,28 @@ def test_a_read_only_cache_is_read_and_the_run_goes_on_saying_so_once(walk, unca
     assert cache.counts["hits"] == half.counts["stored"] > 0 and cache.counts["stored"] == 0
     assert len(lines) == 1 and str(folder) in lines[0] and "cannot write" in lines[0] and "goes on" in lines[0]
     assert same_model(uncached[0], tmp_path / "b")
+
+
+def test_threads_failing_to_write_at_once_say_so_once(tmp_path):
+    """The backbone's and the subsampler's threads store into one cache; both failing together is one line."""
+    folder = tmp_path / "cache"
+    folder.mkdir()
+    for rounds in range(20):
+        lines: list[str] = []
+        cache = FeatureCache(folder, warn=lines.append)
+        start = threading.Barrier(8)
+
+        def store(i: int) -> None:
+            start.wait()
+            cache.put(f"{rounds:02x}{i:062x}", {"x": np.zeros(4, np.float32)})
+
+        with read_only(folder):
+            threads = [threading.Thread(target=store, args=(i,)) for i in range(8)]
+            for thread in threads:
+                thread.start()
+            for thread in threads:
+                thread.join()
+        assert len(lines) == 1 and cache.unwritable and cache.counts["stored"] == 0, lines
 
 
 def test_cli_run_and_cache_info_and_clear(walk, uncached, tmp_path):

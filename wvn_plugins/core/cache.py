@@ -16,6 +16,7 @@ import json
 import os
 import struct
 import sys
+import threading
 from pathlib import Path
 from typing import Callable
 
@@ -55,6 +56,7 @@ class FeatureCache:
         self.counts = {"hits": 0, "stored": 0, "damaged": 0, "evicted": 0}
         self.unwritable: str | None = None  # why writing stopped
         self._size: int | None = None  # what this process believes the folder holds (scanned when it matters)
+        self._lock = threading.Lock()
 
     # --- entries ----------------------------------------------------------------------------
 
@@ -71,7 +73,8 @@ class FeatureCache:
             return None
         arrays = _decode(data)
         if arrays is None:
-            self.counts["damaged"] += 1
+            with self._lock:
+                self.counts["damaged"] += 1
             try:
                 path.unlink()
             except OSError:
@@ -81,7 +84,8 @@ class FeatureCache:
             os.utime(path)  # recently used: evicted last
         except OSError:
             pass
-        self.counts["hits"] += 1
+        with self._lock:  # counted from the backbone's and the subsampler's threads
+            self.counts["hits"] += 1
         return arrays
 
     def put(self, key: str, arrays: dict[str, np.ndarray]) -> None:
@@ -101,17 +105,21 @@ class FeatureCache:
                 tmp.unlink(missing_ok=True)
             except OSError:
                 pass
-            self.unwritable = exc.strerror or str(exc)
+            with self._lock:  # the backbone's and the subsampler's threads may both fail at once: one line
+                if self.unwritable is not None:
+                    return
+                self.unwritable = exc.strerror or str(exc)
             self.warn(f"feature cache {self.folder}: cannot write ({self.unwritable}); the run goes on "
                       "without storing features there")
             return
-        self.counts["stored"] += 1
-        if self._size is None:
-            self._size = self.info()["bytes"]
-        else:
-            self._size += len(data)
-        if self._size > self.limit:
-            self.evict()
+        with self._lock:
+            self.counts["stored"] += 1
+            if self._size is None:
+                self._size = self.info()["bytes"]
+            else:
+                self._size += len(data)
+            if self._size > self.limit:
+                self.evict()
 
     # --- the folder -------------------------------------------------------------------------
 
