@@ -118,6 +118,10 @@ class LearningConfig(Section):
     confidence_quantile: float | None = Field(
         None, gt=0, lt=1, description="confidence 1 up to this quantile of the traversed segments' novelty; null: their mean (paper)"
     )
+    untraversed: Literal["weighted", "nonnegative"] = Field(
+        "weighted", description="the loss of untraversed segments: (1 - c) f^2 each (paper), or 'nonnegative': as "
+        "unlabelled ground, a non-negative PU risk with the walked-looking share mean(c) as its prior"
+    )
     target_fpr: float = Field(0.15, gt=0, lt=1, description="false-positive rate that sets the threshold")
     threshold_tau: float | None = Field(
         None, gt=0, le=1, description="the threshold's ROC counts a walked segment with tau below this as a negative; "

@@ -70,6 +70,30 @@ def test_traversability_loss_weights_untraversed_by_one_minus_confidence():
     )
 
 
+def test_nonnegative_untraversed_loss_subtracts_the_walkable_share_and_stops_at_zero():
+    # one walked segment (f 0.8, tau 1) and two untraversed (f 0.5, 0.1): mean_U f^2 = 0.13, mean_P f^2 = 0.64
+    tau = torch.tensor([1.0, 0.0, 0.0])
+    unsure = torch.tensor([0.0, 0.25, 0.15])  # prior pi = mean_U c = 0.2: 0.13 - 0.128 = 0.002 left to push
+    pred = torch.tensor([0.8, 0.5, 0.1], requires_grad=True)
+    loss = traversability_loss(pred, tau, unsure, "sum", "nonnegative")
+    assert loss.item() == pytest.approx(0.04 + 2 * 0.002)
+    assert traversability_loss(pred, tau, unsure, "mean", "nonnegative").item() == pytest.approx((0.04 + 0.004) / 3)
+    loss.backward()
+    # d/df: walked 2 (f - 1) - N_U 2 pi f / N_P (the walkable share's push, subtracted); untraversed 2 f
+    # each, whatever its own c
+    assert pred.grad.tolist() == pytest.approx([-0.4 - 2 * 2 * 0.2 * 0.8, 1.0, 0.2])
+
+    familiar = torch.tensor([0.0, 1.0, 0.5])  # pi = 0.75: 0.13 < 0.48, already far enough below: no push
+    pred.grad = None
+    traversability_loss(pred, tau, familiar, "sum", "nonnegative").backward()
+    assert pred.grad.tolist() == pytest.approx([-0.4, 0.0, 0.0])
+    # with every c = 0 it is the paper's loss
+    assert traversability_loss(pred, tau, torch.zeros(3), "sum", "nonnegative").item() == pytest.approx(
+        traversability_loss(pred, tau, torch.zeros(3), "sum").item())
+    with pytest.raises(ValueError, match="'weighted' or 'nonnegative'"):
+        traversability_loss(pred, tau, unsure, "sum", "pu")
+
+
 def test_reconstruction_loss_counts_traversed_segments_only():
     x = torch.tensor([[1.0, 2.0], [0.0, 0.0], [3.0, 1.0]])
     reco = torch.tensor([[0.0, 2.0], [1.0, 1.0], [3.0, 3.0]])

@@ -39,14 +39,34 @@ class NodeLike(Protocol):
 
 
 def traversability_loss(
-    pred: torch.Tensor, tau: torch.Tensor, confidence: torch.Tensor, reduction: str = "sum"
+    pred: torch.Tensor, tau: torch.Tensor, confidence: torch.Tensor, reduction: str = "sum",
+    untraversed: str = "weighted",
 ) -> torch.Tensor:
-    """Traversed: (f - tau)^2; untraversed: (1 - c) f^2 with c detached.
+    """Traversed: (f - tau)^2; untraversed: (1 - c) f^2 with c detached ('weighted', the paper's).
 
-    reduction 'sum' (paper), 'mean' over all segments (release) or 'none' (per segment).
+    `untraversed: 'nonnegative'` treats the untraversed segments as unlabelled rather than
+    negative (a non-negative PU risk, Kiryo et al. 2017): their term is N_U x max(0, mean_U f^2
+    - pi mean_P f^2), pi = mean_U c the share of them that looks walked: what is subtracted is
+    the push that walkable ground among them would get, and it stops once they are, on
+    average, that far below the walked ones, instead of driving all of them to 0.
+    reduction 'sum' (paper), 'mean' over all segments (release) or 'none' (per segment,
+    'weighted' only).
     """
-    per_segment = torch.where(tau > 0, (pred - tau) ** 2, (1 - confidence.detach()) * pred**2)
-    return _reduce(per_segment, reduction)
+    traversed = tau > 0
+    if untraversed == "weighted":
+        per_segment = torch.where(traversed, (pred - tau) ** 2, (1 - confidence.detach()) * pred**2)
+        return _reduce(per_segment, reduction)
+    if untraversed != "nonnegative":
+        raise ValueError(f"untraversed = {untraversed!r}: expected 'weighted' or 'nonnegative'")
+    if reduction == "none":
+        raise ValueError("reduction 'none' with untraversed 'nonnegative': the risk is of the batch, not per segment")
+    unlabelled = pred[~traversed]
+    risk = ((pred[traversed] - tau[traversed]) ** 2).sum()
+    if len(unlabelled):
+        prior = confidence.detach()[~traversed].mean()
+        walked = (pred[traversed] ** 2).mean() if traversed.any() else pred.new_zeros(())
+        risk = risk + len(unlabelled) * torch.clamp((unlabelled**2).mean() - prior * walked, min=0)
+    return _reduce(risk, "sum") / (len(pred) if reduction == "mean" else 1)
 
 
 def reconstruction_loss(per_segment: torch.Tensor, traversed: torch.Tensor, reduction: str = "sum") -> torch.Tensor:
@@ -186,7 +206,7 @@ class Trainer:
         self.novelty_window.append(walked[torch.isfinite(walked)])
         model.fit_confidence(torch.cat(tuple(self.novelty_window)), cfg.confidence_quantile)
         confidence = model.confidence(novelty)
-        loss_trav = traversability_loss(pred, tau, confidence, cfg.reduction)
+        loss_trav = traversability_loss(pred, tau, confidence, cfg.reduction, cfg.untraversed)
         if replayed is not None:  # remembered walked segments: traversed (tau > 0), at the tau they were walked with
             rows, rows_tau = (t.to(self.device) for t in replayed)
             loss_trav = loss_trav + traversability_loss(model(rows)[0], rows_tau, torch.ones_like(rows_tau),
