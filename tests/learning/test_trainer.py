@@ -92,6 +92,8 @@ def test_nonnegative_untraversed_loss_subtracts_the_walkable_share_and_stops_at_
         traversability_loss(pred, tau, torch.zeros(3), "sum").item())
     with pytest.raises(ValueError, match="'weighted' or 'nonnegative'"):
         traversability_loss(pred, tau, unsure, "sum", "pu")
+    with pytest.raises(ValueError, match="expected 'sum' or 'mean'"):
+        traversability_loss(pred, tau, unsure, "none", "nonnegative")
 
 
 def test_reconstruction_loss_counts_traversed_segments_only():

@@ -58,15 +58,16 @@ def traversability_loss(
         return _reduce(per_segment, reduction)
     if untraversed != "nonnegative":
         raise ValueError(f"untraversed = {untraversed!r}: expected 'weighted' or 'nonnegative'")
-    if reduction == "none":
-        raise ValueError("reduction 'none' with untraversed 'nonnegative': the risk is of the batch, not per segment")
+    if reduction not in ("sum", "mean"):
+        raise ValueError(f"reduction = {reduction!r} with untraversed 'nonnegative': expected 'sum' or 'mean' "
+                         "(the risk is of the batch, not per segment)")
     unlabelled = pred[~traversed]
     risk = ((pred[traversed] - tau[traversed]) ** 2).sum()
     if len(unlabelled):
         prior = confidence.detach()[~traversed].mean()
         walked = (pred[traversed] ** 2).mean() if traversed.any() else pred.new_zeros(())
         risk = risk + len(unlabelled) * torch.clamp((unlabelled**2).mean() - prior * walked, min=0)
-    return _reduce(risk, "sum") / (len(pred) if reduction == "mean" else 1)
+    return risk / len(pred) if reduction == "mean" else risk
 
 
 def reconstruction_loss(per_segment: torch.Tensor, traversed: torch.Tensor, reduction: str = "sum") -> torch.Tensor:
