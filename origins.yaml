@@ -112,7 +112,7 @@ presets:
     learning.memory_size: "project: 4096 walked segments, dev worlds (docs/learning.md; 1024: -0.005 AUROC, 4x cheaper)"
     learning.memory_gap: "project: 2 s, dev worlds (docs/learning.md; without it 0.865 instead of 0.967, park 240 s)"
     learning.memory_keep: "project: coverage, dev worlds (docs/learning.md; park 600 s seed 0: 0.842 instead of 0.532 with a uniform sample, seed 1: 0.404 instead of 0.473)"
-    learning.memory_replay: "project: 128 remembered walked segments a batch, about two thirds of its own walked ones (~190); the one value tried before adopting it, on the dev worlds; 256, tried later on the 240 s drives, was lower on park (docs/learning.md; park 600 s seeds 0 / 1: 0.899 / 0.943 instead of 0.842 / 0.404)"
+    learning.memory_replay: "project: 128 remembered walked segments a batch, about two thirds of its own walked ones (~190); the one value tried before adopting it, on the dev worlds; 64 and 256, tried later on the 240 s drives: 64 the same, 256 lower on park (docs/learning.md; park 600 s seeds 0 / 1: 0.899 / 0.943 instead of 0.842 / 0.404)"
     learning.confidence_window: "project: 20 batches, dev worlds (docs/learning.md; 1 batch: 0.506 instead of 0.967, park 240 s)"
     learning.confidence_quantile: "project: 0.9, dev worlds (docs/learning.md; the mean: 0.511 instead of 0.967, park 240 s)"
   paper-stego:
