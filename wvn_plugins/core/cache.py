@@ -73,8 +73,7 @@ class FeatureCache:
             return None
         arrays = _decode(data)
         if arrays is None:
-            with self._lock:
-                self.counts["damaged"] += 1
+            self._count("damaged")
             try:
                 path.unlink()
             except OSError:
@@ -84,8 +83,7 @@ class FeatureCache:
             os.utime(path)  # recently used: evicted last
         except OSError:
             pass
-        with self._lock:  # counted from the backbone's and the subsampler's threads
-            self.counts["hits"] += 1
+        self._count("hits")
         return arrays
 
     def put(self, key: str, arrays: dict[str, np.ndarray]) -> None:
@@ -112,7 +110,7 @@ class FeatureCache:
             self.warn(f"feature cache {self.folder}: cannot write ({self.unwritable}); the run goes on "
                       "without storing features there")
             return
-        with self._lock:
+        with self._lock:  # the backbone's and the subsampler's threads store into one cache
             self.counts["stored"] += 1
             if self._size is None:
                 self._size = self.info()["bytes"]
@@ -120,6 +118,10 @@ class FeatureCache:
                 self._size += len(data)
             if self._size > self.limit:
                 self.evict()
+
+    def _count(self, what: str) -> None:
+        with self._lock:  # counted from the backbone's and the subsampler's threads
+            self.counts[what] += 1
 
     # --- the folder -------------------------------------------------------------------------
 

@@ -61,12 +61,12 @@ def traversability_loss(
     if reduction not in ("sum", "mean"):
         raise ValueError(f"reduction = {reduction!r} with untraversed 'nonnegative': expected 'sum' or 'mean' "
                          "(the risk is of the batch, not per segment)")
-    unlabelled = pred[~traversed]
-    risk = ((pred[traversed] - tau[traversed]) ** 2).sum()
+    walked, unlabelled = pred[traversed], pred[~traversed]
+    risk = ((walked - tau[traversed]) ** 2).sum()
     if len(unlabelled):
         prior = confidence.detach()[~traversed].mean()
-        walked = (pred[traversed] ** 2).mean() if traversed.any() else pred.new_zeros(())
-        risk = risk + len(unlabelled) * torch.clamp((unlabelled**2).mean() - prior * walked, min=0)
+        walked_push = (walked**2).mean() if len(walked) else pred.new_zeros(())
+        risk = risk + len(unlabelled) * torch.clamp((unlabelled**2).mean() - prior * walked_push, min=0)
     return risk / len(pred) if reduction == "mean" else risk
 
 

@@ -34,10 +34,11 @@ def run_study(path: str | Path, out: str | Path | None = None, workers: int = 1,
     out), started before the study is loaded. Each cell's line as it
     ends gives the time left at the rate so far; every `status_period` wall-clock seconds (None: never) a
     line says where each running cell is (the last line of its log: the replay's progress)."""
-    check_workers(workers, threads)
     pool = None
     if backend is None:  # started now: its workers import torch and the runtime while the study loads
-        backend = pool = ProcessPool(workers, threads).start()
+        backend = pool = ProcessPool(workers, threads).start()  # checks --workers and --threads itself
+    else:
+        check_workers(workers, threads)
     try:
         return _plan_and_run(path, out, workers, echo, backend, status_period, feature_cache, feature_cache_limit)
     finally:
