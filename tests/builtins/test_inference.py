@@ -95,8 +95,9 @@ def test_segment_inference_paints_each_segment_with_its_score(dino_features, ima
     segments = segments_of(labels, dino_features)
     prediction = SegmentInference().predict(model, dino_features, segments, (224, 224))
     trav, conf = model.score(segments.embeddings)
-    np.testing.assert_allclose(prediction.traversability, trav.numpy()[labels.numpy()], atol=1e-6)
-    np.testing.assert_allclose(prediction.confidence, conf.numpy()[labels.numpy()], atol=1e-6)
+    # exactly each segment's score (no resize at this size): what a cached and an uncached run compare
+    np.testing.assert_array_equal(prediction.traversability, trav.numpy()[labels.numpy()])
+    np.testing.assert_array_equal(prediction.confidence, conf.numpy()[labels.numpy()])
 
 
 def test_pixels_in_no_segment_take_the_nearest_segments_score(dino_features, image):
