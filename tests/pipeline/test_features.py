@@ -185,6 +185,9 @@ class Fixed(Subsampler):
     (torch.full((224, 224), -2, dtype=torch.int64), "ids from -2"),
     (torch.full((224, 224), -1, dtype=torch.int64), "ids from -1 to -1"),
     (torch.arange(224 * 224).view(224, 224) % 3 * 2, r"no pixel has ids \[1, 3\]"),
+    (torch.arange(224 * 224).view(224, 224) % 3 * 2 - 1, r"no pixel has ids \[0, 2\]"),  # some -1 too
+    (torch.arange(224 * 224).view(224, 224) % 3 - (torch.arange(224 * 224).view(224, 224) == 5) * 4,
+     "ids from -2 to 2"),  # one pixel of -2 among valid ids
 ])
 def test_a_subsampler_breaking_its_contract_is_named_with_the_expected_shape(labels, complaint, photo):
     with FeatureExtractor(MultiscaleBackbone(), Fixed(labels)) as fx, pytest.raises(PluginError) as err:

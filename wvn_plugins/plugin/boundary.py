@@ -76,10 +76,11 @@ def check_segments(plugin: str, labels: object, size: tuple[int, int]) -> None:
         seen = f"{labels.dtype} tensor of shape {list(labels.shape)}" if isinstance(labels, torch.Tensor) \
             else type(labels).__name__
         raise PluginError(f"{plugin} returned a {seen}; expected {expected}")
-    ids = labels[labels >= 0]
-    if ids.numel() == 0 or int(labels.min()) < -1:
-        raise PluginError(
-            f"{plugin} returned ids from {int(labels.min())} to {int(labels.max())}; expected {expected}")
+    low = int(labels.min())
+    # a map without -1 (SLIC's, every frame) is counted as it is: the masked copy cost 0.4 ms at 224 x 224
+    ids = labels.flatten() if low >= 0 else labels[labels >= 0]
+    if ids.numel() == 0 or low < -1:
+        raise PluginError(f"{plugin} returned ids from {low} to {int(labels.max())}; expected {expected}")
     used = torch.bincount(ids)
     if bool((used == 0).any()):
         gaps = torch.nonzero(used == 0).flatten()[:5].tolist()
