@@ -118,6 +118,22 @@ def test_a_damaged_entry_is_recomputed_never_used(walk, uncached, tmp_path):
     assert all(FeatureCache(folder).get(path.stem) is not None for path in damaged)  # whole again
 
 
+def test_an_entry_gives_back_its_arrays_exactly_writable_and_a_short_one_none(tmp_path):
+    cache = FeatureCache(tmp_path)
+    arrays = {"dense": np.random.default_rng(0).standard_normal((384, 14, 14)).astype(np.float32),
+              "labels": np.arange(224 * 224, dtype=np.int64).reshape(224, 224) % 115, "stride": np.array(16)}
+    cache.put("ab" * 32, arrays)
+    got = cache.get("ab" * 32)
+    assert got is not None and got.keys() == arrays.keys()
+    for name, array in arrays.items():
+        assert got[name].dtype == array.dtype and got[name].shape == array.shape
+        assert got[name].tobytes() == array.tobytes()
+        assert got[name].flags.writeable  # torch.from_numpy takes it without a warning or a copy
+    path = cache.path("ab" * 32)
+    path.write_bytes(path.read_bytes()[:-1])  # one byte short
+    assert cache.get("ab" * 32) is None and cache.counts["damaged"] == 1 and not path.exists()
+
+
 WRITER = """
 import sys
 import numpy as np

@@ -68,7 +68,10 @@ class FeatureCache:
         path = self.path(key)
         try:
             with open(path, "rb") as f:
-                data = bytearray(f.read())
+                # read straight into a writable buffer (the arrays are views of it, torch.from_numpy wants them
+                # writable): bytearray(f.read()) made a second copy, 0.2 ms of each 0.3 ms read
+                data = bytearray(os.fstat(f.fileno()).st_size)
+                del data[f.readinto(data):]  # a shorter read: what was there, as f.read() gave
         except OSError:
             return None
         arrays = _decode(data)
