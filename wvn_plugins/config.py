@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal, get_args, get_origin
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 from pydantic_core import ErrorDetails
 
 from .core.errors import ConfigError, PluginError
@@ -118,9 +118,11 @@ class LearningConfig(Section):
     confidence_quantile: float | None = Field(
         None, gt=0, lt=1, description="confidence 1 up to this quantile of the traversed segments' novelty; null: their mean (paper)"
     )
-    untraversed: Literal["weighted", "nonnegative"] = Field(
-        "weighted", description="the loss of untraversed segments: (1 - c) f^2 each (paper), or 'nonnegative': as "
-        "unlabelled ground, a non-negative PU risk with the walked-looking share mean(c) as its prior"
+    untraversed: Literal["weighted", "coverage", "nonnegative"] = Field(
+        "weighted", description="the loss of untraversed segments: (1 - c) f^2 each (paper); 'coverage': the same "
+        "times 1 / the batch's untraversed segments that look alike (novelty 'nearest': within the confidence's "
+        "mu), so each look counts about once; or 'nonnegative': as unlabelled ground, a non-negative PU risk "
+        "with the walked-looking share mean(c) as its prior"
     )
     target_fpr: float = Field(0.15, gt=0, lt=1, description="false-positive rate that sets the threshold")
     threshold_tau: float | None = Field(
@@ -142,6 +144,14 @@ class LearningConfig(Section):
         if any(w < 1 or w > 65536 for w in widths):
             raise ValueError("every width must be >= 1 and <= 65536")
         return widths
+
+    @model_validator(mode="after")
+    def _coverage_needs_distances(self) -> LearningConfig:
+        if self.untraversed == "coverage" and self.novelty != "nearest":
+            raise ValueError(f"untraversed 'coverage' needs novelty 'nearest' (got {self.novelty!r}): which segments "
+                             "look alike is read from the distance that makes a walked segment familiar; set novelty: nearest, "
+                             "or untraversed: weighted")
+        return self
 
 
 class RuntimeConfig(Section):

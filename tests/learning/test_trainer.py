@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from wvn_plugins.config import LearningConfig
-from wvn_plugins.learning.trainer import (Trainer, reconstruction_loss, roc_segments, roc_threshold, select_threshold,
+from wvn_plugins.learning.trainer import (Trainer, look_weights, reconstruction_loss, roc_segments, roc_threshold, select_threshold,
                                          traversability_loss)
 from wvn_plugins.core.model import TraversabilityModel
 
@@ -90,10 +90,35 @@ def test_nonnegative_untraversed_loss_subtracts_the_walkable_share_and_stops_at_
     # with every c = 0 it is the paper's loss
     assert traversability_loss(pred, tau, torch.zeros(3), "sum", "nonnegative").item() == pytest.approx(
         traversability_loss(pred, tau, torch.zeros(3), "sum").item())
-    with pytest.raises(ValueError, match="'weighted' or 'nonnegative'"):
+    with pytest.raises(ValueError, match="'weighted', 'coverage' or 'nonnegative'"):
         traversability_loss(pred, tau, unsure, "sum", "pu")
     with pytest.raises(ValueError, match="expected 'sum' or 'mean'"):
         traversability_loss(pred, tau, unsure, "none", "nonnegative")
+
+
+def test_look_weights_count_each_look_among_the_untraversed_about_once():
+    # three untraversed rows that look alike, one alone, one traversed row beside them
+    x = torch.tensor([[0.0, 0.0], [0.1, 0.0], [0.0, 0.1], [5.0, 5.0], [0.05, 0.05]])
+    untraversed = torch.tensor([True, True, True, True, False])
+    weight = look_weights(x, untraversed, radius=0.5)
+    # rarity 1/3, 1/3, 1/3, 1 (mean 1/2): the three share what the lone one gets; the traversed row is untouched
+    assert weight.tolist() == pytest.approx([2 / 3, 2 / 3, 2 / 3, 2.0, 1.0])
+    assert weight[untraversed].mean().item() == pytest.approx(1.0)
+    # a radius below every distance: each row alone, every weight 1 (the paper's loss); rows on top of each
+    # other are alike at radius 0 (the diagonal is exactly 0 whatever cdist's rounding)
+    assert look_weights(x, untraversed, radius=0.01).tolist() == pytest.approx([1.0] * 5)
+    same = torch.ones(40, 3)
+    assert look_weights(same, torch.ones(40, dtype=torch.bool), radius=0.0).tolist() == pytest.approx([1.0] * 40)
+
+    pred, tau, c = torch.tensor([0.5, 0.5, 0.5, 0.5, 0.9]), torch.tensor([0.0, 0, 0, 0, 1.0]), torch.zeros(5)
+    per_segment = traversability_loss(pred, tau, c, "none", "coverage", weight)
+    assert per_segment.tolist() == pytest.approx([0.25 * 2 / 3] * 3 + [0.5, 0.01])
+
+
+def test_coverage_untraversed_needs_nearest_novelty_and_says_how_to_set_it():
+    assert LearningConfig(untraversed="coverage", **NEAREST).untraversed == "coverage"
+    with pytest.raises(ValueError, match="untraversed 'coverage' needs novelty 'nearest'.*'reconstruction'"):
+        LearningConfig(untraversed="coverage")
 
 
 def test_reconstruction_loss_counts_traversed_segments_only():

@@ -40,9 +40,10 @@ class NodeLike(Protocol):
 
 def traversability_loss(
     pred: torch.Tensor, tau: torch.Tensor, confidence: torch.Tensor, reduction: str = "sum",
-    untraversed: str = "weighted",
+    untraversed: str = "weighted", look_weight: torch.Tensor | None = None,
 ) -> torch.Tensor:
-    """Traversed: (f - tau)^2; untraversed: (1 - c) f^2 with c detached ('weighted', the paper's).
+    """Traversed: (f - tau)^2; untraversed: (1 - c) f^2 with c detached ('weighted', the paper's),
+    times `look_weight` where given (`look_weights`, `untraversed: coverage`).
 
     `untraversed: 'nonnegative'` treats the untraversed segments as unlabelled rather than
     negative (a non-negative PU risk, Kiryo et al. 2017): their term is N_U x max(0, mean_U f^2
@@ -53,11 +54,14 @@ def traversability_loss(
     'weighted' only).
     """
     traversed = tau > 0
-    if untraversed == "weighted":
-        per_segment = torch.where(traversed, (pred - tau) ** 2, (1 - confidence.detach()) * pred**2)
+    if untraversed in ("weighted", "coverage"):
+        push = 1 - confidence.detach()
+        if look_weight is not None:
+            push = push * look_weight
+        per_segment = torch.where(traversed, (pred - tau) ** 2, push * pred**2)
         return _reduce(per_segment, reduction)
     if untraversed != "nonnegative":
-        raise ValueError(f"untraversed = {untraversed!r}: expected 'weighted' or 'nonnegative'")
+        raise ValueError(f"untraversed = {untraversed!r}: expected 'weighted', 'coverage' or 'nonnegative'")
     if reduction not in ("sum", "mean"):
         raise ValueError(f"reduction = {reduction!r} with untraversed 'nonnegative': expected 'sum' or 'mean' "
                          "(the risk is of the batch, not per segment)")
@@ -68,6 +72,25 @@ def traversability_loss(
         walked_push = (walked**2).mean() if len(walked) else pred.new_zeros(())
         risk = risk + len(unlabelled) * torch.clamp((unlabelled**2).mean() - prior * walked_push, min=0)
     return risk / len(pred) if reduction == "mean" else risk
+
+
+def look_weights(x: torch.Tensor, untraversed: torch.Tensor, radius: float) -> torch.Tensor:
+    """A weight per row of x: for untraversed rows 1 / (the batch's untraversed rows within `radius`
+    of it, itself included), scaled to a mean of 1 over them; 1 for the others.
+
+    What the loss pushes down is then each look among the untraversed segments about
+    equally, not each segment: a walkable terrain seen beside the path in every frame
+    (park's grass) no longer outweighs the few walked segments of it by its count, as the
+    memory's coverage keeps walked terrains by their look, not by their time.
+    """
+    weight = torch.ones(len(x), device=x.device)
+    rows = x[untraversed].detach()
+    if len(rows):
+        distances = torch.cdist(rows, rows).fill_diagonal_(0)  # the matrix-product form leaves ~1e-4 there
+        alike = (distances <= radius).sum(dim=1).float()  # >= 1: each row is alike to itself
+        rarity = 1 / alike
+        weight[untraversed] = rarity / rarity.mean()
+    return weight
 
 
 def reconstruction_loss(per_segment: torch.Tensor, traversed: torch.Tensor, reduction: str = "sum") -> torch.Tensor:
@@ -207,7 +230,9 @@ class Trainer:
         self.novelty_window.append(walked[torch.isfinite(walked)])
         model.fit_confidence(torch.cat(tuple(self.novelty_window)), cfg.confidence_quantile)
         confidence = model.confidence(novelty)
-        loss_trav = traversability_loss(pred, tau, confidence, cfg.reduction, cfg.untraversed)
+        look_weight = (look_weights(x, ~traversed, float(model.conf_mu)) if cfg.untraversed == "coverage"
+                       else None)
+        loss_trav = traversability_loss(pred, tau, confidence, cfg.reduction, cfg.untraversed, look_weight)
         if replayed is not None:  # remembered walked segments: traversed (tau > 0), at the tau they were walked with
             rows, rows_tau = (t.to(self.device) for t in replayed)
             loss_trav = loss_trav + traversability_loss(model(rows)[0], rows_tau, torch.ones_like(rows_tau),
