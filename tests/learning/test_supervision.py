@@ -494,3 +494,21 @@ def test_a_cropped_view_keeps_the_footprints_where_the_camera_sees_them():
     assert abs(col_squash - 23.5) < 0.5 and abs(col_crop - 23.5) < 0.5
     assert abs(row_crop - row_squash) < 0.2  # both halve the rows
     assert width_crop / width_squash == pytest.approx(128 / 96, rel=0.03)
+
+
+def test_the_learner_counts_training_steps_skipped_for_a_loss_that_is_not_finite():
+    cam = scenes.camera()
+    config = load_config("offline", ["image_size=[48, 48]", "learning.min_valid_nodes=0"])
+    learner = Learner(config, RobotInfo(0.6, 0.8), {"front": cam}, 4, TractionScore())
+    one_segment = Segments(torch.zeros((48, 48), dtype=torch.int64), torch.zeros(1, 4))
+    for i in range(120):
+        pose = base_at(0.05 * i)
+        learner.add_state(RobotState(0.05 * i, pose, v=(1.0, 0.0), cmd=(1.0, 0.0)))
+        if i % 4 == 0:
+            learner.add_frame(0.05 * i, "front", pose, None, one_segment)
+    assert learner.mission.valid_nodes()
+    with torch.no_grad():
+        next(learner.model.parameters())[0, 0] = float("nan")  # e.g. a broken model file: every loss is NaN
+    assert learner.train_until(6.0) == []
+    assert learner.skipped["non_finite_loss"] == learner.trainer.non_finite_steps > 0
+    assert learner.trainer.steps == 0

@@ -96,6 +96,22 @@ def test_nonnegative_untraversed_loss_subtracts_the_walkable_share_and_stops_at_
         traversability_loss(pred, tau, unsure, "none", "nonnegative")
 
 
+def test_a_step_whose_loss_is_not_finite_is_skipped_and_the_model_kept():
+    trainer = Trainer(16, LearningConfig(min_valid_nodes=0))
+    nodes = random_nodes(6)
+    assert trainer.step(nodes) is not None
+    before = {k: v.clone() for k, v in trainer.model.named_parameters()}
+    broken = [Node(n.embeddings.clone(), n.labels, n.id, n.t) for n in nodes]
+    for n in broken:
+        n.embeddings[0, 0] = float("inf")  # in every node: whatever the batch, its loss is not finite
+    assert trainer.step(broken) is None
+    assert trainer.non_finite_steps == 1 and trainer.steps == 1
+    # the weights as they were (the confidence's statistics take the batch's finite novelty, as always)
+    assert all(torch.equal(before[k], p) for k, p in trainer.model.named_parameters())
+    assert trainer.step(nodes) is not None and trainer.steps == 2  # and it learns on from there
+    assert all(torch.isfinite(p).all() for p in trainer.model.parameters())
+
+
 def test_look_weights_count_each_look_among_the_untraversed_about_once():
     # three untraversed rows that look alike, one alone, one traversed row beside them
     x = torch.tensor([[0.0, 0.0], [0.1, 0.0], [0.0, 0.1], [5.0, 5.0], [0.05, 0.05]])

@@ -87,9 +87,12 @@ class Learner:
             self.next_step = t
         results = []
         while self.next_step <= t:
+            skipped_before = self.trainer.non_finite_steps
             result = self.trainer.step(self.mission.valid_nodes(), self.next_step)
             self.next_step += self.period
             if result is None:
+                if self.trainer.non_finite_steps > skipped_before:
+                    self.skipped["non_finite_loss"] += 1
                 continue
             results.append(result)
             for key in CURVE_KEYS:

@@ -195,6 +195,7 @@ class Trainer:
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.lr, fused=fused or None)
         self.generator = torch.Generator().manual_seed(config.seed)  # node sampling, CPU on any device
         self.steps = 0
+        self.non_finite_steps = 0  # updates skipped for a loss that was not finite (the learner counts them)
         # ROC segments (scores, is_positive) of the latest threshold_window batches
         self.roc_window: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=config.threshold_window)
         # novelty of the traversed segments of the latest confidence_window batches
@@ -203,7 +204,8 @@ class Trainer:
                        if config.novelty == "nearest" else None)
 
     def step(self, valid_nodes: Sequence[NodeLike], t: float = 0.0) -> StepResult | None:
-        """One update on a random batch of valid nodes; None until more than min_valid_nodes exist."""
+        """One update on a random batch of valid nodes; None until more than min_valid_nodes exist, and
+        None, with no update, when the batch's loss is not finite (counted in `non_finite_steps`)."""
         cfg, model = self.config, self.model
         if len(valid_nodes) <= cfg.min_valid_nodes:  # min_valid_nodes >= 0: never an empty batch
             return None
@@ -246,6 +248,9 @@ class Trainer:
         if threshold is not None:
             model.threshold.fill_(threshold)
 
+        if not torch.isfinite(loss):  # one such update would make every weight NaN: skipped, the model kept
+            self.non_finite_steps += 1
+            return None
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         self.optimizer.step()
