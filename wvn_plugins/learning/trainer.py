@@ -79,9 +79,10 @@ def look_weights(x: torch.Tensor, untraversed: torch.Tensor, radius: float) -> t
     of it, itself included), scaled to a mean of 1 over them; 1 for the others.
 
     What the loss pushes down is then each look among the untraversed segments about
-    equally, not each segment: a walkable terrain seen beside the path in every frame
-    (park's grass) no longer outweighs the few walked segments of it by its count, as the
-    memory's coverage keeps walked terrains by their look, not by their time.
+    equally, not each segment, as the memory's coverage keeps walked terrains by their look:
+    meant so that a walkable terrain seen beside the path in every frame (park's grass)
+    does not outweigh its few walked segments by its count. Measured on the dev worlds and
+    not adopted (docs/learning.md, "Each look counted once").
     """
     weight = torch.ones(len(x), device=x.device)
     rows = x[untraversed].detach()
