@@ -467,17 +467,22 @@ def test_bad_scored_states_are_rejected():
         base_at(0.0) @ Pose.from_xyz_quat([0, 0, 0], [0, 0, 0, 0], what="states.csv row 4")
 
 
-def painted_strip(image_resize: str):
-    """Walk 6 m along the scene's strip (4:3 camera, 48 x 48 maps): mean painted row, column and row width."""
-    cam = scenes.camera()
-    config = load_config("offline", [f"image_resize={image_resize}", "image_size=[48, 48]"])
-    learner = Learner(config, RobotInfo(0.6, 0.8), {"front": cam}, 4, TractionScore())
+def walked_strip(*overrides: str) -> Learner:
+    """A learner of the offline preset (48 x 48 maps) that walked 6 m along the scene's strip (4:3 camera)."""
+    config = load_config("offline", ["image_size=[48, 48]", *overrides])
+    learner = Learner(config, RobotInfo(0.6, 0.8), {"front": scenes.camera()}, 4, TractionScore())
     one_segment = Segments(torch.zeros((48, 48), dtype=torch.int64), torch.zeros(1, 4))
     for i in range(120):
         pose = base_at(0.05 * i)
         learner.add_state(RobotState(0.05 * i, pose, v=(1.0, 0.0), cmd=(1.0, 0.0)))
         if i % 4 == 0:
             learner.add_frame(0.05 * i, "front", pose, None, one_segment)
+    return learner
+
+
+def painted_strip(image_resize: str):
+    """Walk the strip: mean painted row, column and row width."""
+    learner = walked_strip(f"image_resize={image_resize}")
     rows, cols, widths = [], [], []
     for node in learner.mission.nodes:
         painted = ~np.isnan(node.supervision)
@@ -497,15 +502,7 @@ def test_a_cropped_view_keeps_the_footprints_where_the_camera_sees_them():
 
 
 def test_the_learner_counts_training_steps_skipped_for_a_loss_that_is_not_finite():
-    cam = scenes.camera()
-    config = load_config("offline", ["image_size=[48, 48]", "learning.min_valid_nodes=0"])
-    learner = Learner(config, RobotInfo(0.6, 0.8), {"front": cam}, 4, TractionScore())
-    one_segment = Segments(torch.zeros((48, 48), dtype=torch.int64), torch.zeros(1, 4))
-    for i in range(120):
-        pose = base_at(0.05 * i)
-        learner.add_state(RobotState(0.05 * i, pose, v=(1.0, 0.0), cmd=(1.0, 0.0)))
-        if i % 4 == 0:
-            learner.add_frame(0.05 * i, "front", pose, None, one_segment)
+    learner = walked_strip("learning.min_valid_nodes=0")
     assert learner.mission.valid_nodes()
     with torch.no_grad():
         next(learner.model.parameters())[0, 0] = float("nan")  # e.g. a broken model file: every loss is NaN
