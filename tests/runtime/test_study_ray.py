@@ -177,3 +177,20 @@ def test_recordings_shipped_with_the_tasks(cluster, tmp_path):
     wrong = subprocess.run([WVN, "study", str(tmp_path / "study.yaml"), "--ship-recordings"], capture_output=True,
                            text=True, timeout=60)
     assert wrong.returncode == 2 and "--backend ray" in wrong.stderr
+
+
+def test_connecting_warms_up_a_worker_per_slot_before_any_cell(cluster, monkeypatch):
+    # as the process pool's workers import while the study loads, so do the Ray workers: each slot's
+    # worker process has what a cell needs imported before the first cell (or pre-pass job) reaches it
+    from wvn_plugins.runtime.study.ray_backend import RayBackend
+
+    monkeypatch.setenv("RAY_AUTH_MODE", "disabled")
+    backend = RayBackend(cluster)
+    ray = backend.connect()
+    try:
+        assert len(backend._warming) == backend.workers == 2
+        ray.get(backend._warming, timeout=120)
+        probe = ray.remote(num_cpus=1)(lambda: "wvn_plugins.runtime.replay" in sys.modules)
+        assert ray.get([probe.remote() for _ in range(2)], timeout=60) == [True, True]
+    finally:
+        ray.shutdown()

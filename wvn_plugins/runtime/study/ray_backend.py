@@ -41,6 +41,7 @@ class RayBackend:
         self.address, self.threads, self.gpus, self.retries = address, threads, gpus, retries
         self.ship = ship  # recordings go to the nodes in Ray's object store, not through a shared file system
         self._ray = None
+        self._warming: list = []  # the warm-up tasks' references (`connect`)
 
     @property
     def description(self) -> str:
@@ -71,6 +72,11 @@ class RayBackend:
             raise ConfigError(f"--address {self.address}: no Ray cluster answers there ({exc}); start one with "
                               "`ray start --head` or leave out --address for a local one") from None
         self._ray = ray
+        # One task per slot imports what a cell needs while the driver loads the study, as the process
+        # pool's workers do (Ray reuses the worker process); nothing waits for them, and a failure is met
+        # again by the first cell, in its own log.
+        warm = ray.remote(num_cpus=self.threads, num_gpus=self.gpus)(ray_warm_up)
+        self._warming = [warm.remote() for _ in range(self.workers)]
         return ray
 
     def run(self, cells: list[Cell], states: dict[str, str], out: Path,
@@ -108,6 +114,16 @@ class RayBackend:
             for ref in pending:  # a KeyboardInterrupt in each running task: its replay checkpoints
                 ray.cancel(ref)
             raise
+
+
+def ray_warm_up() -> None:
+    """A Ray task: `worker.warm_up` in this worker process, ahead of its first cell."""
+    try:
+        from .worker import warm_up
+
+        warm_up()
+    except Exception:  # noqa: BLE001  (the first cell meets it again, in its own log)
+        pass
 
 
 def ray_cell(folder: str, threads: int, digest: str | None = None, archive: bytes | None = None) -> int:
