@@ -215,3 +215,9 @@ def serve(threads: int) -> None:
             os.dup2(quiet, 2)
         answers.write(f"{rc}\n")
         answers.flush()
+    # No more cells: each cell's files are written and closed. Leave as multiprocessing's children do,
+    # without the interpreter's teardown, which took ~1.6 s after a cell while the study waited for
+    # its workers before writing its tables.
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
