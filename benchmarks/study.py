@@ -5,10 +5,12 @@ The study is `wvn study` (a fresh process, imports included) of `paper-slic` wit
 simulated recording of `duration` s, `--workers 2 --threads 1`:
 
 - no cache (`--no-feature-cache`);
-- the study's cache, empty at the start (the first cells fill it as the others read it);
+- the study's cache, empty at the start (the feature pre-pass fills it, then the cells read
+  it), run once before and once after the uncached study and the two averaged (`runs_s`):
+  this machine's speed drifts by up to 2x over minutes;
 - the cache filled by the run before (a study that adds seeds to one done before);
 - the Ray backend (a local Ray instance, 1 CPU per cell) with an empty cache, against the
-  process backend's run with an empty cache.
+  process backend's run with an empty cache just before it.
 
 Every cell's model.pt of each cached run is compared bit for bit with the uncached one.
 The replay rows: frames/s of one `wvn run` of the recording with `runtime.backbone_batch`
@@ -76,21 +78,26 @@ def main(duration: float = 30.0, seeds: int = 5, batch: int = 8, ray: bool = Tru
         base = {"preset": "paper-slic", "recording_s": duration, "cells": seeds, "backbone_batch": 1}
         rows = []
         if "study" in parts:
+            # This machine's speed drifts by up to 2x over minutes: the cached study runs before and after
+            # the uncached one and the two are averaged; Ray runs right after the second, its reference.
+            cold = _study(root, root / "cold")
+            warm = _study(root, root / "warm", "--feature-cache", str(root / "cold" / "feature-cache"))
             uncached = _study(root, root / "none", "--no-feature-cache")
+            cold_after = _study(root, root / "cold-after")
+            on_ray = _study(root, root / "ray", "--backend", "ray") if ray else None
             reference = _models(root / "none")
+            cold_mean = (cold + cold_after) / 2
             rows.append({**base, "part": "study", "backend": "process", "cache": "none", "wall_s": uncached,
                          "speedup": 1.0, "models_identical": True})
-            cold = _study(root, root / "cold")
-            rows.append({**base, "part": "study", "backend": "process", "cache": "empty at the start", "wall_s": cold,
-                         "speedup": uncached / cold, "models_identical": _identical(reference, _models(root / "cold"))})
-            warm = _study(root, root / "warm", "--feature-cache", str(root / "cold" / "feature-cache"))
+            rows.append({**base, "part": "study", "backend": "process", "cache": "empty at the start",
+                         "wall_s": cold_mean, "speedup": uncached / cold_mean, "runs_s": f"{cold:.1f}, {cold_after:.1f}",
+                         "models_identical": all(_identical(reference, _models(root / name)) for name in ("cold", "cold-after"))})
             rows.append({**base, "part": "study", "backend": "process", "cache": "filled by the run before",
                          "wall_s": warm, "speedup": uncached / warm,
                          "models_identical": _identical(reference, _models(root / "warm"))})
-            if ray:
-                on_ray = _study(root, root / "ray", "--backend", "ray")
+            if on_ray is not None:
                 rows.append({**base, "part": "study", "backend": "ray (local)", "cache": "empty at the start",
-                             "wall_s": on_ray, "speedup": uncached / on_ray, "vs_process": on_ray / cold,
+                             "wall_s": on_ray, "speedup": uncached / on_ray, "vs_process": on_ray / cold_after,
                              "models_identical": _identical(reference, _models(root / "ray"))})
         if "replay" in parts:
             one = _replay_fps(root / "rec", root / "run1", 1)
