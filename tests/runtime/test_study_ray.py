@@ -179,18 +179,23 @@ def test_recordings_shipped_with_the_tasks(cluster, tmp_path):
     assert wrong.returncode == 2 and "--backend ray" in wrong.stderr
 
 
-def test_connecting_warms_up_a_worker_per_slot_before_any_cell(cluster, monkeypatch):
-    # as the process pool's workers import while the study loads, so do the Ray workers: each slot's
-    # worker process has what a cell needs imported before the first cell (or pre-pass job) reaches it
+def test_a_local_instance_warms_up_a_worker_per_slot_before_any_cell_and_a_cluster_does_not(cluster, monkeypatch):
+    # as the process pool's workers import while the study loads, so do a local instance's Ray workers:
+    # each slot's worker process has what a cell needs imported before the first cell (or pre-pass job)
     from wvn_plugins.runtime.study.ray_backend import RayBackend
 
     monkeypatch.setenv("RAY_AUTH_MODE", "disabled")
-    backend = RayBackend(cluster)
-    ray = backend.connect()
+    on_cluster = RayBackend(cluster)
+    on_cluster.connect()
+    assert on_cluster._warming == []  # a cluster's nodes, many and shared, import at their first task
+    on_cluster._ray.shutdown()
+    local = RayBackend()
+    ray = local.connect()
     try:
-        assert len(backend._warming) == backend.workers == 2
-        ray.get(backend._warming, timeout=120)
+        slots = int(ray.cluster_resources()["CPU"])
+        assert len(local._warming) == local.workers == slots
+        ray.get(local._warming, timeout=120)
         probe = ray.remote(num_cpus=1)(lambda: "wvn_plugins.runtime.replay" in sys.modules)
-        assert ray.get([probe.remote() for _ in range(2)], timeout=60) == [True, True]
+        assert ray.get([probe.remote() for _ in range(slots)], timeout=60) == [True] * slots
     finally:
         ray.shutdown()

@@ -72,11 +72,12 @@ class RayBackend:
             raise ConfigError(f"--address {self.address}: no Ray cluster answers there ({exc}); start one with "
                               "`ray start --head` or leave out --address for a local one") from None
         self._ray = ray
-        # One task per slot imports what a cell needs while the driver loads the study, as the process
-        # pool's workers do (Ray reuses the worker process); nothing waits for them, and a failure is met
-        # again by the first cell, in its own log.
-        warm = ray.remote(num_cpus=self.threads, num_gpus=self.gpus)(ray_warm_up)
-        self._warming = [warm.remote() for _ in range(self.workers)]
+        if self.address is None:  # this machine's own instance: its slots are few and will all run cells
+            # One task per slot imports what a cell needs while the driver loads the study, as the process
+            # pool's workers do (Ray reuses the worker process); nothing waits for them, and a failure is
+            # met again by the first cell, in its own log. A cluster's nodes import at their first task.
+            warm = ray.remote(num_cpus=self.threads, num_gpus=self.gpus)(ray_warm_up)
+            self._warming = [warm.remote() for _ in range(self.workers)]
         return ray
 
     def run(self, cells: list[Cell], states: dict[str, str], out: Path,
