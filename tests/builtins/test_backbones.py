@@ -353,6 +353,25 @@ def test_multiscale_texture_beside_an_obstacle_stays_that_of_the_ground():
     assert shift.max() < 2 and shift.mean() < 1, shift
 
 
+def test_multiscale_contrast_textures_stay_put_when_the_light_dims():
+    """`texture: contrast`: the energies of log(L* + 16), which a dimmer light (the linear RGB halved, as
+    under a cloud or in shade) leaves alone; those of L* fall with it, in within-terrain standard deviations."""
+    def linear(s):  # the sRGB transfer function and its inverse, as OpenCV's Lab conversion reads them
+        return np.where(s <= 0.04045, s / 12.92, ((s + 0.055) / 1.055) ** 2.4)
+
+    def srgb(v):
+        return np.where(v <= 0.0031308, v * 12.92, 1.055 * v ** (1 / 2.4) - 0.055)
+
+    light = linear(terrain_image("grass", 0, np.random.default_rng(0)).astype(np.float32) / 255)
+    lit, dim = ((srgb(light * k) * 255).round().astype(np.uint8) for k in (1.0, 0.5))
+    moved = {}
+    for texture in ("lightness", "contrast"):
+        backbone = MultiscaleBackbone(MultiscaleBackbone.Params(texture=texture))
+        f, g = (backbone.extract(x).dense.numpy()[-2:] for x in (lit, dim))  # the energies, last
+        moved[texture] = (np.abs((f - g).mean(axis=(1, 2))) / f.std(axis=(1, 2))).max()
+    assert moved["contrast"] < 0.05 and moved["lightness"] > 0.3, moved
+
+
 def test_multiscale_features_are_normalised_on_real_images():
     backbone = MultiscaleBackbone()
     for name in ("bahnhofstrasse_raw.png", "mountain_bike_trail_raw.png", "mpi_indoor_raw.png", "forest_grass.png"):

@@ -66,6 +66,10 @@ class MultiscaleBackbone(Backbone):
         chroma: Literal["lab", "ratio"] = Field(
             "lab", description="colour channels: 'lab' a*, b*; 'ratio' a*, b* / (L* + 16), unchanged by the light's intensity"
         )
+        texture: Literal["lightness", "contrast"] = Field(
+            "lightness", description="textures of L* ('lightness'), or of log(L* + 16) ('contrast'): the light's "
+            "intensity scales L* + 16, so its log's gradients are unchanged by it"
+        )
         context_sigma: PositiveFloat = Field(3.0, description="the colour's context: a Gaussian of this sigma in feature cells")
         lightness_weight: PositiveFloat = Field(
             1.5, description="scale of the L* channels against chroma and texture (mud is the path's hue, darker)"
@@ -87,6 +91,8 @@ class MultiscaleBackbone(Backbone):
 
         lab = cv2.cvtColor(image.astype(np.float32) / 255, cv2.COLOR_RGB2LAB)  # L 0..100, a and b about -100..100
         grey = lab[..., 0] / 100  # textures are measured on the lightness
+        if self.params.texture == "contrast":  # scaled to L* / 100's gradients at L* = 50
+            grey = np.log(lab[..., 0] + 16) * (MID / 100)
         colour = (lab - LAB_CENTRE) / LAB_SPAN
         if self.params.chroma == "ratio":
             colour[..., 1:] = lab[..., 1:] / ((lab[..., :1] + 16) / (MID / LAB_SPAN))
