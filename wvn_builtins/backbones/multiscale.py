@@ -28,8 +28,10 @@ per-image normalisation would move them).
 `chroma: ratio` divides a* and b* by L* + 16 (= 116 Y^(1/3), Y the luminance): what is
 left are ratios of cube roots of X, Y, Z, unchanged when the light scales them, so
 grass in a brighter spot keeps its colour; L* still carries brightness, which tells mud
-(the path's hue, darker) from the path. The `offline` preset uses it. What each choice
-did on the simulated demonstrations (benchmarks/quality.py) is in docs/features.md.
+(the path's hue, darker) from the path. The `offline` preset uses it. `texture: contrast`
+measures the textures on log(L* + 16) in the same spirit: its gradients are unchanged when
+the light scales the image (not in a preset). What each choice did on the simulated
+demonstrations (benchmarks/quality.py) is in docs/features.md.
 """
 
 from __future__ import annotations
