@@ -92,9 +92,8 @@ class MultiscaleBackbone(Backbone):
             return cv2.GaussianBlur(cells, (0, 0), sigma / s) if sigma > s else cells
 
         lab = cv2.cvtColor(image.astype(np.float32) / 255, cv2.COLOR_RGB2LAB)  # L 0..100, a and b about -100..100
-        grey = lab[..., 0] / 100  # textures are measured on the lightness
-        if self.params.texture == "contrast":  # scaled to L* / 100's gradients at L* = 50
-            grey = np.log(lab[..., 0] + 16) * (MID / 100)
+        # textures are measured on the lightness, or on its log ('contrast': scaled to L* / 100's gradients at L* = 50)
+        grey = np.log(lab[..., 0] + 16) * (MID / 100) if self.params.texture == "contrast" else lab[..., 0] / 100
         colour = (lab - LAB_CENTRE) / LAB_SPAN
         if self.params.chroma == "ratio":
             colour[..., 1:] = lab[..., 1:] / ((lab[..., :1] + 16) / (MID / LAB_SPAN))

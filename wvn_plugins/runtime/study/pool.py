@@ -192,10 +192,7 @@ def serve(threads: int) -> None:
     quiet = os.open(os.devnull, os.O_WRONLY)
     os.dup2(quiet, 1)  # nothing else may write into the answers
     os.dup2(quiet, 2)  # nor, between cells, to the study's terminal (the study says once what the registry says)
-    try:
-        warm_up()  # before the first cell arrives: the imports overlap the study's own start
-    except Exception:  # noqa: BLE001  (the first cell meets it again, in its own log)
-        pass
+    warm_up()  # before the first cell arrives: the imports overlap the study's own start
     for line in sys.stdin:
         folder = Path(line.strip())
         with open(folder / LOG, "a") as log:

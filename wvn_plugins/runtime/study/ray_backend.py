@@ -29,6 +29,7 @@ from typing import Callable, Sequence
 from ...core.errors import ConfigError
 from ..run import StopSignals
 from .cells import Cell, Status, prepare
+from .worker import warm_up
 
 
 class RayBackend:
@@ -74,9 +75,9 @@ class RayBackend:
         self._ray = ray
         if self.address is None:  # this machine's own instance: its slots are few and will all run cells
             # One task per slot imports what a cell needs while the driver loads the study, as the process
-            # pool's workers do (Ray reuses the worker process); nothing waits for them, and a failure is
-            # met again by the first cell, in its own log. A cluster's nodes import at their first task.
-            warm = ray.remote(num_cpus=self.threads, num_gpus=self.gpus)(ray_warm_up)
+            # pool's workers do (Ray reuses the worker process); nothing waits for them. A cluster's nodes
+            # import at their first task.
+            warm = ray.remote(num_cpus=self.threads, num_gpus=self.gpus)(warm_up)
             self._warming = [warm.remote() for _ in range(self.workers)]
         return ray
 
@@ -115,16 +116,6 @@ class RayBackend:
             for ref in pending:  # a KeyboardInterrupt in each running task: its replay checkpoints
                 ray.cancel(ref)
             raise
-
-
-def ray_warm_up() -> None:
-    """A Ray task: `worker.warm_up` in this worker process, ahead of its first cell."""
-    try:
-        from .worker import warm_up
-
-        warm_up()
-    except Exception:  # noqa: BLE001  (the first cell meets it again, in its own log)
-        pass
 
 
 def ray_cell(folder: str, threads: int, digest: str | None = None, archive: bytes | None = None) -> int:

@@ -18,14 +18,18 @@ from .cells import CELL, HELDOUT, HELDOUT_RESULT, LOG, finished_metrics
 
 def warm_up() -> None:
     """Import what a cell needs (torch, OpenCV, the plugins' entry points, the replay and predict) ahead
-    of the first cell; a process that will run cells calls it while it waits for one."""
-    import cv2  # noqa: F401
-    import torch  # noqa: F401
+    of the first cell; a process that will run cells (a pool worker, a Ray task) calls it while it waits
+    for one. Best effort: a failure here is met again by the first cell, in its own log."""
+    try:
+        import cv2  # noqa: F401
+        import torch  # noqa: F401
 
-    from ...plugin.registry import get_registry
-    from .. import predict, replay  # noqa: F401
+        from ...plugin.registry import get_registry
+        from .. import predict, replay  # noqa: F401
 
-    get_registry()
+        get_registry()
+    except Exception:  # noqa: BLE001
+        pass
 
 
 def run_cell(folder: Path, threads: int, recording: str | None = None) -> int:
