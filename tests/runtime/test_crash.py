@@ -185,7 +185,7 @@ def test_resume_keeps_the_frames_the_scheduler_holds(walk, tmp_path):
 
 DRIVER = textwrap.dedent('''
     """Runs inside `unshare -m`: mounts a 64 MiB tmpfs, runs wvn on it, fills it, reports JSON."""
-    import contextlib, io, json, os, shutil, subprocess, sys, threading, time
+    import contextlib, errno, io, json, os, shutil, subprocess, sys, threading, time
     from pathlib import Path
 
     disk, walk = Path(sys.argv[1]), sys.argv[2]
@@ -210,10 +210,17 @@ DRIVER = textwrap.dedent('''
         return code, err.getvalue()
 
     def fill(leave):
-        free = shutil.disk_usage(disk).free
         fd = os.open(disk / "filler", os.O_CREAT | os.O_WRONLY)
         try:
-            os.posix_fallocate(fd, 0, max(free - leave, 1))
+            for _ in range(100):  # the run writes beside it: what was free a moment ago may not be now
+                free = shutil.disk_usage(disk).free
+                try:
+                    os.posix_fallocate(fd, 0, os.fstat(fd).st_size + max(free - leave, 1))
+                    return
+                except OSError as exc:
+                    if exc.errno != errno.ENOSPC:
+                        raise
+            raise RuntimeError(f"{disk} could not be filled to {leave} bytes free")
         finally:
             os.close(fd)
 
