@@ -118,11 +118,12 @@ class LearningConfig(Section):
     confidence_quantile: float | None = Field(
         None, gt=0, lt=1, description="confidence 1 up to this quantile of the traversed segments' novelty; null: their mean (paper)"
     )
-    untraversed: Literal["weighted", "coverage", "nonnegative"] = Field(
+    untraversed: Literal["weighted", "coverage", "propagate", "nonnegative"] = Field(
         "weighted", description="the loss of untraversed segments: (1 - c) f^2 each (paper); 'coverage': the same "
         "times 1 / the batch's untraversed segments that look alike (novelty 'nearest': within the confidence's "
-        "mu), so each look counts about once; or 'nonnegative': as unlabelled ground, a non-negative PU risk "
-        "with the walked-looking share mean(c) as its prior"
+        "mu), so each look counts about once; 'propagate' (novelty 'nearest'): c (f - tau_nn)^2 + (1 - c) f^2, "
+        "pulled towards the tau of the nearest walked memory as far as it looks walked; or 'nonnegative': as "
+        "unlabelled ground, a non-negative PU risk with the walked-looking share mean(c) as its prior"
     )
     target_fpr: float = Field(0.15, gt=0, lt=1, description="false-positive rate that sets the threshold")
     threshold_tau: float | None = Field(
@@ -146,11 +147,10 @@ class LearningConfig(Section):
         return widths
 
     @model_validator(mode="after")
-    def _coverage_needs_distances(self) -> LearningConfig:
-        if self.untraversed == "coverage" and self.novelty != "nearest":
-            raise ValueError(f"untraversed 'coverage' needs novelty 'nearest' (got {self.novelty!r}): which segments "
-                             "look alike is read from the distance that makes a walked segment familiar; set novelty: nearest, "
-                             "or untraversed: weighted")
+    def _settings_fit_together(self) -> LearningConfig:
+        if self.untraversed in ("coverage", "propagate") and self.novelty != "nearest":
+            raise ValueError(f"untraversed {self.untraversed!r} needs novelty 'nearest' (got {self.novelty!r}): it reads "
+                             "the remembered walked segments; set novelty: nearest, or untraversed: weighted")
         return self
 
 

@@ -90,10 +90,30 @@ def test_nonnegative_untraversed_loss_subtracts_the_walkable_share_and_stops_at_
     # with every c = 0 it is the paper's loss
     assert traversability_loss(pred, tau, torch.zeros(3), "sum", "nonnegative").item() == pytest.approx(
         traversability_loss(pred, tau, torch.zeros(3), "sum").item())
-    with pytest.raises(ValueError, match="'weighted', 'coverage' or 'nonnegative'"):
+    with pytest.raises(ValueError, match="'weighted', 'coverage', 'propagate' or 'nonnegative'"):
         traversability_loss(pred, tau, unsure, "sum", "pu")
     with pytest.raises(ValueError, match="expected 'sum' or 'mean'"):
         traversability_loss(pred, tau, unsure, "none", "nonnegative")
+
+
+def test_propagate_pulls_familiar_untraversed_ground_towards_its_nearest_walked_tau():
+    # walked (tau 0.8), then untraversed: familiar (c 1) beside walked mud (tau_nn 0.2), half familiar beside
+    # walked grass (tau_nn 0.9), unfamiliar (c 0)
+    pred = torch.tensor([0.6, 0.5, 0.5, 0.5], requires_grad=True)
+    tau, c = torch.tensor([0.8, 0.0, 0.0, 0.0]), torch.tensor([1.0, 1.0, 0.5, 0.0])
+    neighbour = torch.tensor([0.0, 0.2, 0.9, 0.7])  # a traversed segment's own neighbour is never read
+    per_segment = traversability_loss(pred, tau, c, "none", "propagate", neighbour_tau=neighbour)
+    assert per_segment.tolist() == pytest.approx([0.04, 0.09, 0.5 * 0.16 + 0.5 * 0.25, 0.25])
+    traversability_loss(pred, tau, c, "sum", "propagate", neighbour_tau=neighbour).backward()
+    # d/df 2 (f - c tau_nn) for the untraversed: each pulled to c tau_nn, the unfamiliar one to 0 as in the paper
+    assert pred.grad.tolist() == pytest.approx([-0.4, 2 * (0.5 - 0.2), 2 * (0.5 - 0.45), 1.0])
+    unfamiliar = torch.tensor([1.0, 0.0, 0.0, 0.0])
+    assert traversability_loss(pred, tau, unfamiliar, "sum", "propagate", neighbour_tau=neighbour).item() == \
+        pytest.approx(traversability_loss(pred, tau, unfamiliar, "sum").item())
+    with pytest.raises(ValueError, match="needs neighbour_tau"):
+        traversability_loss(pred, tau, c, "sum", "propagate")
+    with pytest.raises(ValueError, match="untraversed 'propagate' needs novelty 'nearest'"):
+        LearningConfig(untraversed="propagate")
 
 
 def test_a_step_whose_loss_is_not_finite_is_skipped_and_the_model_kept():
@@ -368,12 +388,13 @@ def test_same_seed_same_model_bit_for_bit():
 
 def test_resume_from_checkpoint_equals_training_straight_through():
     nodes = random_nodes(12)  # more than batch_nodes: the sampler's state matters
-    straight = Trainer(16, LearningConfig(seed=1))
+    config = LearningConfig(seed=1)
+    straight = Trainer(16, config)
     train(straight, nodes, 20)
 
-    first = Trainer(16, LearningConfig(seed=1))
+    first = Trainer(16, config)
     train(first, nodes, 10)
-    again = resumed(first, 16, LearningConfig(seed=1))
+    again = resumed(first, 16, config)
     assert again.steps == 10
     last = train(again, nodes, 10)[-1]
     assert last.step == 20
@@ -492,6 +513,12 @@ def test_nearest_distance_is_the_brute_force_minimum_without_the_excluded_pairs(
     got = model.nearest_distance(x, excluded)
     assert torch.allclose(got[6:], torch.cdist(x[6:], model.memory[20:40]).min(dim=1).values, atol=1e-4)
     assert torch.isinf(got[5])
+    # the slots (`untraversed: propagate` reads their taus), in every chunk, the excluded ones never among them
+    distance, slots = model.nearest(x, excluded, with_slot=True)
+    assert torch.equal(distance, got)
+    brute = torch.cdist(x[6:], model.memory[20:40]).argmin(dim=1) + 20
+    assert (slots[6:] == brute).float().mean() > 0.999  # ties within rounding may pick another slot
+    assert (slots[6:] >= 20).all()
 
 
 def test_walked_memory_offers_each_traversed_segment_once_and_samples_them_uniformly():
@@ -592,8 +619,10 @@ def test_nearest_novelty_keeps_a_rarely_walked_terrain_traversable_where_reconst
     assert conf["B"] > 0.9 and conf["A"] > 0.9 and fixed.model.score(probes["C"])[1].max().item() < 0.01
 
 
-def test_memory_replay_trains_a_rarely_walked_familiar_terrain_as_traversable():
-    # A walked in every node; B walked in one node of 20 and seen unwalked in all; D, near B, and C never walked
+def rarely_walked_familiar_terrain(**settings) -> tuple[dict[str, float], Trainer]:
+    """A walked in every node; B walked in one node of 20 and seen unwalked in all; D, near B, and C never walked.
+
+    The held-out medians of each terrain's score (and the threshold) after 800 steps with `settings`."""
     g = torch.Generator().manual_seed(0)
     centres = {k: 3 * torch.eye(8)[i] for i, k in enumerate("ABC")}
     centres["D"] = centres["B"] + 1.2 * torch.eye(8)[5]
@@ -610,24 +639,36 @@ def test_memory_replay_trains_a_rarely_walked_familiar_terrain_as_traversable():
             labels[10:14] = 0.95
         nodes.append(Node(x, labels, id=i, t=0.5 * i))
     probes = {k: sample(k, 300) for k in "ABCD"}
-    medians = {}
-    for replay in (0, 128):
-        trainer = Trainer(8, LearningConfig(seed=0, confidence_window=20, confidence_quantile=0.9,
-                                            memory_keep="coverage", memory_replay=replay,
-                                            **{**NEAREST, "memory_size": 256}))
-        for step in range(800):  # nodes become valid over time
-            trainer.step(nodes[: 10 + step // 4], t=0.1 * step)
-        count = int(trainer.model.memory_count)
-        assert count == 256 and torch.equal(trainer.memory.taus[:count], torch.full((count,), 0.95))  # as walked
-        scores = {k: trainer.model.score(x) for k, x in probes.items()}
-        assert scores["B"][1].median() > 0.95  # B is familiar either way: its walked segments are remembered
-        medians[replay] = {k: trav.median().item() for k, (trav, _) in scores.items()}
-        medians[replay]["threshold"] = trainer.model.threshold.item()
+    trainer = Trainer(8, LearningConfig(seed=0, confidence_window=20, confidence_quantile=0.9,
+                                        memory_keep="coverage", **{**NEAREST, "memory_size": 256, **settings}))
+    for step in range(800):  # nodes become valid over time
+        trainer.step(nodes[: 10 + step // 4], t=0.1 * step)
+    count = int(trainer.model.memory_count)
+    assert count == 256 and torch.equal(trainer.memory.taus[:count], torch.full((count,), 0.95))  # as walked
+    scores = {k: trainer.model.score(x) for k, x in probes.items()}
+    assert scores["B"][1].median() > 0.95  # B is familiar whatever the loss: its walked segments are remembered
+    return {**{k: trav.median().item() for k, (trav, _) in scores.items()},
+            "threshold": trainer.model.threshold.item()}, trainer
+
+
+def test_memory_replay_trains_a_rarely_walked_familiar_terrain_as_traversable():
+    medians = {replay: rarely_walked_familiar_terrain(memory_replay=replay)[0] for replay in (0, 128)}
     # without replay, B's few walked segments lose against its many unwalked ones, each weighted by a small
     # 1 - c; replayed from the memory, they count in every batch
     before, after = medians[0], medians[128]
     assert before["B"] < 0.4 and after["B"] > 0.6 > after["threshold"]
     assert after["A"] > 0.9 and after["C"] < 0.05 and after["D"] < 0.05  # what was never walked stays low
+
+
+def test_propagate_pulls_a_rarely_walked_familiar_terrain_up_with_its_walked_memories_tau():
+    paper, _ = rarely_walked_familiar_terrain(memory_replay=0)
+    pulled, _ = rarely_walked_familiar_terrain(memory_replay=0, untraversed="propagate")
+    # B's unwalked segments, familiar, are pulled towards the 0.95 of the memories they lie nearest to
+    assert paper["B"] < 0.4 and pulled["B"] > 0.6 > pulled["threshold"]
+    assert pulled["A"] > 0.9 and pulled["C"] < 0.05  # unfamiliar ground is still pushed down
+    # the cost: D, never walked but near B's look, is partly familiar and lifted with it (meadow's bushes beside
+    # its grass, docs/learning.md), though still far below B
+    assert paper["D"] < 0.05 and 0.1 < pulled["D"] < pulled["B"] - 0.5
 
 
 def test_confidence_quantile_and_window_fit_the_pooled_novelty():
@@ -654,11 +695,12 @@ def test_a_model_without_nearest_novelty_keeps_the_state_and_description_older_m
     assert nearest.describe()["memory_size"] == 64
 
 
-@pytest.mark.parametrize("keep, replay", [("uniform", 0), ("coverage", 0), ("coverage", 16)])
-def test_resume_with_nearest_novelty_equals_training_straight_through(keep, replay):
+@pytest.mark.parametrize("keep, replay, untraversed", [("uniform", 0, "weighted"), ("coverage", 0, "weighted"),
+                                                       ("coverage", 16, "weighted"), ("coverage", 16, "propagate")])
+def test_resume_with_nearest_novelty_equals_training_straight_through(keep, replay, untraversed):
     nodes, _ = rare_terrain_nodes(40)  # 40 nodes x 10-14 walked segments into 64 slots: full after a few steps
     config = LearningConfig(seed=1, confidence_window=5, confidence_quantile=0.9, memory_keep=keep,
-                            memory_replay=replay, **NEAREST)
+                            memory_replay=replay, untraversed=untraversed, **NEAREST)
     straight = Trainer(8, config)
     expected = train(straight, nodes, 60)
     first = Trainer(8, config)

@@ -84,9 +84,15 @@ class TraversabilityModel(nn.Module):
         few, and a dense mask cost more than the distances. Rows go through in chunks, so the
         distance matrix stays bounded.
         """
+        return self.nearest(x, excluded)[0]
+
+    def nearest(self, x: torch.Tensor, excluded: Sequence[tuple[torch.Tensor, torch.Tensor]] = (),
+                with_slot: bool = False) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """`nearest_distance`, and with `with_slot` the memory slot each distance is to (0 where it is inf)."""
         count = int(self.memory_count)
+        slots = torch.zeros(x.shape[0], dtype=torch.int64, device=x.device) if with_slot else None
         if count == 0:
-            return torch.full(x.shape[:1], float("inf"), device=x.device)
+            return torch.full(x.shape[:1], float("inf"), device=x.device), slots
         memory = self.memory[:count]
         memory_norms = (memory * memory).sum(1)
         out = torch.empty(x.shape[0], device=x.device)
@@ -96,8 +102,12 @@ class TraversabilityModel(nn.Module):
             for block_rows, block_memories in excluded:
                 inside = block_rows[(block_rows >= start) & (block_rows < start + len(rows))] - start
                 squared[inside[:, None], block_memories[None, :]] = float("inf")
-            out[start:start + NEAREST_CHUNK] = squared.amin(dim=1) + (rows * rows).sum(1)
-        return out.clamp_min_(0).sqrt_()
+            if slots is None:  # inference: the distance alone, the faster reduction
+                nearest = squared.amin(dim=1)
+            else:
+                nearest, slots[start:start + NEAREST_CHUNK] = squared.min(dim=1)
+            out[start:start + NEAREST_CHUNK] = nearest + (rows * rows).sum(1)
+        return out.clamp_min_(0).sqrt_(), slots
 
     def novelty(self, x: torch.Tensor, reconstruction: torch.Tensor) -> torch.Tensor:
         """Per-sample novelty of x (..., E): reconstruction MSE, or distance to the nearest walked segment."""

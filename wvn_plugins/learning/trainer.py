@@ -41,9 +41,16 @@ class NodeLike(Protocol):
 def traversability_loss(
     pred: torch.Tensor, tau: torch.Tensor, confidence: torch.Tensor, reduction: str = "sum",
     untraversed: str = "weighted", look_weight: torch.Tensor | None = None,
+    neighbour_tau: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Traversed: (f - tau)^2; untraversed: (1 - c) f^2 with c detached ('weighted', the paper's),
     times `look_weight` where given (`look_weights`, `untraversed: coverage`).
+
+    `untraversed: 'propagate'` reads c as the chance that an untraversed segment is ground of
+    the kind its nearest walked memory is: c (f - tau_nn)^2 + (1 - c) f^2, with `neighbour_tau`
+    that memory's tau. Familiar unwalked ground is then pulled towards what walking its look
+    taught (walkable, or mud's low tau) instead of left to the walked segments alone; with
+    c = 0 it is the paper's push. The minimum is at f = c tau_nn.
 
     `untraversed: 'nonnegative'` treats the untraversed segments as unlabelled rather than
     negative (a non-negative PU risk, Kiryo et al. 2017): their term is N_U x max(0, mean_U f^2
@@ -54,14 +61,20 @@ def traversability_loss(
     'weighted' only).
     """
     traversed = tau > 0
-    if untraversed in ("weighted", "coverage"):
-        push = 1 - confidence.detach()
+    if untraversed in ("weighted", "coverage", "propagate"):
+        c = confidence.detach()
+        push = 1 - c
         if look_weight is not None:
             push = push * look_weight
-        per_segment = torch.where(traversed, (pred - tau) ** 2, push * pred**2)
-        return _reduce(per_segment, reduction)
+        unwalked = push * pred**2
+        if untraversed == "propagate":  # and the pull towards the nearest walked memory's tau
+            if neighbour_tau is None:
+                raise ValueError("untraversed 'propagate' needs neighbour_tau: the tau of each segment's nearest "
+                                 "walked memory")
+            unwalked = unwalked + c * (pred - neighbour_tau) ** 2
+        return _reduce(torch.where(traversed, (pred - tau) ** 2, unwalked), reduction)
     if untraversed != "nonnegative":
-        raise ValueError(f"untraversed = {untraversed!r}: expected 'weighted', 'coverage' or 'nonnegative'")
+        raise ValueError(f"untraversed = {untraversed!r}: expected 'weighted', 'coverage', 'propagate' or 'nonnegative'")
     if reduction not in ("sum", "mean"):
         raise ValueError(f"reduction = {reduction!r} with untraversed 'nonnegative': expected 'sum' or 'mean' "
                          "(the risk is of the batch, not per segment)")
@@ -224,10 +237,12 @@ class Trainer:
 
         pred, reco = model(x)
         per_segment = model.reconstruction_loss(x, reco)
+        neighbour_tau = None  # `untraversed: propagate`: the tau of each segment's nearest walked memory
         if self.memory is None:
             novelty = per_segment.detach()
         else:  # compared with walked segments of other times, then the new ones remembered
-            novelty = self.memory.distance(x, nodes, cfg.memory_gap)
+            novelty, slots = self.memory.distance(x, nodes, cfg.memory_gap, with_slot=cfg.untraversed == "propagate")
+            neighbour_tau = None if slots is None else self.memory.taus.to(self.device)[slots]
             self.memory.offer(nodes, x, tau)
         walked = novelty[traversed]
         self.novelty_window.append(walked[torch.isfinite(walked)])
@@ -235,7 +250,8 @@ class Trainer:
         confidence = model.confidence(novelty)
         look_weight = (look_weights(x, ~traversed, float(model.conf_mu)) if cfg.untraversed == "coverage"
                        else None)
-        loss_trav = traversability_loss(pred, tau, confidence, cfg.reduction, cfg.untraversed, look_weight)
+        loss_trav = traversability_loss(pred, tau, confidence, cfg.reduction, cfg.untraversed, look_weight,
+                                        neighbour_tau)
         if replayed is not None:  # remembered walked segments: traversed (tau > 0), at the tau they were walked with
             rows, rows_tau = (t.to(self.device) for t in replayed)
             loss_trav = loss_trav + traversability_loss(model(rows)[0], rows_tau, torch.ones_like(rows_tau),
@@ -338,9 +354,10 @@ class WalkedMemory:
         self.nearest = torch.empty(0)
         self.nearest_slot = torch.empty(0, dtype=torch.int64)
 
-    def distance(self, x: torch.Tensor, nodes: Sequence[NodeLike], gap: float) -> torch.Tensor:
+    def distance(self, x: torch.Tensor, nodes: Sequence[NodeLike], gap: float,
+                 with_slot: bool = False) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Distance of each row of x (the nodes' segments, in order) to the nearest remembered segment
-        at least `gap` seconds from its node's time."""
+        at least `gap` seconds from its node's time, and with `with_slot` that segment's slot."""
         times = self.times[: int(self.model.memory_count)]
         excluded = []
         start = 0
@@ -350,7 +367,7 @@ class WalkedMemory:
             if gap > 0 and len(near):
                 excluded.append((torch.arange(start, start + n, device=x.device), near.to(x.device)))
             start += n
-        return self.model.nearest_distance(x.detach(), excluded)
+        return self.model.nearest(x.detach(), excluded, with_slot)
 
     @torch.no_grad()
     def offer(self, nodes: Sequence[NodeLike], x: torch.Tensor, tau: torch.Tensor) -> None:
