@@ -28,6 +28,7 @@ defaults:
   mission.reprojection_from: "project: straight line from the footprint, any camera that may see it (release: newest_node)"
   learning.hidden: "paper Sec. 3.5; release experiment_params.py SimpleMlpCfgParams.hidden_sizes [256, 32, 1]"
   learning.lr: "paper Sec. 3.5.3 (0.001); release experiment_params.py OptimizerParams.lr"
+  learning.weight_decay: "paper Sec. 3.5.3 (Adam, no weight decay); release traversability_estimator.py, torch.optim.Adam without weight_decay"
   learning.w_trav: "paper Sec. 3.5.3; release experiment_params.py LossParams.w_trav"
   learning.w_reco: "paper Sec. 3.5.3; release experiment_params.py LossParams.w_reco"
   learning.batch_nodes: "paper Sec. 3.5.3 (8 valid mission nodes); release experiment_params.py AblationDataModuleParams.batch_size"
@@ -195,6 +196,7 @@ presets:
     mission.reprojection_from: [newest_node, "release: traversability_estimator.py get_nodes_within_radius_range, graphs.py dijkstra"]
     learning.hidden: [[256, 32], "release: experiment_params.py SimpleMlpCfgParams.hidden_sizes"]
     learning.lr: [0.001, "release: experiment_params.py OptimizerParams.lr"]
+    learning.weight_decay: [0.0, "release: traversability_estimator.py, torch.optim.Adam without weight_decay"]
     learning.w_trav: [0.03, "release: experiment_params.py LossParams.w_trav"]
     learning.w_reco: [0.5, "release: experiment_params.py LossParams.w_reco"]
     learning.batch_nodes: [8, "release: experiment_params.py AblationDataModuleParams.batch_size, traversability_estimator.py make_batch"]

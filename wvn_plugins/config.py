@@ -88,6 +88,10 @@ class LearningConfig(Section):
 
     hidden: list[int] = Field([256, 32], min_length=1, description="trunk widths; the last is the bottleneck")
     lr: float = Field(1e-3, gt=0, description="Adam learning rate")
+    weight_decay: float = Field(
+        0.0, ge=0, le=100, description="decoupled weight decay (AdamW): each step the network's weights shrink by "
+        "lr x weight_decay, so a push the batches no longer give fades; 0: plain Adam (paper)"
+    )
     w_trav: float = Field(0.03, ge=0, description="weight of the traversability loss")
     w_reco: float = Field(0.5, ge=0, description="weight of the reconstruction loss")
     batch_nodes: int = Field(8, ge=1, description="valid mission nodes sampled per training step")
@@ -148,6 +152,10 @@ class LearningConfig(Section):
 
     @model_validator(mode="after")
     def _settings_fit_together(self) -> LearningConfig:
+        if self.lr * self.weight_decay >= 0.5:
+            raise ValueError(f"weight_decay {self.weight_decay:g} with lr {self.lr:g} would shrink the weights by "
+                             f"{self.lr * self.weight_decay:.0%} a step; keep lr x weight_decay well below 0.5 "
+                             "(e.g. 0.002)")
         if self.untraversed in ("coverage", "propagate") and self.novelty != "nearest":
             raise ValueError(f"untraversed {self.untraversed!r} needs novelty 'nearest' (got {self.novelty!r}): it reads "
                              "the remembered walked segments; set novelty: nearest, or untraversed: weighted")

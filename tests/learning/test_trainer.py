@@ -386,9 +386,10 @@ def test_same_seed_same_model_bit_for_bit():
     assert not torch.equal(other.model.trav_head.weight, a.model.trav_head.weight)
 
 
-def test_resume_from_checkpoint_equals_training_straight_through():
+@pytest.mark.parametrize("weight_decay", [0.0, 2.0])
+def test_resume_from_checkpoint_equals_training_straight_through(weight_decay):
     nodes = random_nodes(12)  # more than batch_nodes: the sampler's state matters
-    config = LearningConfig(seed=1)
+    config = LearningConfig(seed=1, weight_decay=weight_decay)
     straight = Trainer(16, config)
     train(straight, nodes, 20)
 
@@ -669,6 +670,40 @@ def test_propagate_pulls_a_rarely_walked_familiar_terrain_up_with_its_walked_mem
     # the cost: D, never walked but near B's look, is partly familiar and lifted with it (meadow's bushes beside
     # its grass, docs/learning.md), though still far below B
     assert paper["D"] < 0.05 and 0.1 < pulled["D"] < pulled["B"] - 0.5
+
+
+def test_weight_decay_forgets_a_push_the_batches_no_longer_give():
+    # A walked in every node; C seen unwalked in the first 40 nodes only, then 1000 steps on nodes without it
+    g = torch.Generator().manual_seed(0)
+    centre_a, centre_c = 3 * torch.eye(8)[0], 3 * torch.eye(8)[2]
+
+    def nodes(with_c: bool, start: int) -> list[Node]:
+        out = []
+        for i in range(start, start + 40):
+            x = torch.cat([centre_a + 0.3 * torch.randn(10, 8, generator=g)]
+                          + ([centre_c + 0.3 * torch.randn(10, 8, generator=g)] if with_c else []))
+            labels = torch.zeros(len(x))
+            labels[:10] = 0.95
+            out.append(Node(x, labels, id=i, t=0.5 * i))
+        return out
+
+    first, later = nodes(True, 0), nodes(False, 40)
+    probe_a, probe_c = (c + 0.3 * torch.randn(300, 8, generator=g) for c in (centre_a, centre_c))
+    scores = {}
+    for decay in (0.0, 2.0):
+        trainer = Trainer(8, LearningConfig(seed=0, weight_decay=decay, min_valid_nodes=0))
+        assert isinstance(trainer.optimizer, torch.optim.AdamW if decay else torch.optim.Adam)  # 0: the paper's Adam
+        train(trainer, first, 300)
+        pushed = trainer.model.score(probe_c)[0].median().item()
+        for step in range(1000):
+            trainer.step(later, t=30 + 0.1 * step)
+        scores[decay] = pushed, trainer.model.score(probe_c)[0].median().item(), trainer.model.score(probe_a)[0].median().item()
+    (pushed, plain, walked), (_, decayed, walked_decayed) = scores[0.0], scores[2.0]
+    assert pushed < 0.05 and plain < 0.1  # Adam keeps C where the push left it
+    assert decayed > 0.5  # with the weights shrinking, C goes the way of what is still trained, the walked A
+    assert walked > 0.9 and walked_decayed > 0.9
+    with pytest.raises(ValueError, match="would shrink the weights by 60% a step"):
+        LearningConfig(lr=0.01, weight_decay=60)
 
 
 def test_confidence_quantile_and_window_fit_the_pooled_novelty():

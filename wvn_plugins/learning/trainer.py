@@ -206,7 +206,9 @@ class Trainer:
         self.model = model.to(self.device)
         # One fused kernel for all parameters: ~0.6 ms of a ~6 ms CPU step saved.
         fused = self.device.type in ("cpu", "cuda")
-        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.lr, fused=fused or None)
+        optimizer = torch.optim.AdamW if config.weight_decay else torch.optim.Adam  # Adam: the paper's, bit for bit
+        self.optimizer = optimizer(self.model.parameters(), lr=config.lr, weight_decay=config.weight_decay,
+                                   fused=fused or None)
         self.generator = torch.Generator().manual_seed(config.seed)  # node sampling, CPU on any device
         self.steps = 0
         self.non_finite_steps = 0  # updates skipped for a loss that was not finite (the learner counts them)
