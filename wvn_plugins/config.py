@@ -129,13 +129,18 @@ class LearningConfig(Section):
         "pulled towards the tau of the nearest walked memory as far as it looks walked; or 'nonnegative': as "
         "unlabelled ground, a non-negative PU risk with the walked-looking share mean(c) as its prior"
     )
-    target_fpr: float = Field(0.15, gt=0, lt=1, description="false-positive rate that sets the threshold")
+    threshold_rule: Literal["roc", "otsu"] = Field(
+        "roc", description="'roc': the cut where the ROC segments' false-positive rate reaches target_fpr (paper); "
+        "'otsu': the cut that best splits the scores of every segment of the window in two (Otsu 1979), which "
+        "reads no label, so it holds where familiar unwalked ground scores high"
+    )
+    target_fpr: float = Field(0.15, gt=0, lt=1, description="false-positive rate that sets the threshold ('roc')")
     threshold_tau: float | None = Field(
         None, gt=0, le=1, description="the threshold's ROC counts a walked segment with tau below this as a negative; "
         "null: every walked segment is a positive (paper)"
     )
     threshold_window: int = Field(
-        1, ge=1, description="the threshold's ROC is over the segments of this many latest batches; 1: this batch alone"
+        1, ge=1, description="the threshold is over the segments of this many latest batches; 1: this batch alone"
     )
     reduction: Literal["sum", "mean"] = Field(
         "sum", description="'sum' over segments (paper) or 'mean' (release: L_trav over all, L_reco over traversed)"

@@ -19,7 +19,8 @@ NOT_THE_RELEASES = {
     "backbone.params.weights",  # the release's fine-tuned STEGO checkpoint is on no hub
     "score.params.reference_period", "supervision.n_sup",  # unused in the release's modes
     "inference.params.method",  # how pixel inference is computed, not what
-    "learning.target_fpr", "learning.threshold_window", "learning.threshold_tau",  # the deployed release computes no threshold
+    "learning.target_fpr", "learning.threshold_window", "learning.threshold_tau", "learning.threshold_rule",
+    # the deployed release computes no threshold
     "learning.memory_size", "learning.memory_gap", "learning.memory_keep",
     "learning.memory_replay",  # novelty 'nearest' only
     "runtime.threads", "runtime.checkpoint_period", "runtime.on_plugin_error", "runtime.overlays", "runtime.eval_period",

@@ -12,8 +12,8 @@ import pytest
 import torch
 
 from wvn_plugins.config import LearningConfig
-from wvn_plugins.learning.trainer import (Trainer, look_weights, reconstruction_loss, roc_segments, roc_threshold, select_threshold,
-                                         traversability_loss)
+from wvn_plugins.learning.trainer import (Trainer, look_weights, otsu_threshold, reconstruction_loss, roc_segments, roc_threshold,
+                                         select_threshold, traversability_loss)
 from wvn_plugins.core.model import TraversabilityModel
 
 
@@ -482,9 +482,10 @@ def test_threshold_window_keeps_the_negatives_of_the_latest_batches_only():
     assert third.threshold_kept and len(pooled.roc_window) == 2  # the first batch has left the window
 
 
-def test_resume_with_a_threshold_window_equals_training_straight_through():
+@pytest.mark.parametrize("rule", ["roc", "otsu"])
+def test_resume_with_a_threshold_window_equals_training_straight_through(rule):
     nodes = random_nodes(12)
-    config = LearningConfig(seed=1, threshold_window=5)
+    config = LearningConfig(seed=1, threshold_window=5, threshold_rule=rule)
     straight = Trainer(16, config)
     expected = train(straight, nodes, 14)
     first = Trainer(16, config)
@@ -492,6 +493,49 @@ def test_resume_with_a_threshold_window_equals_training_straight_through():
     again = resumed(first, 16, config)
     assert [r.threshold for r in train(again, nodes, 7)] == [r.threshold for r in expected[7:]]
     assert_same_state(again, straight)
+
+
+def test_otsu_threshold_splits_the_scores_where_the_two_groups_part():
+    rng = np.random.default_rng(0)
+    for high_share in (0.5, 0.1, 0.9):  # how many score high does not move the cut out of the gap
+        n_high = int(2000 * high_share)
+        low, high = rng.normal(0.1, 0.04, 2000 - n_high), rng.normal(0.8, 0.05, n_high)
+        scores = np.concatenate([low, high]).astype(np.float32)
+        threshold, reason = otsu_threshold(scores)
+        # in the gap but for a tail (every cut in an empty gap splits alike; scikit-image takes the lowest)
+        assert reason is None and (low >= threshold).mean() < 0.01 and (high < threshold).mean() < 0.01
+        # the between-class variance is largest there, by brute force over the cuts between sorted scores
+        ordered = np.sort(scores)
+        cuts = (ordered[1:] + ordered[:-1]) / 2
+
+        def between(cut):
+            w = (scores >= cut).mean()
+            return w * (1 - w) * (scores[scores >= cut].mean() - scores[scores < cut].mean()) ** 2
+        assert between(threshold) > 0.99 * max(between(c) for c in cuts[::10])
+    assert otsu_threshold(np.array([], dtype=np.float32)) == (None, "no segment in the batch")
+    assert otsu_threshold(np.array([0.2, np.nan], dtype=np.float32)) == (None, "non-finite traversability scores")
+    assert otsu_threshold(np.full(5, 0.3, dtype=np.float32)) == (None, "every score is 0.3: nothing to split")
+
+
+def test_otsu_threshold_keeps_walked_and_familiar_ground_above_it_and_the_unfamiliar_below():
+    # A walked in every node, B (A's look) seen unwalked and pulled up with propagate, C never walked
+    g = torch.Generator().manual_seed(0)
+    centres = 3 * torch.eye(8)
+    nodes = []
+    for i in range(60):
+        x = torch.cat([centres[0] + 0.3 * torch.randn(6, 8, generator=g),
+                       centres[0] + 0.3 * torch.randn(10, 8, generator=g),
+                       centres[2] + 0.3 * torch.randn(6, 8, generator=g)])
+        nodes.append(Node(x, torch.cat([torch.full((6,), 0.95), torch.zeros(16)]), id=i, t=0.5 * i))
+    trainer = Trainer(8, LearningConfig(seed=0, threshold_window=20, threshold_rule="otsu", untraversed="propagate",
+                                        **NEAREST))
+    results = train(trainer, nodes, 300)
+    assert not results[-1].threshold_kept
+    threshold = trainer.model.threshold.item()
+    ground, obstacle = (trainer.model.score(centres[k] + 0.3 * torch.randn(300, 8, generator=g))[0] for k in (0, 2))
+    assert (ground >= threshold).float().mean() > 0.95 and (obstacle < threshold).float().mean() > 0.95
+    with pytest.raises(ValueError, match="threshold_rule"):
+        LearningConfig(threshold_rule="mean")
 
 
 # --- nearest novelty, confidence window and quantile (docs/learning.md) ----------------

@@ -166,6 +166,25 @@ def roc_threshold(scores: np.ndarray, positive: np.ndarray, target_fpr: float) -
     return float(np.partition(negatives, n - k)[n - k]), None
 
 
+def otsu_threshold(scores: np.ndarray) -> tuple[float | None, str | None]:
+    """The cut that best splits these scores in two (Otsu's: the largest between-class variance
+    over a 256-bin histogram): (threshold, None) or (None, reason).
+
+    It reads no label: where the loss lets familiar unwalked ground score as its walked
+    neighbour does (`untraversed: propagate`), the ROC's negatives hold much of it and the
+    ROC's cut climbs into it; the scores themselves still fall in two groups.
+    """
+    if not len(scores):
+        return None, "no segment in the batch"
+    if not np.isfinite(scores).all():
+        return None, "non-finite traversability scores"
+    if scores.min() == scores.max():
+        return None, f"every score is {scores.min():.3g}: nothing to split"
+    from skimage.filters import threshold_otsu  # scikit-image, which SLIC already needs
+
+    return float(threshold_otsu(scores)), None
+
+
 def select_threshold(
     scores: torch.Tensor, traversed: torch.Tensor, confidence: torch.Tensor, target_fpr: float
 ) -> tuple[float | None, str | None]:
@@ -212,7 +231,8 @@ class Trainer:
         self.generator = torch.Generator().manual_seed(config.seed)  # node sampling, CPU on any device
         self.steps = 0
         self.non_finite_steps = 0  # updates skipped for a loss that was not finite (the learner counts them)
-        # ROC segments (scores, is_positive) of the latest threshold_window batches
+        # the threshold's segments (scores, is_positive) of the latest threshold_window batches: the ROC's,
+        # or with `threshold_rule: otsu` all of them
         self.roc_window: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=config.threshold_window)
         # novelty of the traversed segments of the latest confidence_window batches
         self.novelty_window: deque[torch.Tensor] = deque(maxlen=config.confidence_window)
@@ -261,9 +281,13 @@ class Trainer:
         loss_reco = reconstruction_loss(per_segment, traversed, cfg.reduction)
         loss = cfg.w_trav * loss_trav + cfg.w_reco * loss_reco
 
-        self.roc_window.append(roc_segments(pred, traversed, confidence, tau, cfg.threshold_tau))
+        if cfg.threshold_rule == "otsu":  # every segment of the batch, its labels unread
+            self.roc_window.append((pred.detach().cpu().numpy(), traversed.cpu().numpy()))
+        else:
+            self.roc_window.append(roc_segments(pred, traversed, confidence, tau, cfg.threshold_tau))
         scores, positive = map(np.concatenate, zip(*self.roc_window))
-        threshold, reason = roc_threshold(scores, positive, cfg.target_fpr)
+        threshold, reason = (otsu_threshold(scores) if cfg.threshold_rule == "otsu"
+                             else roc_threshold(scores, positive, cfg.target_fpr))
         if threshold is not None:
             model.threshold.fill_(threshold)
 
