@@ -63,13 +63,21 @@ presets:
     # - confidence fitted over 20 batches and held at 1 up to the 0.9 quantile of the
     #   walked segments' novelty (the paper: this batch, its mean), so that walked-like
     #   ground is not a negative in half the batches;
-    # - the threshold's ROC counts walked segments with tau < 0.5 (ground walked with poor
-    #   tracking) as negatives, so that the cut separates good ground from bad.
+    # - an untraversed segment is pulled towards the tau of its nearest walked memory as far
+    #   as it looks walked (c (f - tau_nn)^2 + (1 - c) f^2), not only pushed down, so that
+    #   familiar ground the robot did not step on scores as what walking its look taught;
+    # - decoupled weight decay (AdamW, 2), so that a push the batches no longer give fades
+    #   instead of holding a look at 0 for the rest of the drive;
+    # - the threshold is Otsu's cut of the pooled scores, not the ROC's at 15 % FPR: with
+    #   the pull, many of the ROC's negatives are walkable and score high, and its cut
+    #   climbed into the grass; the loss's own two targets (0 and tau) part the scores.
     mission: {<<: *release_mission, reprojection_range: 12.0}
     learning:
       <<: *release_learning
+      untraversed: propagate
+      weight_decay: 2.0
+      threshold_rule: otsu
       threshold_window: 20
-      threshold_tau: 0.5
       novelty: nearest
       memory_size: 4096
       memory_gap: 2.0
