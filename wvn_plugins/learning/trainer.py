@@ -281,7 +281,8 @@ class Trainer:
         loss_reco = reconstruction_loss(per_segment, traversed, cfg.reduction)
         loss = cfg.w_trav * loss_trav + cfg.w_reco * loss_reco
 
-        if cfg.threshold_rule == "otsu":  # every segment of the batch, its labels unread
+        if cfg.threshold_rule == "otsu":  # every segment of the batch; Otsu reads no label, `traversed` is kept
+            # only so that the window (and the checkpoint) holds one kind of entry whatever the rule
             self.roc_window.append((pred.detach().cpu().numpy(), traversed.cpu().numpy()))
         else:
             self.roc_window.append(roc_segments(pred, traversed, confidence, tau, cfg.threshold_tau))
