@@ -42,7 +42,7 @@ SETTINGS = ["runtime.overlays=0", "runtime.checkpoint_period=0.2"]
 @pytest.fixture(scope="module")
 def walk(tmp_path_factory):
     path = tmp_path_factory.mktemp("walk") / "recording"
-    scenes.write_walk(path, length=6.0)
+    scenes.write_walk(path, length=12.0)  # long enough that four kills land before the end
     return path
 
 
@@ -97,7 +97,10 @@ class Forked:
         return self.process.exitcode
 
     def kill(self) -> int:
-        os.kill(self.pid, signal.SIGKILL)
+        try:
+            os.kill(self.pid, signal.SIGKILL)
+        except ProcessLookupError:  # it ended, and the forkserver (its parent) reaped it, before the signal
+            pass
         self.process.join()
         return self.process.exitcode
 
