@@ -28,6 +28,10 @@ on the replay; the final model predicts the held-out views. Each row reports:
 - drop: from the in-run evaluation (a frame against its label each second), the largest
   fall of the in-run AUROC (a rolling mean over 5 frames) below its running maximum after
   it first reached 0.8; None when it never did;
+- drop_walked: the same from 3 s after the robot first walked low-traction ground (the
+  first second it tracked under 60 % of its command): before that, mud that looks like the
+  path cannot be told from it by anything the robot has felt, so a frame full of it falls
+  whatever the learner does; what is left after is the learner's own swing;
 - threshold_spread: p95 - p5 of the self-chosen threshold over the second half of the steps;
 - within, decline (with --snapshots): the held-out AUROC of the same drive's model at those
   seconds (the replay stops there and resumes bit for bit), and how far it later fell below
@@ -107,6 +111,7 @@ def evaluate(world: str, seed: int, duration: int, work: Path, config: str = "of
             "threshold": threshold, **below, **references,
             "of_ceiling": result["auroc"] / references["ceiling"] if references["ceiling"] else None,
             "drop": largest_drop(metrics["evaluation"].get("auroc", [])),
+            "drop_walked": drop_after_slip(metrics["evaluation"], recording),
             "threshold_spread": spread(training.get("threshold", [])),
             "within": {**within, duration: result["auroc"]} if within else None,
             "decline": decline(within, result["auroc"]),
@@ -145,6 +150,32 @@ def largest_drop(aurocs: list[float], reached: float = 0.8, window: int = ROLLIN
         return None
     after = smooth[first[0]:]
     return float(np.max(np.maximum.accumulate(after) - after))
+
+
+def first_slip(recording: Path, share: float = 0.6, hold: float = 1.0, moving: float = 0.2) -> float | None:
+    """When the robot first tracked under `share` of its command (of at least `moving` m/s) for `hold` s running."""
+    from wvn_plugins.data.recording import Recording
+
+    since = None
+    for state in Recording(recording).states():
+        if state.v is None or state.cmd is None:
+            continue
+        commanded = math.hypot(*state.cmd)
+        if commanded >= moving and math.hypot(*state.v) < share * commanded:
+            since = state.t if since is None else since
+            if state.t - since >= hold:
+                return since
+        else:
+            since = None
+    return None
+
+
+def drop_after_slip(evaluation: dict, recording: Path, settle: float = 3.0) -> float | None:
+    """`largest_drop` over the in-run frames from `settle` s after the first slip (None without one)."""
+    slip = first_slip(recording)
+    if slip is None:
+        return None
+    return largest_drop([a for t, a in zip(evaluation.get("t", []), evaluation.get("auroc", [])) if t >= slip + settle])
 
 
 def spread(values: list[float]) -> float | None:
@@ -247,18 +278,20 @@ def table(rows: list[dict]) -> str:
         return f"{min(values):.{digits}f} / {np.mean(values):.{digits}f}" if values else "-"
 
     lines = ["| world (split) | demo s | seeds | AUROC min / mean | of ceiling | ceiling | walked-NN ref. | "
-             "accuracy | low-traction below | obstacles below | in-run drop (max) | threshold spread |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "accuracy | low-traction below | obstacles below | in-run drop (max) | after first slip (max) | threshold spread |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for world in dict.fromkeys(r["world"] for r in rows):
         for duration in sorted({r["duration"] for r in rows if r["world"] == world}):
             sel = [r for r in rows if r["world"] == world and r["duration"] == duration]
             drops = [r["drop"] for r in sel if r["drop"] is not None]
+            walked = [r["drop_walked"] for r in sel if r.get("drop_walked") is not None]
             lines.append(
                 f"| {world} ({sel[0]['split']}) | {duration} | {len(sel)} | {fmt([r['auroc'] for r in sel])} | "
                 f"{fmt([r['of_ceiling'] for r in sel], 2)} | {fmt([r['ceiling'] for r in sel])} | "
                 f"{fmt([r['walked_nn'] for r in sel])} | {fmt([r['accuracy'] for r in sel])} | "
                 f"{fmt([r['low_below'] for r in sel], 2)} | {fmt([r['obstacle_below'] for r in sel], 2)} | "
-                f"{f'{max(drops):.3f}' if drops else '-'} | {fmt([r['threshold_spread'] for r in sel])} |")
+                f"{f'{max(drops):.3f}' if drops else '-'} | {f'{max(walked):.3f}' if walked else '-'} | "
+                f"{fmt([r['threshold_spread'] for r in sel])} |")
     within = [r for r in rows if r.get("within")]
     if within:
         times = sorted({int(t) for r in within for t in r["within"]})
@@ -291,6 +324,11 @@ def verdicts(rows: list[dict]) -> list[str]:
         worst = max(drops, key=lambda r: r["drop"])
         out.append(f"in-run drop <= 0.10: {'met' if worst['drop'] <= 0.10 else 'NOT met'} (largest {worst['drop']:.3f}, "
                    f"{worst['world']} seed {worst['seed']}, {worst['duration']} s)")
+        walked = [r for r in drops if r.get("drop_walked") is not None]
+        if walked:  # a reading of the same target, not a second one: what is left once mud was felt
+            worst = max(walked, key=lambda r: r["drop_walked"])
+            out.append(f"  of which after the first slip: largest {worst['drop_walked']:.3f} "
+                       f"({worst['world']} seed {worst['seed']}, {worst['duration']} s)")
     base = {(r["world"], r["seed"]): r["auroc"] for r in rows if r["duration"] == 60}
     falls = [(base[(r["world"], r["seed"])] - r["auroc"], r) for r in rows
              if r["duration"] > 60 and (r["world"], r["seed"]) in base]
