@@ -28,10 +28,12 @@ on the replay; the final model predicts the held-out views. Each row reports:
 - drop: from the in-run evaluation (a frame against its label each second), the largest
   fall of the in-run AUROC (a rolling mean over 5 frames) below its running maximum after
   it first reached 0.8; None when it never did;
-- drop_walked: the same from 3 s after the robot first walked low-traction ground (the
-  first second it tracked under 60 % of its command): before that, mud that looks like the
-  path cannot be told from it by anything the robot has felt, so a frame full of it falls
-  whatever the learner does; what is left after is the learner's own swing;
+- drop_walked, walked_at: the same over the frames from 3 s after the robot first stood (1 s
+  running) on the last kind of ground of its drive to be walked, and when it first stood on
+  each. The largest falls come as it reaches ground it has not walked yet: mud that looks
+  like the path, before it is felt, or tall grass that looks unlike anything walked, before
+  it is stood on; nothing the robot has felt tells those apart, so a frame full of them
+  falls whatever the learner does. What is left after is the learner's own swing;
 - threshold_spread: p95 - p5 of the self-chosen threshold over the second half of the steps;
 - within, decline (with --snapshots): the held-out AUROC of the same drive's model at those
   seconds (the replay stops there and resumes bit for bit), and how far it later fell below
@@ -105,13 +107,14 @@ def evaluate(world: str, seed: int, duration: int, work: Path, config: str = "of
     threshold = result["threshold"]
     below = below_threshold(folder / "predict", recording / "heldout", threshold)
     references = reference_aurocs(folder / "run", recording)
+    walks = first_walks(recording, world, seed, duration)
     training = metrics["training"]
     return {"world": world, "split": "dev" if world in DEV else "test" if world in TEST else "other",
             "seed": seed, "duration": duration, "auroc": result["auroc"], "accuracy": result["accuracy"],
             "threshold": threshold, **below, **references,
             "of_ceiling": result["auroc"] / references["ceiling"] if references["ceiling"] else None,
             "drop": largest_drop(metrics["evaluation"].get("auroc", [])),
-            "drop_walked": drop_after_slip(metrics["evaluation"], recording),
+            "drop_walked": drop_after_walks(metrics["evaluation"], walks), "walked_at": walks,
             "threshold_spread": spread(training.get("threshold", [])),
             "within": {**within, duration: result["auroc"]} if within else None,
             "decline": decline(within, result["auroc"]),
@@ -152,30 +155,34 @@ def largest_drop(aurocs: list[float], reached: float = 0.8, window: int = ROLLIN
     return float(np.max(np.maximum.accumulate(after) - after))
 
 
-def first_slip(recording: Path, share: float = 0.6, hold: float = 1.0, moving: float = 0.2) -> float | None:
-    """When the robot first tracked under `share` of its command (of at least `moving` m/s) for `hold` s running."""
+def first_walks(recording: Path, world: str, seed: int, duration: float, hold: float = 1.0) -> dict[str, float]:
+    """When the robot first stood on each kind of ground of its drive for `hold` s running: the class under
+    its base in the simulated world (`wvn sim`'s layout for this seed and duration), by class name."""
     from wvn_plugins.data.recording import Recording
+    from wvn_plugins.data.sim import make_world
+    from wvn_plugins.data.worlds import family
 
-    since = None
-    for state in Recording(recording).states():
-        if state.v is None or state.cmd is None:
-            continue
-        commanded = math.hypot(*state.cmd)
-        if commanded >= moving and math.hypot(*state.v) < share * commanded:
-            since = state.t if since is None else since
-            if state.t - since >= hold:
-                return since
-        else:
-            since = None
-    return None
+    states = [s for s in Recording(recording).states() if s.T_world_base is not None]
+    times = np.array([s.t for s in states])
+    ground = make_world(seed, float(duration), world).terrain(np.array([s.T_world_base.matrix[:2, 3] for s in states]))
+    names = family(world).class_table()
+    walks = {}
+    for cls in np.unique(ground):
+        on = np.r_[False, ground == cls, False]
+        starts, ends = np.flatnonzero(on[1:] & ~on[:-1]), np.flatnonzero(on[:-1] & ~on[1:]) - 1
+        long = [a for a, b in zip(starts, ends) if times[b] - times[a] >= hold]
+        if long:
+            walks[names[int(cls)]["name"]] = float(times[long[0]])
+    return walks
 
 
-def drop_after_slip(evaluation: dict, recording: Path, settle: float = 3.0) -> float | None:
-    """`largest_drop` over the in-run frames from `settle` s after the first slip (None without one)."""
-    slip = first_slip(recording)
-    if slip is None:
+def drop_after_walks(evaluation: dict, walks: dict[str, float], settle: float = 3.0) -> float | None:
+    """`largest_drop` over the in-run frames from `settle` s after the robot first walked the last of its
+    drive's kinds of ground (None when nothing was walked or nothing is left)."""
+    if not walks:
         return None
-    return largest_drop([a for t, a in zip(evaluation.get("t", []), evaluation.get("auroc", [])) if t >= slip + settle])
+    start = max(walks.values()) + settle
+    return largest_drop([a for t, a in zip(evaluation.get("t", []), evaluation.get("auroc", [])) if t >= start])
 
 
 def spread(values: list[float]) -> float | None:
@@ -278,7 +285,7 @@ def table(rows: list[dict]) -> str:
         return f"{min(values):.{digits}f} / {np.mean(values):.{digits}f}" if values else "-"
 
     lines = ["| world (split) | demo s | seeds | AUROC min / mean | of ceiling | ceiling | walked-NN ref. | "
-             "accuracy | low-traction below | obstacles below | in-run drop (max) | after first slip (max) | threshold spread |",
+             "accuracy | low-traction below | obstacles below | in-run drop (max) | once all walked (max) | threshold spread |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for world in dict.fromkeys(r["world"] for r in rows):
         for duration in sorted({r["duration"] for r in rows if r["world"] == world}):
@@ -325,9 +332,9 @@ def verdicts(rows: list[dict]) -> list[str]:
         out.append(f"in-run drop <= 0.10: {'met' if worst['drop'] <= 0.10 else 'NOT met'} (largest {worst['drop']:.3f}, "
                    f"{worst['world']} seed {worst['seed']}, {worst['duration']} s)")
         walked = [r for r in drops if r.get("drop_walked") is not None]
-        if walked:  # a reading of the same target, not a second one: what is left once mud was felt
+        if walked:  # a reading of the same target, not a second one: what is left once every ground was walked
             worst = max(walked, key=lambda r: r["drop_walked"])
-            out.append(f"  of which after the first slip: largest {worst['drop_walked']:.3f} "
+            out.append(f"  of which once every ground of the drive was walked: largest {worst['drop_walked']:.3f} "
                        f"({worst['world']} seed {worst['seed']}, {worst['duration']} s)")
     base = {(r["world"], r["seed"]): r["auroc"] for r in rows if r["duration"] == 60}
     falls = [(base[(r["world"], r["seed"])] - r["auroc"], r) for r in rows

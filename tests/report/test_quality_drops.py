@@ -1,38 +1,41 @@
-"""benchmarks/quality.py's reading of the in-run drop: from the robot's first slip on (a recording on disk)."""
+"""benchmarks/quality.py's reading of the in-run drop once the robot has walked every ground of its drive."""
 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
-from benchmarks.quality import drop_after_slip, first_slip, largest_drop
-from wvn_plugins.core.geometry import Pose
-from wvn_plugins.core.types import CameraInfo, RobotInfo, RobotState
-from wvn_plugins.data.recording import RecordingWriter
+from benchmarks.quality import drop_after_walks, first_walks, largest_drop
+from wvn_plugins.data.recording import Recording
+from wvn_plugins.data.sim import make_world, simulate
+from wvn_plugins.data.worlds import family
 
 
-def drive(path, slips):
-    """States every 0.1 s for 10 s at 1 m/s commanded; within each (start, end) the robot makes 0.3 m/s."""
-    camera = CameraInfo(name="front", width=8, height=6, K=(4.0, 0, 4, 0, 4.0, 3, 0, 0, 1),
-                        T_base_camera=Pose.identity())
-    with RecordingWriter(path, robot=RobotInfo(0.4, 0.8), cameras=[camera]) as writer:
-        for i in range(101):
-            t = 0.1 * i
-            speed = 0.3 if any(a <= t < b for a, b in slips) else 1.0
-            writer.add_state(RobotState(t=t, T_world_base=Pose.identity(), v=(speed, 0.0), cmd=(1.0, 0.0)))
-        writer.add_frame("front", 0.0, np.zeros((6, 8, 3), np.uint8))
+@pytest.fixture(scope="module")
+def drive(tmp_path_factory):
+    path = tmp_path_factory.mktemp("sim") / "park"
+    simulate(path, world="park", seed=0, duration=40, fps=1, heldout=1)
     return path
 
 
-def test_the_first_slip_is_the_first_that_lasts_a_second(tmp_path):
-    assert first_slip(drive(tmp_path / "a", [(2.0, 2.5), (6.0, 8.0)])) == 6.0  # half a second is a stumble
-    assert first_slip(drive(tmp_path / "b", [])) is None
+def test_first_walks_are_when_the_base_first_stood_a_second_on_each_ground(drive):
+    walks = first_walks(drive, "park", 0, 40)
+    assert walks["path"] == 0.0 and "mud" in walks  # the drive starts on the path and crosses mud once
+    states = list(Recording(drive).states())
+    ground = make_world(0, 40.0, "park").terrain(np.array([s.T_world_base.matrix[:2, 3] for s in states]))
+    times = np.array([s.t for s in states])
+    for name, t in walks.items():
+        cls = next(c for c, spec in family("park").class_table().items() if spec["name"] == name)
+        held = (times >= t) & (times <= t + 1.0)
+        assert (ground[held] == cls).all()  # on it for the whole second from then
+        assert not any((ground[(times >= a) & (times <= a + 1.0)] == cls).all()
+                       for a in times[(times < t) & (ground == cls)])  # and never a whole second before
 
 
-def test_the_drop_after_the_slip_leaves_out_the_frames_before_it(tmp_path):
-    recording = drive(tmp_path / "a", [(8.0, 9.5)])
+def test_the_drop_leaves_out_the_frames_before_the_last_ground_was_walked():
     aurocs = [0.9] * 8 + [0.2] * 3 + [0.9] * 5 + [0.7] * 3 + [0.9] * 5  # a frame a second: falls at 8-10 s, 16-18 s
     evaluation = {"t": list(range(len(aurocs))), "auroc": aurocs}
     assert largest_drop(aurocs) > 0.4
-    assert np.isclose(drop_after_slip(evaluation, recording), largest_drop(aurocs[11:]))  # from 8 + 3 s on
-    assert 0.1 < drop_after_slip(evaluation, recording) < 0.2
-    assert drop_after_slip(evaluation, drive(tmp_path / "b", [])) is None
+    got = drop_after_walks(evaluation, {"path": 0.0, "mud": 8.0})
+    assert np.isclose(got, largest_drop(aurocs[11:])) and 0.1 < got < 0.2  # from 8 + 3 s on
+    assert drop_after_walks(evaluation, {}) is None
