@@ -36,7 +36,6 @@ defaults:
   learning.confidence: "paper Sec. 3.5.1 (Gaussian; release: linear, confidence_generator.py)"
   learning.k_sigma: "paper Sec. 3.5.3 (k_sigma = 2; release: default.yaml confidence_std_factor 1.0)"
   learning.untraversed: "paper Sec. 3.5.2 (untraversed segments weighted by 1 - c, each pushed towards 0)"
-  learning.propagate_neighbours: "project: untraversed 'propagate' only (docs/learning.md); unused with the paper's push"
   learning.threshold_rule: "paper Sec. 3.5.3 (the threshold from the ROC at a maximum FPR)"
   learning.target_fpr: "paper Sec. 3.5.3 (maximum FPR 0.15; the deployed release publishes no threshold)"
   learning.threshold_window: "project: 1 batch, the SPEC's per-batch ROC (paper Sec. 3.5.2: computed throughout training)"
@@ -208,7 +207,6 @@ presets:
     learning.confidence: [linear, "release: experiment_params.py LossParams.method latest_measurement, confidence_generator.py"]
     learning.k_sigma: [1.0, "release: default.yaml confidence_std_factor"]
     learning.untraversed: [weighted, "release: loss.py, untraversed segments weighted by 1 - confidence"]
-    learning.propagate_neighbours: [1, "project: untraversed 'propagate' only; the release pushes every untraversed segment towards 0"]
     learning.threshold_rule: [roc, "project: the paper's ROC (Sec. 3.5.3); the deployed release computes no threshold"]
     learning.target_fpr: [0.15, "paper Sec. 3.5.3: the deployed release publishes the raw traversability, no threshold"]
     learning.threshold_window: [1, "project: the SPEC's per-batch ROC; the deployed release computes no threshold"]

@@ -129,10 +129,6 @@ class LearningConfig(Section):
         "pulled towards the tau of the nearest walked memory as far as it looks walked; or 'nonnegative': as "
         "unlabelled ground, a non-negative PU risk with the walked-looking share mean(c) as its prior"
     )
-    propagate_neighbours: int = Field(
-        1, ge=1, le=64, description="untraversed 'propagate': tau_nn the mean tau of this many nearest walked "
-        "memories; 1: the nearest one's"
-    )
     threshold_rule: Literal["roc", "otsu"] = Field(
         "roc", description="'roc': the cut where the ROC segments' false-positive rate reaches target_fpr (paper); "
         "'otsu': the cut that best splits the scores of every segment of the window in two (Otsu 1979), which "

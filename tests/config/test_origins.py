@@ -23,7 +23,6 @@ NOT_THE_RELEASES = {
     # the deployed release computes no threshold
     "learning.memory_size", "learning.memory_gap", "learning.memory_keep",
     "learning.memory_replay",  # novelty 'nearest' only
-    "learning.propagate_neighbours",  # untraversed 'propagate' only
     "runtime.threads", "runtime.checkpoint_period", "runtime.on_plugin_error", "runtime.overlays", "runtime.eval_period",
     "runtime.backbone_batch",
 }

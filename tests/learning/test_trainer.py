@@ -12,8 +12,8 @@ import pytest
 import torch
 
 from wvn_plugins.config import LearningConfig
-from wvn_plugins.learning.trainer import (Trainer, look_weights, neighbours_tau, otsu_threshold, reconstruction_loss,
-                                         roc_segments, roc_threshold, select_threshold, traversability_loss)
+from wvn_plugins.learning.trainer import (Trainer, look_weights, otsu_threshold, reconstruction_loss, roc_segments, roc_threshold,
+                                         select_threshold, traversability_loss)
 from wvn_plugins.core.model import TraversabilityModel
 
 
@@ -564,21 +564,6 @@ def test_nearest_distance_is_the_brute_force_minimum_without_the_excluded_pairs(
     brute = torch.cdist(x[6:], model.memory[20:40]).argmin(dim=1) + 20
     assert (slots[6:] == brute).float().mean() > 0.999  # ties within rounding may pick another slot
     assert (slots[6:] >= 20).all()
-    # the k nearest, nearest first; -1 where fewer than k are left (row 5: none)
-    _, k_slots = model.nearest(x, excluded, with_slot=True, neighbours=3)
-    brute = torch.cdist(x[6:], model.memory[20:40]).topk(3, dim=1, largest=False).indices + 20
-    assert (k_slots[6:] == brute).float().mean() > 0.999
-    assert k_slots[5].tolist() == [-1, -1, -1]
-    model.memory_count.fill_(2)  # fewer memories than neighbours asked for
-    _, few = model.nearest(x[:4], (), with_slot=True, neighbours=3)
-    assert set(few[:, :2].flatten().tolist()) <= {0, 1} and (few[:, 2] == -1).all()
-
-
-def test_neighbours_tau_is_the_mean_tau_of_the_neighbours_found():
-    taus = torch.tensor([1.0, 0.25, 0.5])
-    assert torch.equal(neighbours_tau(taus, torch.tensor([1, 0])), torch.tensor([0.25, 1.0]))
-    got = neighbours_tau(taus, torch.tensor([[0, 1, 2], [1, -1, -1], [-1, -1, -1]]))
-    assert torch.allclose(got, torch.tensor([1.75 / 3, 0.25, 0.0]))
 
 
 def test_walked_memory_offers_each_traversed_segment_once_and_samples_them_uniformly():

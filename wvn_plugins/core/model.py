@@ -87,15 +87,10 @@ class TraversabilityModel(nn.Module):
         return self.nearest(x, excluded)[0]
 
     def nearest(self, x: torch.Tensor, excluded: Sequence[tuple[torch.Tensor, torch.Tensor]] = (),
-                with_slot: bool = False, neighbours: int = 1) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """`nearest_distance`, and with `with_slot` the memory slot each distance is to (0 where it is inf).
-
-        With `neighbours` k > 1 the slots are N x k, the k nearest memories of each row,
-        nearest first, -1 where fewer than k are left to it (excluded or not yet filled).
-        """
+                with_slot: bool = False) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """`nearest_distance`, and with `with_slot` the memory slot each distance is to (0 where it is inf)."""
         count = int(self.memory_count)
-        shape = x.shape[:1] if neighbours == 1 else (x.shape[0], neighbours)
-        slots = torch.full(shape, 0 if neighbours == 1 else -1, dtype=torch.int64, device=x.device) if with_slot else None
+        slots = torch.zeros(x.shape[0], dtype=torch.int64, device=x.device) if with_slot else None
         if count == 0:
             return torch.full(x.shape[:1], float("inf"), device=x.device), slots
         memory = self.memory[:count]
@@ -108,11 +103,7 @@ class TraversabilityModel(nn.Module):
                 inside = block_rows[(block_rows >= start) & (block_rows < start + len(rows))] - start
                 squared[inside[:, None], block_memories[None, :]] = float("inf")
             nearest = squared.amin(dim=1)
-            if slots is not None and neighbours > 1:
-                k = min(neighbours, count)
-                near, slot = torch.topk(squared, k, dim=1, largest=False)  # sorted, nearest first
-                slots[start:start + NEAREST_CHUNK, :k] = slot.masked_fill_(torch.isinf(near), -1)
-            elif slots is not None:  # on a CPU numpy's argmin, ~10x torch's there (0.6 against 6 ms, 1000 x 4096)
+            if slots is not None:  # on a CPU numpy's argmin, ~10x torch's there (0.6 against 6 ms, 1000 x 4096)
                 slots[start:start + NEAREST_CHUNK] = (
                     torch.from_numpy(squared.numpy().argmin(axis=1)) if squared.device.type == "cpu"
                     else squared.argmin(dim=1))

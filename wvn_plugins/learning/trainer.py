@@ -87,15 +87,6 @@ def traversability_loss(
     return risk / len(pred) if reduction == "mean" else risk
 
 
-def neighbours_tau(taus: torch.Tensor, slots: torch.Tensor) -> torch.Tensor:
-    """The tau of each row's nearest memory (slots N), or the mean tau of its k nearest (slots N x k,
-    -1 where fewer were left; 0 where none was, where the confidence is 0 as well)."""
-    if slots.ndim == 1:
-        return taus[slots]
-    found = slots >= 0
-    return (taus[slots.clamp_min(0)] * found).sum(dim=1) / found.sum(dim=1).clamp_min(1)
-
-
 def look_weights(x: torch.Tensor, untraversed: torch.Tensor, radius: float) -> torch.Tensor:
     """A weight per row of x: for untraversed rows 1 / (the batch's untraversed rows within `radius`
     of it, itself included), scaled to a mean of 1 over them; 1 for the others.
@@ -272,9 +263,8 @@ class Trainer:
         if self.memory is None:
             novelty = per_segment.detach()
         else:  # compared with walked segments of other times, then the new ones remembered
-            novelty, slots = self.memory.distance(x, nodes, cfg.memory_gap, with_slot=cfg.untraversed == "propagate",
-                                                  neighbours=cfg.propagate_neighbours)
-            neighbour_tau = None if slots is None else neighbours_tau(self.memory.taus.to(self.device), slots)
+            novelty, slots = self.memory.distance(x, nodes, cfg.memory_gap, with_slot=cfg.untraversed == "propagate")
+            neighbour_tau = None if slots is None else self.memory.taus.to(self.device)[slots]
             self.memory.offer(nodes, x, tau)
         walked = novelty[traversed]
         self.novelty_window.append(walked[torch.isfinite(walked)])
@@ -392,10 +382,9 @@ class WalkedMemory:
         self.nearest_slot = torch.empty(0, dtype=torch.int64)
 
     def distance(self, x: torch.Tensor, nodes: Sequence[NodeLike], gap: float,
-                 with_slot: bool = False, neighbours: int = 1) -> tuple[torch.Tensor, torch.Tensor | None]:
+                 with_slot: bool = False) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Distance of each row of x (the nodes' segments, in order) to the nearest remembered segment
-        at least `gap` seconds from its node's time, and with `with_slot` the slots of its `neighbours`
-        nearest such segments (`TraversabilityModel.nearest`)."""
+        at least `gap` seconds from its node's time, and with `with_slot` that segment's slot."""
         times = self.times[: int(self.model.memory_count)]
         excluded = []
         start = 0
@@ -405,7 +394,7 @@ class WalkedMemory:
             if gap > 0 and len(near):
                 excluded.append((torch.arange(start, start + n, device=x.device), near.to(x.device)))
             start += n
-        return self.model.nearest(x.detach(), excluded, with_slot, neighbours)
+        return self.model.nearest(x.detach(), excluded, with_slot)
 
     @torch.no_grad()
     def offer(self, nodes: Sequence[NodeLike], x: torch.Tensor, tau: torch.Tensor) -> None:
