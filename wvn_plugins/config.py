@@ -161,6 +161,10 @@ class LearningConfig(Section):
             raise ValueError(f"weight_decay {self.weight_decay:g} with lr {self.lr:g} would shrink the weights by "
                              f"{self.lr * self.weight_decay:.0%} a step; keep lr x weight_decay well below 0.5 "
                              "(e.g. 0.002)")
+        if self.threshold_rule == "otsu" and self.threshold_tau is not None:
+            raise ValueError(f"threshold_tau {self.threshold_tau:g} with threshold_rule 'otsu' would do nothing: it "
+                             "picks the ROC's negatives, and Otsu's cut reads no label; set threshold_tau: null, "
+                             "or threshold_rule: roc")
         if self.untraversed in ("coverage", "propagate") and self.novelty != "nearest":
             raise ValueError(f"untraversed {self.untraversed!r} needs novelty 'nearest' (got {self.novelty!r}): it reads "
                              "the remembered walked segments; set novelty: nearest, or untraversed: weighted")

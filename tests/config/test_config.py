@@ -142,6 +142,14 @@ def test_out_of_range_value(tmp_path):
     assert "subsampler.params.n_segments" in message and "0 (int)" in message
 
 
+def test_a_setting_the_chosen_rule_never_reads_is_refused(tmp_path):
+    message = error_of(write(tmp_path, "extends: offline\nlearning: {threshold_tau: 0.5}\n"))
+    assert "learning" in message and "threshold_tau 0.5 with threshold_rule 'otsu'" in message
+    assert "threshold_tau: null, or threshold_rule: roc" in message
+    config = load_config(write(tmp_path, "extends: offline\nlearning: {threshold_tau: 0.5, threshold_rule: roc}\n"))
+    assert config.learning.threshold_tau == 0.5  # the ROC reads it
+
+
 def test_bad_choice_lists_the_choices(tmp_path):
     message = error_of(write(tmp_path, "extends: offline\nlearning: {confidence: cubic}\n"))
     assert "learning.confidence" in message and "'gaussian' or 'linear'" in message
