@@ -224,20 +224,35 @@ def machine() -> list[str]:
 
 
 def kept_with(old: str, new: list[str], rerun: list[str]) -> list[str]:
-    """The lines of `old` with the sections of `rerun` and their target rows taken from `new`, the rest kept."""
+    """The lines of `old` with the sections of `rerun` and their target rows taken from `new`, the rest kept.
+
+    A target row names its benchmark (the table's second column): every old row of a rerun
+    benchmark goes, whatever it was called, and the new ones take the place of the first of them.
+    """
     def split(lines: list[str]) -> tuple[list[str], dict[str, list[str]]]:
         starts = [i for i, line in enumerate(lines) if line.startswith("## ")]
         return lines[:starts[0]], {lines[a][3:]: lines[a:b] for a, b in zip(starts, starts[1:] + [len(lines)])}
 
-    def target(line: str) -> str | None:
-        return line.split(" | ")[0] if line.startswith("| ") and not line.startswith(("| target ", "| ---")) else None
+    def bench(line: str) -> str | None:
+        cells = line.split(" | ")
+        is_row = line.startswith("| ") and not line.startswith(("| target ", "| ---")) and len(cells) > 1
+        return cells[1] if is_row else None
 
     head, sections = split(old.rstrip("\n").split("\n") + [""])
     new_head, fresh = split(new + [""])
-    rows = {target(line): line for line in fresh.pop("Targets") if target(line)}
-    targets = [rows.pop(target(line), line) if target(line) else line for line in sections["Targets"]]
+    rows: dict[str, list[str]] = {}
+    for line in fresh.pop("Targets"):
+        if bench(line):
+            rows.setdefault(bench(line), []).append(line)
+    targets = []
+    for line in sections["Targets"]:
+        name = bench(line)
+        if name in rerun:
+            targets += rows.pop(name, [])  # the first old row of a rerun benchmark: all its new ones here
+        else:
+            targets.append(line)
     end = max(i for i, line in enumerate(targets) if line.startswith("|")) + 1
-    sections["Targets"] = targets[:end] + list(rows.values()) + targets[end:]
+    sections["Targets"] = targets[:end] + [line for lines in rows.values() for line in lines] + targets[end:]
     sections.update(fresh)
     mark = f"- rerun with --only {' '.join(rerun)}:"
     commit = next(line for line in new_head if line.startswith("- commit"))
@@ -270,8 +285,9 @@ def main() -> int:
         results[bench.name] = aggregate([run_once(bench, kwargs) for _ in range(repeats)], bench.key)
         durations[bench.name] = time.monotonic() - start
     text = ["# Benchmarks", "", "Written by `make bench` (benchmarks/run_all.py); do not edit by hand.", "",
-            *machine(), "", "## Targets", "", "| target | met | measured |", "| --- | --- | --- |"]
-    text += [f"| {name} | {'met' if ok else '**not met**'} | {value} |" for name, ok, value in targets(results)]
+            *machine(), "", "## Targets", "", "| target | benchmark | met | measured |", "| --- | --- | --- | --- |"]
+    text += [f"| {name} | {bench} | {'met' if ok else '**not met**'} | {value} |"
+             for bench, rows in results.items() for name, ok, value in targets({bench: rows})]
     for name, rows in results.items():
         repeats = 1 if args.quick else next(b.repeats for b in BENCHES if b.name == name)
         doc = (ROOT / "benchmarks" / f"{name}.py").read_text().split('"""')[1].strip().splitlines()[0]
