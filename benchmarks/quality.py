@@ -163,6 +163,8 @@ def first_walks(recording: Path, world: str, seed: int, duration: float, hold: f
     from wvn_plugins.data.worlds import family
 
     states = [s for s in Recording(recording).states() if s.T_world_base is not None]
+    if not states:
+        return {}
     times = np.array([s.t for s in states])
     ground = make_world(seed, float(duration), world).terrain(np.array([s.T_world_base.matrix[:2, 3] for s in states]))
     names = family(world).class_table()
