@@ -61,10 +61,12 @@ BENCHES = [
 
 
 def run_once(bench: Bench, kwargs: dict) -> list[dict]:
+    # imported as benchmarks.NAME, not run from its path: a benchmark that hands its own functions to
+    # worker processes (quality.py's --workers) needs a module they can import them from
     code = (
-        "import json, runpy, sys; "
-        f"module = runpy.run_path({str(ROOT / 'benchmarks' / (bench.name + '.py'))!r}); "
-        f"rows = module['main'](**json.loads(sys.argv[1])); "
+        f"import importlib, json, sys; sys.path.insert(0, {str(ROOT)!r}); "
+        f"module = importlib.import_module('benchmarks.{bench.name}'); "
+        f"rows = module.main(**json.loads(sys.argv[1])); "
         "print('\\n@@ROWS@@' + json.dumps(rows, default=str))"
     )
     result = subprocess.run([sys.executable, "-c", code, json.dumps(kwargs)], capture_output=True, text=True,
