@@ -244,8 +244,8 @@ def kept_with(old: str, new: list[str], rerun: list[str]) -> list[str]:
     new_head, fresh = split(new + [""])
     rows: dict[str, list[str]] = {}
     for line in fresh.pop("Targets"):
-        if bench(line):
-            rows.setdefault(bench(line), []).append(line)
+        if name := bench(line):
+            rows.setdefault(name, []).append(line)
     targets = []
     for line in sections["Targets"]:
         name = bench(line)

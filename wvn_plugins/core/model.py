@@ -102,11 +102,13 @@ class TraversabilityModel(nn.Module):
             for block_rows, block_memories in excluded:
                 inside = block_rows[(block_rows >= start) & (block_rows < start + len(rows))] - start
                 squared[inside[:, None], block_memories[None, :]] = float("inf")
-            nearest = squared.amin(dim=1)
-            if slots is not None:  # on a CPU numpy's argmin, ~10x torch's there (0.6 against 6 ms, 1000 x 4096)
-                slots[start:start + NEAREST_CHUNK] = (
-                    torch.from_numpy(squared.numpy().argmin(axis=1)) if squared.device.type == "cpu"
-                    else squared.argmin(dim=1))
+            if slots is None:  # inference: the distance alone
+                nearest = squared.amin(dim=1)
+            else:  # the slot, and the distance read at it; on a CPU numpy's argmin, ~10x torch's there
+                slot = (torch.from_numpy(squared.numpy().argmin(axis=1)) if squared.device.type == "cpu"
+                        else squared.argmin(dim=1))
+                slots[start:start + NEAREST_CHUNK] = slot
+                nearest = squared.gather(1, slot[:, None]).squeeze(1)
             out[start:start + NEAREST_CHUNK] = nearest + (rows * rows).sum(1)
         return out.clamp_min_(0).sqrt_(), slots
 
