@@ -113,6 +113,21 @@ def relearn(run, recording, learning: dict | None = None, at=(), lag: float = 2.
             "approximation": f"final labels, each node {lag:g} s after its frame"}
 
 
+def parse_overrides(items: list[str]) -> dict:
+    """`--set learning.KEY=VALUE` items as {KEY: value}: numbers, lists, true / false / null read as JSON,
+    anything else (a name: tau, otsu) as the string itself."""
+    overrides = {}
+    for item in items:
+        key, _, value = item.partition("=")
+        if not key.startswith("learning.") or not value:
+            raise ValueError(f"--set {item}: expected learning.KEY=VALUE (a learning setting, docs/learning.md)")
+        try:
+            overrides[key.removeprefix("learning.")] = json.loads(value)
+        except json.JSONDecodeError:
+            overrides[key.removeprefix("learning.")] = value
+    return overrides
+
+
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("run", help="a finished `wvn run` folder (its checkpoint.pt)")
@@ -122,11 +137,9 @@ if __name__ == "__main__":
     parser.add_argument("--lag", type=float, default=2.0, help="seconds from a node's frame to its first use")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    overrides = {}
-    for item in args.overrides:
-        key, _, value = item.partition("=")
-        if not key.startswith("learning.") or not value:
-            parser.error(f"--set {item}: expected learning.KEY=VALUE (a learning setting, docs/learning.md)")
-        overrides[key.removeprefix("learning.")] = json.loads(value) if value[0] in "0123456789-[{tfn" else value
+    try:
+        overrides = parse_overrides(args.overrides)
+    except ValueError as error:
+        parser.error(str(error))
     row = relearn(args.run, args.recording, overrides, args.at, args.lag)
     print(json.dumps(row, indent=1), file=sys.stdout)
