@@ -33,6 +33,8 @@ import torch
 
 from wvn_builtins.inference.segment import nearest_segment
 from wvn_plugins.config import LearningConfig, validate
+from wvn_plugins.config import _yaml_value as yaml_value  # the value rule of `wvn run --set`
+from wvn_plugins.core.errors import ConfigError
 from wvn_plugins.core import checkpoint
 from wvn_plugins.learning.mission import MissionGraph
 from wvn_plugins.learning.trainer import Trainer
@@ -114,17 +116,14 @@ def relearn(run, recording, learning: dict | None = None, at=(), lag: float = 2.
 
 
 def parse_overrides(items: list[str]) -> dict:
-    """`--set learning.KEY=VALUE` items as {KEY: value}: numbers, lists, true / false / null read as JSON,
-    anything else (a name: tau, otsu) as the string itself."""
+    """`--set learning.KEY=VALUE` items as {KEY: value}, each value read as `wvn run --set` reads it (YAML:
+    3, null, [1, 2], a name such as tau or nearest as the string)."""
     overrides = {}
     for item in items:
         key, _, value = item.partition("=")
         if not key.startswith("learning.") or not value:
             raise ValueError(f"--set {item}: expected learning.KEY=VALUE (a learning setting, docs/learning.md)")
-        try:
-            overrides[key.removeprefix("learning.")] = json.loads(value)
-        except json.JSONDecodeError:
-            overrides[key.removeprefix("learning.")] = value
+        overrides[key.removeprefix("learning.")] = yaml_value(value, item)
     return overrides
 
 
@@ -139,7 +138,7 @@ if __name__ == "__main__":
     torch.set_num_threads(1)
     try:
         overrides = parse_overrides(args.overrides)
-    except ValueError as error:
+    except (ValueError, ConfigError) as error:  # a key that is no learning setting, a value that is no YAML
         parser.error(str(error))
     row = relearn(args.run, args.recording, overrides, args.at, args.lag)
     print(json.dumps(row, indent=1), file=sys.stdout)
