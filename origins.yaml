@@ -45,6 +45,8 @@ defaults:
   learning.memory_gap: "project: novelty 'nearest' only (docs/learning.md); unused with reconstruction"
   learning.memory_keep: "project: novelty 'nearest' only, a uniform sample (docs/learning.md); unused with reconstruction"
   learning.memory_replay: "project: novelty 'nearest' only, none: the batch's own segments alone, as the paper trains (docs/learning.md); unused with reconstruction"
+  learning.novelty_centre: "project: novelty 'nearest' only, none: segments compared as they are, as the paper's novelty reads them (docs/learning.md); unused with reconstruction"
+  learning.scale_by_confidence: "paper Sec. 3.5 (the network's traversability is what is published; the confidence beside it)"
   learning.confidence_window: "paper Sec. 3.5.1 (mu, sigma of the current batch); release confidence_generator.py latest_measurement"
   learning.confidence_quantile: "paper Sec. 3.5.1 (c = 1 up to the mean); release confidence_generator.py latest_measurement"
   learning.reduction: "paper Sec. 3.5.2 (sums of squared errors; release: means, loss.py anomaly_balanced)"
@@ -216,6 +218,8 @@ presets:
     learning.memory_gap: [2.0, "project: novelty 'nearest' only; unused with reconstruction, as in the release"]
     learning.memory_keep: [uniform, "project: novelty 'nearest' only; unused with reconstruction, as in the release"]
     learning.memory_replay: [0, "project: novelty 'nearest' only; unused with reconstruction, as in the release"]
+    learning.novelty_centre: [none, "project: novelty 'nearest' only; unused with reconstruction, as in the release"]
+    learning.scale_by_confidence: [false, "release: wvn_feature_extractor_node.py publishes the network's traversability and the confidence as two images"]
     learning.confidence_window: [1, "release: confidence_generator.py latest_measurement (this batch's losses)"]
     learning.confidence_quantile: [null, "release: confidence_generator.py latest_measurement (the mean of this batch's losses)"]
     learning.reduction: [mean, "release: experiment_params.py LossParams.anomaly_balanced, loss.py"]

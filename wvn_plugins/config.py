@@ -113,6 +113,14 @@ class LearningConfig(Section):
         0, ge=0, le=65536, description="novelty 'nearest': remembered walked segments added to each batch as traversed "
         "ones (their tau when offered), so that terrain walked rarely is trained on as often as the memory holds it"
     )
+    novelty_centre: Literal["none", "image"] = Field(
+        "none", description="novelty 'nearest': compare segments as they are ('none'), or 'image': each less its "
+        "image's mean embedding, so that a change of light common to a whole image is no novelty"
+    )
+    scale_by_confidence: bool = Field(
+        False, description="publish the network's traversability times the confidence, so that unfamiliar ground "
+        "scores low whatever the network extrapolates to it; false: the network's score alone (paper)"
+    )
     memory_gap: float = Field(
         2.0, ge=0, description="novelty 'nearest': in training, compare with walked segments at least this many s apart"
     )
@@ -168,6 +176,9 @@ class LearningConfig(Section):
         if self.untraversed in ("coverage", "propagate") and self.novelty != "nearest":
             raise ValueError(f"untraversed {self.untraversed!r} needs novelty 'nearest' (got {self.novelty!r}): it reads "
                              "the remembered walked segments; set novelty: nearest, or untraversed: weighted")
+        if self.novelty_centre != "none" and self.novelty != "nearest":
+            raise ValueError(f"novelty_centre {self.novelty_centre!r} needs novelty 'nearest' (got {self.novelty!r}): it "
+                             "centres the remembered walked segments; set novelty: nearest, or novelty_centre: none")
         return self
 
 

@@ -22,7 +22,7 @@ NOT_THE_RELEASES = {
     "learning.target_fpr", "learning.threshold_window", "learning.threshold_tau", "learning.threshold_rule",
     # the deployed release computes no threshold
     "learning.memory_size", "learning.memory_gap", "learning.memory_keep",
-    "learning.memory_replay",  # novelty 'nearest' only
+    "learning.memory_replay", "learning.novelty_centre",  # novelty 'nearest' only
     "runtime.threads", "runtime.checkpoint_period", "runtime.on_plugin_error", "runtime.overlays", "runtime.eval_period",
     "runtime.backbone_batch",
 }

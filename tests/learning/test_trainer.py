@@ -774,12 +774,14 @@ def test_a_model_without_nearest_novelty_keeps_the_state_and_description_older_m
     assert nearest.describe()["memory_size"] == 64
 
 
-@pytest.mark.parametrize("keep, replay, untraversed", [("uniform", 0, "weighted"), ("coverage", 0, "weighted"),
-                                                       ("coverage", 16, "weighted"), ("coverage", 16, "propagate")])
-def test_resume_with_nearest_novelty_equals_training_straight_through(keep, replay, untraversed):
+@pytest.mark.parametrize("keep, replay, untraversed, centred", [
+    ("uniform", 0, "weighted", False), ("coverage", 0, "weighted", False), ("coverage", 16, "weighted", False),
+    ("coverage", 16, "propagate", False), ("coverage", 16, "propagate", True)])
+def test_resume_with_nearest_novelty_equals_training_straight_through(keep, replay, untraversed, centred):
     nodes, _ = rare_terrain_nodes(40)  # 40 nodes x 10-14 walked segments into 64 slots: full after a few steps
+    extra = dict(novelty_centre="image", scale_by_confidence=True) if centred else {}
     config = LearningConfig(seed=1, confidence_window=5, confidence_quantile=0.9, memory_keep=keep,
-                            memory_replay=replay, untraversed=untraversed, **NEAREST)
+                            memory_replay=replay, untraversed=untraversed, **NEAREST, **extra)
     straight = Trainer(8, config)
     expected = train(straight, nodes, 60)
     first = Trainer(8, config)
@@ -789,3 +791,69 @@ def test_resume_with_nearest_novelty_equals_training_straight_through(keep, repl
         (r.threshold, r.conf_mu) for r in expected[30:]]
     assert_same_state(again, straight)
     assert again.memory.offered_count == straight.memory.offered_count
+
+
+def lit_scene_nodes(n: int = 60, dim: int = 8, seed: int = 0) -> tuple[list[Node], dict]:
+    """Walked terrain A and never-walked C in every image; probes: one image of both, in the drive's light
+    and in another light that moves every feature of the image alike (a cloud's shadow)."""
+    g = torch.Generator().manual_seed(seed)
+    centres = {k: 3 * torch.eye(dim)[i] for i, k in enumerate("AC")}
+
+    def image():
+        return torch.cat([centres["A"] + 0.3 * torch.randn(10, dim, generator=g),
+                          centres["C"] + 0.3 * torch.randn(6, dim, generator=g)])
+
+    labels = torch.cat([torch.full((10,), 0.95), torch.zeros(6)])
+    nodes = [Node(image(), labels.clone(), id=i, t=0.5 * i) for i in range(n)]
+    light = 2.0 * torch.ones(dim) / dim**0.5  # 2 feature units along the diagonal: farther than A's spread
+    return nodes, {"drive": image(), "other light": image() + light}
+
+
+@pytest.mark.parametrize("centre", ["none", "image"])
+def test_centred_novelty_finds_walked_ground_familiar_in_another_light_and_the_never_walked_not(centre):
+    nodes, probes = lit_scene_nodes()
+    trainer = Trainer(8, LearningConfig(seed=0, confidence_window=20, confidence_quantile=0.9,
+                                        novelty_centre=centre, **{**NEAREST, "memory_size": 1024}))
+    train(trainer, nodes, 200)
+    conf = {k: trainer.model.score(x)[1] for k, x in probes.items()}  # each probe one image
+    assert conf["drive"][:10].min() > 0.9 and conf["drive"][10:].max() < 0.01
+    if centre == "image":  # the light moved A and C alike, so each less the image's mean is where it was
+        assert conf["other light"][:10].min() > 0.9 and conf["other light"][10:].max() < 0.01
+    else:  # compared as they are, the walked ground in the other light is unfamiliar
+        assert conf["other light"][:10].max() < 0.1
+
+
+def test_centred_memory_replays_the_walked_segments_as_they_were_not_centred():
+    nodes, _ = lit_scene_nodes(30)
+    trainer = Trainer(8, LearningConfig(seed=0, novelty_centre="image", memory_replay=16, **NEAREST))
+    train(trainer, nodes, 40)
+    walked = torch.cat([n.embeddings[n.labels > 0] for n in nodes])
+    rows, taus = trainer.memory.sample(50)
+    exact = dict(compute_mode="donot_use_mm_for_euclid_dist")  # the matrix-product form errs by ~1e-3
+    assert torch.cdist(rows, walked, **exact).amin(dim=1).max() < 1e-5  # each one a walked segment itself
+    held = trainer.model.memory[: int(trainer.model.memory_count)]
+    centred_walked = torch.cat([(n.embeddings - n.embeddings.mean(0))[n.labels > 0] for n in nodes])
+    assert torch.cdist(held, centred_walked, **exact).amin(dim=1).max() < 1e-5  # what novelty compares: centred
+    assert torch.all(taus == 0.95)
+
+
+def test_scale_by_confidence_publishes_traversability_times_confidence_and_cuts_that():
+    nodes, probes = rare_terrain_nodes()
+    config = LearningConfig(seed=0, confidence_window=20, confidence_quantile=0.9, scale_by_confidence=True,
+                            untraversed="propagate", threshold_rule="otsu", threshold_window=20,
+                            **{**NEAREST, "memory_size": 1024})
+    trainer = Trainer(8, config)
+    train(trainer, nodes, 300)
+    model = trainer.model
+    for x in probes.values():
+        published, conf = model.score(x)
+        assert torch.equal(published, model(x)[0] * conf)
+    # the never-walked C is published at its confidence or less, below the cut; the walked A above it
+    assert model.score(probes["C"])[0].max().item() < 0.01 < model.threshold.item() < model.score(probes["A"])[0].median().item()
+    scores = np.concatenate([s for s, _ in trainer.roc_window])  # the cut is of the published scores
+    assert scores.max() <= 1.0 and model.threshold.item() == pytest.approx(otsu_threshold(scores)[0])
+
+
+def test_novelty_centre_needs_nearest_novelty_and_says_how_to_set_it():
+    with pytest.raises(ValueError, match="novelty_centre 'image' needs novelty 'nearest'"):
+        LearningConfig(novelty_centre="image")

@@ -37,7 +37,8 @@ class TraversabilityModel(nn.Module):
     memory_count: torch.Tensor
 
     def __init__(self, dim: int, hidden=(256, 32), confidence: str = "gaussian", k_sigma: float = 2.0,
-                 novelty: str = "reconstruction", memory_size: int = 0):
+                 novelty: str = "reconstruction", memory_size: int = 0, centre: bool = False,
+                 scale_by_confidence: bool = False):
         super().__init__()
         if confidence not in CONFIDENCE_KINDS:
             raise ValueError(f"confidence = {confidence!r}: expected one of {', '.join(CONFIDENCE_KINDS)}")
@@ -45,6 +46,8 @@ class TraversabilityModel(nn.Module):
             raise ValueError(f"novelty = {novelty!r}: expected one of {', '.join(NOVELTY_KINDS)}")
         if novelty == "nearest" and memory_size < 1:
             raise ValueError(f"novelty 'nearest' needs memory_size >= 1, got {memory_size}")
+        if centre and novelty != "nearest":
+            raise ValueError(f"centre (novelty_centre 'image') needs novelty 'nearest', got {novelty!r}")
         widths = [dim, *hidden]
         layers: list[nn.Module] = []
         for a, b in zip(widths[:-1], widths[1:]):
@@ -61,6 +64,8 @@ class TraversabilityModel(nn.Module):
         self.register_buffer("conf_sigma", torch.tensor(1.0))
         self.register_buffer("threshold", torch.tensor(0.5))
         self.novelty_kind = novelty
+        self.centre = centre  # `nearest` measured on embeddings less their image's mean (`centred`)
+        self.scale_by_confidence = scale_by_confidence  # `score` publishes traversability x confidence
         if novelty == "nearest":  # walked segments' embeddings; the first memory_count rows are filled
             self.register_buffer("memory", torch.zeros(memory_size, dim))
             self.register_buffer("memory_count", torch.tensor(0))
@@ -113,10 +118,11 @@ class TraversabilityModel(nn.Module):
         return out.clamp_min_(0).sqrt_(), slots
 
     def novelty(self, x: torch.Tensor, reconstruction: torch.Tensor) -> torch.Tensor:
-        """Per-sample novelty of x (..., E): reconstruction MSE, or distance to the nearest walked segment."""
+        """Per-sample novelty of x (..., E), one image's rows: reconstruction MSE, or distance to the nearest
+        walked segment (with `centre`, both less their image's mean)."""
         if self.novelty_kind == "nearest":
             flat = x.reshape(-1, x.shape[-1]).detach()
-            return self.nearest_distance(flat).reshape(x.shape[:-1])
+            return self.nearest_distance(centred(flat) if self.centre else flat).reshape(x.shape[:-1])
         return self.reconstruction_loss(x, reconstruction)
 
     @torch.no_grad()
@@ -148,13 +154,29 @@ class TraversabilityModel(nn.Module):
 
     @torch.no_grad()
     def score(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """x: (..., E) -> traversability and confidence, both (...)."""
+        """x: (..., E), one image's segments or pixels -> traversability and confidence, both (...)."""
         trav, reco = self(x)
-        return trav, self.confidence(self.novelty(x, reco))
+        confidence = self.confidence(self.novelty(x, reco))
+        return self.published(trav, confidence), confidence
+
+    def published(self, trav: torch.Tensor, confidence: torch.Tensor) -> torch.Tensor:
+        """The traversability inference gives: the network's (paper), or with `scale_by_confidence` times the
+        confidence, so unfamiliar ground is not given the score of the walked ground the network extrapolates."""
+        return trav * confidence if self.scale_by_confidence else trav
 
     def describe(self) -> dict:
         """What is needed to rebuild this module before loading its state_dict."""
         spec = {"dim": self.dim, "hidden": self.hidden, "confidence": self.confidence_kind, "k_sigma": self.k_sigma}
         if self.novelty_kind == "nearest":  # models without a memory keep the description they always had
             spec.update(novelty="nearest", memory_size=int(self.memory.shape[0]))
+        if self.centre:  # and models without these options too
+            spec.update(centre=True)
+        if self.scale_by_confidence:
+            spec.update(scale_by_confidence=True)
         return spec
+
+
+def centred(rows: torch.Tensor) -> torch.Tensor:
+    """One image's rows (N x E) less their mean: what a change of light common to the whole image moves
+    alike is taken out before walked and unwalked segments are compared (`novelty_centre: image`)."""
+    return rows - rows.mean(dim=0, keepdim=True)

@@ -30,7 +30,8 @@ def build_model(dim: int, learning: LearningConfig) -> TraversabilityModel:
     """The network for features of dimension `dim` (E) under a config's learning section."""
     nearest = learning.novelty == "nearest"
     return TraversabilityModel(dim, learning.hidden, learning.confidence, learning.k_sigma, learning.novelty,
-                               learning.memory_size if nearest else 0)
+                               learning.memory_size if nearest else 0, centre=learning.novelty_centre == "image",
+                               scale_by_confidence=learning.scale_by_confidence)
 
 
 def save_model(path: str | Path, config: Config, model: TraversabilityModel, steps: int, source: str) -> None:

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from ..config import LearningConfig
-from ..core.model import TraversabilityModel
+from ..core.model import TraversabilityModel, centred
 from .model_file import build_model
 
 # Negatives of the ROC: untraversed segments the model is unsure about (paper Sec. 3.5).
@@ -263,9 +263,12 @@ class Trainer:
         if self.memory is None:
             novelty = per_segment.detach()
         else:  # compared with walked segments of other times, then the new ones remembered
-            novelty, slots = self.memory.distance(x, nodes, cfg.memory_gap, with_slot=cfg.untraversed == "propagate")
+            seen = x  # what novelty compares: the rows, or with `centre` each node's less its image's mean
+            if model.centre:
+                seen = torch.cat([centred(rows) for rows in x.split([len(n.labels) for n in nodes])])
+            novelty, slots = self.memory.distance(seen, nodes, cfg.memory_gap, with_slot=cfg.untraversed == "propagate")
             neighbour_tau = None if slots is None else self.memory.taus.to(self.device)[slots]
-            self.memory.offer(nodes, x, tau)
+            self.memory.offer(nodes, seen, tau, means=x - seen if model.centre else None)
         walked = novelty[traversed]
         self.novelty_window.append(walked[torch.isfinite(walked)])
         model.fit_confidence(torch.cat(tuple(self.novelty_window)), cfg.confidence_quantile)
@@ -281,11 +284,12 @@ class Trainer:
         loss_reco = reconstruction_loss(per_segment, traversed, cfg.reduction)
         loss = cfg.w_trav * loss_trav + cfg.w_reco * loss_reco
 
+        published = model.published(pred.detach(), confidence)  # the threshold cuts what inference gives
         if cfg.threshold_rule == "otsu":  # every segment of the batch; Otsu reads no label, `traversed` is kept
             # only so that the window (and the checkpoint) holds one kind of entry whatever the rule
-            self.roc_window.append((pred.detach().cpu().numpy(), traversed.cpu().numpy()))
+            self.roc_window.append((published.cpu().numpy(), traversed.cpu().numpy()))
         else:
-            self.roc_window.append(roc_segments(pred, traversed, confidence, tau, cfg.threshold_tau))
+            self.roc_window.append(roc_segments(published, traversed, confidence, tau, cfg.threshold_tau))
         scores, positive = map(np.concatenate, zip(*self.roc_window))
         threshold, reason = (otsu_threshold(scores) if cfg.threshold_rule == "otsu"
                              else roc_threshold(scores, positive, cfg.target_fpr))
@@ -365,7 +369,8 @@ class WalkedMemory:
 
     The times let a segment be compared with walked segments of other moments only (`distance`);
     each slot's tau, the one its segment was offered with, lets `sample` replay it in training
-    (`learning.memory_replay`).
+    (`learning.memory_replay`). With the model's `centre` the memory holds segments less their
+    image's mean, and keeps each one's mean (`means`) so that `sample` replays the segment itself.
     """
 
     def __init__(self, model: TraversabilityModel, generator: torch.Generator, keep: str = "uniform"):
@@ -375,6 +380,7 @@ class WalkedMemory:
         size = model.memory.shape[0]
         self.times = torch.zeros(size, dtype=torch.float64)
         self.taus = torch.zeros(size)  # each slot's tau when it was offered (memory_replay)
+        self.means = torch.zeros(size, model.memory.shape[1]) if model.centre else None  # each slot's image mean
         self.offered_count = 0  # walked segments offered so far
         self.offered: dict[int, torch.Tensor] = {}  # node id -> its segments already offered
         # 'coverage', once full: the distance of each slot to its nearest other slot, and that slot
@@ -397,8 +403,10 @@ class WalkedMemory:
         return self.model.nearest(x.detach(), excluded, with_slot)
 
     @torch.no_grad()
-    def offer(self, nodes: Sequence[NodeLike], x: torch.Tensor, tau: torch.Tensor) -> None:
-        """Offer the batch's traversed segments (tau > 0) that were not offered before (x, tau: the batch's rows)."""
+    def offer(self, nodes: Sequence[NodeLike], x: torch.Tensor, tau: torch.Tensor,
+              means: torch.Tensor | None = None) -> None:
+        """Offer the batch's traversed segments (tau > 0) that were not offered before (x, tau: the batch's rows;
+        with `centre`, x less `means`, each row's image mean)."""
         traversed, tau = (tau > 0).cpu(), tau.cpu()
         start = 0
         for node in nodes:
@@ -408,7 +416,7 @@ class WalkedMemory:
             new = walked if seen is None else walked & ~seen
             self.offered[node.id] = walked if seen is None else seen | walked
             for row in (torch.nonzero(new).flatten() + start).tolist():
-                self._keep(x[row].detach(), float(node.t), float(tau[row]))
+                self._keep(x[row].detach(), float(node.t), float(tau[row]), None if means is None else means[row])
             start += n
 
     def sample(self, k: int) -> tuple[torch.Tensor, torch.Tensor] | None:
@@ -417,9 +425,12 @@ class WalkedMemory:
         if not count:
             return None
         slots = torch.randint(count, (k,), generator=self.generator)
-        return self.model.memory[slots.to(self.model.memory.device)], self.taus[slots]
+        rows = self.model.memory[slots.to(self.model.memory.device)]
+        if self.means is not None:  # the segments as walked, not centred: the network sees them so
+            rows = rows + self.means[slots].to(rows.device)
+        return rows, self.taus[slots]
 
-    def _keep(self, row: torch.Tensor, t: float, tau: float) -> None:
+    def _keep(self, row: torch.Tensor, t: float, tau: float, mean: torch.Tensor | None = None) -> None:
         memory, size = self.model.memory, self.model.memory.shape[0]
         self.offered_count += 1
         count = int(self.model.memory_count)
@@ -438,6 +449,8 @@ class WalkedMemory:
             slot = redundant
         memory[slot] = row
         self.times[slot], self.taus[slot] = t, tau
+        if self.means is not None and mean is not None:
+            self.means[slot] = mean.detach().cpu()
         if self.keep == "coverage" and count == size:
             self._update_nearest(slot, distances)
 
@@ -482,7 +495,8 @@ class WalkedMemory:
         return {"times": self.times.clone(), "taus": self.taus.clone(), "offered_count": self.offered_count,
                 "offered_ids": torch.tensor(ids, dtype=torch.int64),
                 "offered": [self.offered[i].clone() for i in ids],
-                "nearest": self.nearest.clone(), "nearest_slot": self.nearest_slot.clone()}
+                "nearest": self.nearest.clone(), "nearest_slot": self.nearest_slot.clone(),
+                **({"means": self.means.clone()} if self.means is not None else {})}
 
     def load_state_dict(self, state: dict) -> None:
         self.times = state["times"].clone()
@@ -491,3 +505,5 @@ class WalkedMemory:
         self.offered = {int(i): m.clone() for i, m in zip(state["offered_ids"].tolist(), state["offered"])}
         self.nearest = state.get("nearest", torch.empty(0)).clone()
         self.nearest_slot = state.get("nearest_slot", torch.empty(0, dtype=torch.int64)).clone()
+        if self.means is not None:
+            self.means = state["means"].clone()
