@@ -150,6 +150,38 @@ def test_pixel_inference_with_nearest_novelty_interpolates_the_cells_distances(d
     np.testing.assert_allclose(fast.confidence, expected.numpy(), atol=1e-6)
 
 
+def test_centred_scaled_model_scores_pixels_and_segments_alike_and_ignores_light_common_to_the_image(
+        dino_features, image):
+    plain = nearest_model_for(dino_features)
+    model = TraversabilityModel(dino_features.dim, novelty="nearest", memory_size=300, centre=True,
+                                scale_by_confidence=True).eval()
+    model.load_state_dict(plain.state_dict())
+    cells = dino_features.dense.flatten(1).T
+    remembered = (cells - cells.mean(0))[::3]  # as the trainer keeps them: centred
+    model.memory[: len(remembered)] = remembered
+    model.memory_count.fill_(len(remembered))
+    h, w = dino_features.dense.shape[1:]
+    grid = Segments(map=torch.zeros(h, w, dtype=torch.int64), embeddings=dino_features.dense.mean((1, 2))[None])
+    fast = PixelInference().predict(model, dino_features, grid, (h, w))
+    naive = PixelInference(PixelInference.Params(method="naive")).predict(model, dino_features, grid, (h, w))
+    np.testing.assert_allclose(fast.confidence, naive.confidence, atol=1e-4)
+    np.testing.assert_allclose(fast.traversability, naive.traversability, atol=1e-5)
+    # published: the network's score times the confidence
+    unscaled = PixelInference().predict(plain, dino_features, grid, (h, w)).traversability
+    np.testing.assert_allclose(fast.traversability, unscaled * fast.confidence, atol=1e-6)
+    assert (fast.confidence.reshape(-1)[::3] == 1).all() and fast.confidence.min() < 0.5
+    # the same image in other light (every feature moved alike): the same confidence, pixel- and segment-wise
+    lit = Features(dense=dino_features.dense + 0.5 * torch.randn(dino_features.dim, 1, 1, generator=torch.Generator().manual_seed(0)),
+                   stride=dino_features.stride)
+    np.testing.assert_allclose(PixelInference().predict(model, lit, grid, (h, w)).confidence, fast.confidence, atol=1e-4)
+    segments = segments_of(SlicSubsampler().segment(image), dino_features)
+    moved = Segments(map=segments.map, embeddings=segments.embeddings + lit.dense[:, 0, 0] - dino_features.dense[:, 0, 0])
+    np.testing.assert_allclose(SegmentInference().predict(model, lit, moved, (224, 224)).confidence,
+                               SegmentInference().predict(model, dino_features, segments, (224, 224)).confidence, atol=1e-4)
+    assert not np.allclose(SegmentInference().predict(plain, lit, moved, (224, 224)).confidence,
+                           SegmentInference().predict(plain, dino_features, segments, (224, 224)).confidence, atol=1e-2)
+
+
 def test_segment_inference_with_nearest_novelty_scores_each_segments_distance(dino_features, image):
     model = nearest_model_for(dino_features)
     labels = SlicSubsampler().segment(image)
