@@ -75,8 +75,8 @@ def score_fast(model, f: torch.Tensor, size: tuple[int, int]) -> tuple[torch.Ten
         logit[pixels] = model.trav_head(z).squeeze(1)
         r_dot_f = (z * projected[:, :k]).sum(1) + projected[:, k]
         reco[pixels] = (z * (z @ gram)).sum(1) + z @ twice_rb + rb_rb - 2 * r_dot_f  # ||r||^2 - 2 r.f
-    if model.novelty_kind == "nearest":  # with `centre` the cells less their mean, the image's mean feature
-        per_cell = model.nearest_distance(cells - cells.mean(0, keepdim=True) if model.centre else cells).view(1, 1, h, w)
+    if model.novelty_kind == "nearest":  # the cells as novelty compares them (with `centre`: less their mean)
+        per_cell = model.nearest_distance(model.as_compared(cells)).view(1, 1, h, w)
         novelty = F.interpolate(per_cell, size=size, mode="bilinear", align_corners=False)[0, 0]
     else:
         novelty = ((reco.view(size) + squared_norm_upsampled(f, size)) / E).clamp_min(0)

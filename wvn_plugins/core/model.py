@@ -119,10 +119,10 @@ class TraversabilityModel(nn.Module):
 
     def novelty(self, x: torch.Tensor, reconstruction: torch.Tensor) -> torch.Tensor:
         """Per-sample novelty of x (..., E), one image's rows: reconstruction MSE, or distance to the nearest
-        walked segment (with `centre`, both less their image's mean)."""
+        walked segment (`as_compared`)."""
         if self.novelty_kind == "nearest":
             flat = x.reshape(-1, x.shape[-1]).detach()
-            return self.nearest_distance(centred(flat) if self.centre else flat).reshape(x.shape[:-1])
+            return self.nearest_distance(self.as_compared(flat)).reshape(x.shape[:-1])
         return self.reconstruction_loss(x, reconstruction)
 
     @torch.no_grad()
@@ -159,6 +159,12 @@ class TraversabilityModel(nn.Module):
         confidence = self.confidence(self.novelty(x, reco))
         return self.published(trav, confidence), confidence
 
+    def as_compared(self, rows: torch.Tensor) -> torch.Tensor:
+        """One image's rows (N x E) as `nearest` novelty compares them with the memory: as they are, or with
+        `centre` less their mean, so that what a change of light common to the whole image moves alike is taken
+        out (`novelty_centre: image`)."""
+        return rows - rows.mean(dim=0, keepdim=True) if self.centre else rows
+
     def published(self, trav: torch.Tensor, confidence: torch.Tensor) -> torch.Tensor:
         """The traversability inference gives: the network's (paper), or with `scale_by_confidence` times the
         confidence, so unfamiliar ground is not given the score of the walked ground the network extrapolates."""
@@ -174,9 +180,3 @@ class TraversabilityModel(nn.Module):
         if self.scale_by_confidence:
             spec.update(scale_by_confidence=True)
         return spec
-
-
-def centred(rows: torch.Tensor) -> torch.Tensor:
-    """One image's rows (N x E) less their mean: what a change of light common to the whole image moves
-    alike is taken out before walked and unwalked segments are compared (`novelty_centre: image`)."""
-    return rows - rows.mean(dim=0, keepdim=True)

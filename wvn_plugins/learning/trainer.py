@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from ..config import LearningConfig
-from ..core.model import TraversabilityModel, centred
+from ..core.model import TraversabilityModel
 from .model_file import build_model
 
 # Negatives of the ROC: untraversed segments the model is unsure about (paper Sec. 3.5).
@@ -265,7 +265,7 @@ class Trainer:
         else:  # compared with walked segments of other times, then the new ones remembered
             seen = x  # what novelty compares: the rows, or with `centre` each node's less its image's mean
             if model.centre:
-                seen = torch.cat([centred(rows) for rows in x.split([len(n.labels) for n in nodes])])
+                seen = torch.cat([model.as_compared(rows) for rows in x.split([len(n.labels) for n in nodes])])
             novelty, slots = self.memory.distance(seen, nodes, cfg.memory_gap, with_slot=cfg.untraversed == "propagate")
             neighbour_tau = None if slots is None else self.memory.taus.to(self.device)[slots]
             self.memory.offer(nodes, seen, tau, means=x - seen if model.centre else None)
