@@ -64,7 +64,7 @@ class TraversabilityModel(nn.Module):
         self.register_buffer("conf_sigma", torch.tensor(1.0))
         self.register_buffer("threshold", torch.tensor(0.5))
         self.novelty_kind = novelty
-        self.centre = centre  # `nearest` measured on embeddings less their image's mean (`centred`)
+        self.centre = centre  # `nearest` measured on embeddings less their image's mean (`as_compared`)
         self.scale_by_confidence = scale_by_confidence  # `score` publishes traversability x confidence
         if novelty == "nearest":  # walked segments' embeddings; the first memory_count rows are filled
             self.register_buffer("memory", torch.zeros(memory_size, dim))
